@@ -1,0 +1,329 @@
+"""Stage 1, load: any supported file -> one world-space triangle ``Scene``.
+
+glTF scenes are flattened through their node hierarchy; OBJ, PLY, STL and OFF
+load through trimesh (plus a decoder for PLY ``tristrips``, which trimesh
+alone reads as a point cloud).  Every world vertex remembers the source part
+(glTF node + mesh + primitive, or trimesh geometry) and its index there, so the
+writer can put AO back where it came from.
+
+Conventions: float64 world coordinates in the file's units; triangles wound
+counter-clockwise seen from outside after any negative-scale flip; normals
+unit length or NaN where the file gave none.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InvalidMeshError, LoadError
+from .gltf import Document, node_local_matrix, open_document
+
+GLTF_SUFFIXES = (".gltf", ".glb")
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
+SUPPORTED_SUFFIXES = GLTF_SUFFIXES + MESH_SUFFIXES
+
+
+@dataclass(frozen=True)
+class Part:
+    """One source piece of the scene: a glTF primitive under one node, or a mesh file's object.
+
+    node, mesh, primitive: glTF indices (None for non-glTF input).
+    name:          a readable label ("node 'wheel' / mesh 1 prim 0").
+    vertex_offset: first world vertex of this part in ``Scene.vertices``.
+    vertex_count:  the source primitive's vertex count (world vertices are 1:1).
+    face_offset, face_count: its triangles in ``Scene.faces``.
+    double_sided:  the glTF material says doubleSided.
+    texcoords:     how many TEXCOORD_n sets the source has.
+    flipped:       the world transform has negative determinant (winding flipped).
+    """
+
+    node: int | None
+    mesh: int | None
+    primitive: int | None
+    name: str
+    vertex_offset: int
+    vertex_count: int
+    face_offset: int
+    face_count: int
+    double_sided: bool = False
+    texcoords: int = 0
+    flipped: bool = False
+
+
+@dataclass(frozen=True)
+class Scene:
+    """All triangles in world space.
+
+    vertices:  (V, 3) float64 world positions.
+    normals:   (V, 3) float64 unit shading normals; NaN rows where the source had none.
+    faces:     (F, 3) int64 indices into vertices.
+    parts:     the source pieces, in order; part i owns a contiguous vertex range.
+    source:    the input path.
+    format:    "gltf", "glb", "obj", "ply", "stl" or "off".
+    document:  the parsed glTF document (None for other formats).
+    warnings:  what the loader skipped or repaired, in words.
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    parts: tuple[Part, ...]
+    source: Path
+    format: str
+    document: Document | None = None
+    warnings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        v, n, f = self.vertices, self.normals, self.faces
+        if v.ndim != 2 or v.shape[1] != 3 or n.shape != v.shape:
+            raise ValueError("vertices and normals must be (V, 3)")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise ValueError("faces must be (F, 3)")
+        for arr in (v, n, f):
+            arr.setflags(write=False)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) min and max corner over the vertices used by triangles."""
+        used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
+        return np.stack([used.min(axis=0), used.max(axis=0)])
+
+    @property
+    def diagonal(self) -> float:
+        lo, hi = self.bounds
+        return float(np.linalg.norm(hi - lo))
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load ``path`` (glTF/GLB, OBJ, PLY, STL, OFF) into a world-space ``Scene``."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if not path.exists():
+        raise LoadError(f"{path}: file not found")
+    if path.is_dir():
+        raise LoadError(f"{path}: is a folder, not a file")
+    if suffix in GLTF_SUFFIXES:
+        scene = _load_gltf(path)
+    elif suffix in MESH_SUFFIXES:
+        scene = _load_trimesh(path, suffix[1:])
+    else:
+        raise LoadError(f"{path}: unsupported file type {suffix or '(none)'!r}; "
+                        f"supported: {', '.join(SUPPORTED_SUFFIXES)}")
+    if len(scene.faces) == 0:
+        raise InvalidMeshError(f"{path}: holds no triangles to bake (points or lines only, or empty)")
+    used = scene.vertices[np.unique(scene.faces)]
+    if not np.isfinite(used).all():
+        bad = int((~np.isfinite(used).all(axis=1)).sum())
+        raise InvalidMeshError(f"{path}: {bad} vertices used by triangles have NaN or infinite coordinates")
+    if scene.diagonal <= 0:
+        raise InvalidMeshError(f"{path}: all triangles collapse to one point (zero-size bounding box)")
+    return scene
+
+
+# -- glTF ------------------------------------------------------------------
+
+MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP", 4: "TRIANGLES",
+              5: "TRIANGLE_STRIP", 6: "TRIANGLE_FAN"}
+
+
+def _load_gltf(path: Path) -> Scene:
+    doc = open_document(path)
+    gltf = doc.gltf
+    verts, norms, faces, parts, warnings = [], [], [], [], []
+    n_verts = n_faces = 0
+    skipped: dict[str, int] = {}
+    for node_index, world in _walk_nodes(doc):
+        node = gltf.nodes[node_index]
+        if node.mesh is None:
+            continue
+        if not 0 <= node.mesh < len(gltf.meshes):
+            raise LoadError(f"{path}: node {node_index} points at missing mesh {node.mesh}")
+        mesh = gltf.meshes[node.mesh]
+        for prim_index, prim in enumerate(mesh.primitives):
+            mode = 4 if prim.mode is None else prim.mode
+            if mode not in (4, 5, 6):
+                skipped[MODE_NAMES.get(mode, str(mode))] = skipped.get(MODE_NAMES.get(mode, str(mode)), 0) + 1
+                continue
+            attrs = prim.attributes
+            if attrs.POSITION is None:
+                raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} has no POSITION")
+            pos = doc.accessor(attrs.POSITION).astype(np.float64)
+            if pos.shape[1] != 3:
+                raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} POSITION is not VEC3")
+            count = len(pos)
+            idx = (doc.accessor(prim.indices).ravel().astype(np.int64) if prim.indices is not None
+                   else np.arange(count, dtype=np.int64))
+            if idx.size and (idx.min() < 0 or idx.max() >= count):
+                raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} has indices outside its "
+                                f"{count} vertices (max {int(idx.max())})")
+            tri = triangulate_mode(idx, mode)
+            nrm = (doc.accessor(attrs.NORMAL).astype(np.float64) if attrs.NORMAL is not None
+                   else np.full_like(pos, np.nan))
+            if nrm.shape != pos.shape:
+                raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} NORMAL count differs from POSITION")
+            linear = world[:3, :3]
+            flipped = bool(np.linalg.det(linear) < 0)
+            pos_w = pos @ linear.T + world[:3, 3]
+            nrm_w = _transform_normals(nrm, linear)
+            if flipped:
+                tri = tri[:, ::-1]
+            material = gltf.materials[prim.material] if prim.material is not None and \
+                0 <= prim.material < len(gltf.materials) else None
+            n_uv = 0
+            while getattr(attrs, f"TEXCOORD_{n_uv}", None) is not None:
+                n_uv += 1
+            label = f"node {node_index}" + (f" {node.name!r}" if node.name else "") + \
+                    f" / mesh {node.mesh}" + (f" {mesh.name!r}" if mesh.name else "") + f" / primitive {prim_index}"
+            parts.append(Part(node_index, node.mesh, prim_index, label, n_verts, count, n_faces, len(tri),
+                              bool(material and material.doubleSided), n_uv, flipped))
+            verts.append(pos_w)
+            norms.append(nrm_w)
+            faces.append(tri + n_verts)
+            n_verts += count
+            n_faces += len(tri)
+    for mode, k in skipped.items():
+        warnings.append(f"skipped {k} {mode} primitive(s): only triangles can be baked")
+    return _assemble(path, path.suffix.lower()[1:], verts, norms, faces, parts, warnings, doc)
+
+
+def _walk_nodes(doc: Document):
+    """Yield (node index, world matrix) for every node reachable from the default scene."""
+    gltf = doc.gltf
+    if gltf.scenes:
+        scene_index = gltf.scene if gltf.scene is not None and 0 <= gltf.scene < len(gltf.scenes) else 0
+        roots = list(gltf.scenes[scene_index].nodes or [])
+    else:  # no scenes: every node that is nobody's child is a root
+        children = {c for n in gltf.nodes for c in (n.children or [])}
+        roots = [i for i in range(len(gltf.nodes)) if i not in children]
+    stack = [(r, np.eye(4)) for r in reversed(roots)]
+    seen: set[int] = set()
+    while stack:
+        index, parent = stack.pop()
+        if not 0 <= index < len(gltf.nodes):
+            raise LoadError(f"{doc.path}: scene refers to missing node {index}")
+        if index in seen:
+            raise LoadError(f"{doc.path}: node {index} appears twice in the hierarchy (cycle or shared child)")
+        seen.add(index)
+        world = parent @ node_local_matrix(gltf.nodes[index])
+        yield index, world
+        for child in reversed(gltf.nodes[index].children or []):
+            stack.append((child, world))
+
+
+def triangulate_mode(idx: np.ndarray, mode: int) -> np.ndarray:
+    """Triangles (T, 3) of a glTF index list in TRIANGLES, TRIANGLE_STRIP or TRIANGLE_FAN mode.
+
+    Triangles that repeat an index (strip restarts, padding) are dropped.
+    """
+    if mode == 4:
+        tri = idx[: len(idx) - len(idx) % 3].reshape(-1, 3)
+    elif mode == 5:
+        if len(idx) < 3:
+            return np.zeros((0, 3), np.int64)
+        i = np.arange(len(idx) - 2)
+        odd = (i % 2).astype(bool)
+        a, b, c = idx[i], idx[i + 1], idx[i + 2]
+        tri = np.stack([np.where(odd, b, a), np.where(odd, a, b), c], axis=1)
+    elif mode == 6:
+        if len(idx) < 3:
+            return np.zeros((0, 3), np.int64)
+        i = np.arange(1, len(idx) - 1)
+        tri = np.stack([idx[i], idx[i + 1], np.full_like(i, idx[0])], axis=1)
+    else:
+        raise ValueError(f"mode {mode} is not a triangle mode")
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    return np.ascontiguousarray(tri[keep])
+
+
+def _transform_normals(normals: np.ndarray, linear: np.ndarray) -> np.ndarray:
+    try:
+        inv_t = np.linalg.inv(linear).T
+    except np.linalg.LinAlgError:
+        return np.full_like(normals, np.nan)
+    out = normals @ inv_t.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out /= np.linalg.norm(out, axis=1, keepdims=True)
+    return out
+
+
+# -- OBJ / PLY / STL / OFF through trimesh ----------------------------------
+
+def _load_trimesh(path: Path, fmt: str) -> Scene:
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False)
+    except Exception as exc:
+        raise LoadError(f"{path}: can't be read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+    verts, norms, faces, parts, warnings = [], [], [], [], []
+    n_verts = n_faces = 0
+    for node_name in loaded.graph.nodes_geometry:
+        transform, geom_name = loaded.graph[node_name]
+        geom = loaded.geometry[geom_name]
+        if isinstance(geom, trimesh.Trimesh):
+            pos = np.asarray(geom.vertices, np.float64)
+            tri = np.asarray(geom.faces, np.int64).reshape(-1, 3)
+            given = "vertex_normals" in geom._cache and fmt != "stl"
+            nrm = np.asarray(geom.vertex_normals, np.float64) if given else np.full_like(pos, np.nan)
+            n_uv = int(getattr(geom.visual, "uv", None) is not None)
+        elif isinstance(geom, trimesh.PointCloud) and fmt == "ply":
+            pos = np.asarray(geom.vertices, np.float64)
+            tri = _ply_tristrips(geom.metadata.get("_ply_raw", {}), len(pos), path)
+            nrm = np.full_like(pos, np.nan)
+            n_uv = 0
+        else:
+            continue
+        if tri.size and (tri.min() < 0 or tri.max() >= len(pos)):
+            raise LoadError(f"{path}: faces refer to vertices outside the {len(pos)} in the file")
+        transform = np.asarray(transform, np.float64)
+        if not np.allclose(transform, np.eye(4)):
+            pos = pos @ transform[:3, :3].T + transform[:3, 3]
+            nrm = _transform_normals(nrm, transform[:3, :3])
+        parts.append(Part(None, None, None, str(geom_name), n_verts, len(pos), n_faces, len(tri), False, n_uv))
+        verts.append(pos)
+        norms.append(nrm)
+        faces.append(tri + n_verts)
+        n_verts += len(pos)
+        n_faces += len(tri)
+    return _assemble(path, fmt, verts, norms, faces, parts, warnings, None)
+
+
+def _ply_tristrips(raw: dict, n_vertices: int, path: Path) -> np.ndarray:
+    """Decode a PLY ``tristrips`` element (strips separated by -1) into triangles."""
+    element = raw.get("tristrips")
+    if element is None:
+        return np.zeros((0, 3), np.int64)
+    data = element.get("data")
+    strips = []
+    if isinstance(data, dict):  # trimesh keeps list properties by name
+        data = data.get("vertex_indices", next(iter(data.values()), []))
+    rows = np.atleast_1d(data)
+    while rows.dtype.names:  # structured: (vertex_indices: (count, values)) -> values
+        rows = rows[rows.dtype.names[-1]]
+    for row in rows:
+        values = np.asarray(row, np.int64).ravel()
+        cuts = np.flatnonzero(values < 0)
+        for seg in np.split(values, cuts):
+            seg = seg[seg >= 0]
+            if len(seg) >= 3:
+                strips.append(triangulate_mode(seg, 5))
+    return np.concatenate(strips) if strips else np.zeros((0, 3), np.int64)
+
+
+def _assemble(path, fmt, verts, norms, faces, parts, warnings, doc) -> Scene:
+    if not parts:
+        empty = np.zeros((0, 3))
+        return Scene(empty, empty.copy(), np.zeros((0, 3), np.int64), (), path, fmt, doc, tuple(warnings))
+    return Scene(
+        vertices=np.concatenate(verts),
+        normals=np.concatenate(norms),
+        faces=np.concatenate(faces).astype(np.int64),
+        parts=tuple(parts),
+        source=path,
+        format=fmt,
+        document=doc,
+        warnings=tuple(warnings),
+    )

@@ -1,0 +1,90 @@
+"""Stage 2, samples: the surface points AO is evaluated at, with their probe normals.
+
+A vertex bake samples every vertex that a triangle uses.  The probe follows
+the shading normal (calcao.md, "Normals"): the file's normal where it is
+finite and non-zero, else the area-weighted normal of the faces around the
+vertex, averaged over vertices at the same position within one part (so UV
+seams don't split the normal).  STL stores no shared vertices, so there each
+vertex keeps its own face's normal: flat shading, as STL is drawn.
+A vertex with no usable normal at all (only zero-area faces) is not sampled:
+its AO is 1 and the count is reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .load import Scene
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Surface points to evaluate.
+
+    points:   (N, 3) float64 world positions.
+    normals:  (N, 3) float64 unit probe directions (rows of ``~active`` are zero).
+    active:   (N,) bool, False where there is nothing to evaluate (AO = 1).
+    repaired: how many file normals were zero/non-finite and were recomputed.
+    unusable: how many used vertices had no usable normal at all.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    active: np.ndarray
+    repaired: int = 0
+    unusable: int = 0
+
+    def __post_init__(self) -> None:
+        n = len(self.points)
+        if self.points.shape != (n, 3) or self.normals.shape != (n, 3) or self.active.shape != (n,):
+            raise ValueError("Samples arrays must be (N, 3), (N, 3) and (N,)")
+        for arr in (self.points, self.normals, self.active):
+            arr.setflags(write=False)
+
+
+def vertex_samples(scene: Scene) -> Samples:
+    """One sample per scene vertex; vertices no triangle uses are inactive."""
+    used = np.zeros(len(scene.vertices), bool)
+    used[scene.faces.ravel()] = True
+    given = scene.normals
+    good = np.isfinite(given).all(axis=1) & (np.linalg.norm(np.nan_to_num(given), axis=1) > 1e-12)
+    normals = np.where(good[:, None], np.nan_to_num(given), 0.0)
+    need = used & ~good
+    had_normals = np.isfinite(given).all(axis=1)
+    repaired = int((need & had_normals).sum())
+    if need.any():
+        computed = face_area_normals(scene, merge_positions=scene.format != "stl")
+        normals[need] = computed[need]
+    length = np.linalg.norm(normals, axis=1)
+    usable = used & (length > 1e-12)
+    normals[usable] /= length[usable, None]
+    normals[~usable] = 0.0
+    return Samples(points=scene.vertices.copy(), normals=normals, active=usable,
+                   repaired=repaired, unusable=int((used & ~usable).sum()))
+
+
+def face_area_normals(scene: Scene, merge_positions: bool = True) -> np.ndarray:
+    """Area-weighted vertex normals (V, 3), not normalised; zero where no face has area.
+
+    With ``merge_positions``, vertices at identical positions within one part
+    share their accumulated normal.
+    """
+    v, f = scene.vertices, scene.faces
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # |cross| = 2 * area
+    if merge_positions:
+        part_of = np.zeros(len(v), np.float64)
+        for i, part in enumerate(scene.parts):
+            part_of[part.vertex_offset: part.vertex_offset + part.vertex_count] = i
+        keyed = np.column_stack([part_of, v])
+        _, group = np.unique(keyed, axis=0, return_inverse=True)
+        group = group.ravel()
+    else:
+        group = np.arange(len(v))
+    n_groups = int(group.max()) + 1 if len(group) else 0
+    acc = np.zeros((n_groups, 3))
+    corner_group = group[f].ravel()
+    for axis in range(3):
+        acc[:, axis] = np.bincount(corner_group, weights=np.repeat(cross[:, axis], 3), minlength=n_groups)
+    return acc[group]

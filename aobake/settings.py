@@ -1,0 +1,147 @@
+"""Every bake setting, with the one set of defaults the library and CLI share.
+
+``BakeSettings`` is frozen and validated when built.  A TOML config file uses
+exactly the field names below (``radius_fraction = 0.05``); unknown keys are
+errors.  The CLI builds its option defaults from ``DEFAULTS``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import SettingsError
+
+METHODS = ("grid", "exact")
+ENCODINGS = ("color", "uv", "attribute")
+EXISTING_COLOR = ("multiply", "replace", "error")
+UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
+
+# Ranges, stated once: (low, high), both inclusive.
+RANGES: dict[str, tuple[float, float]] = {
+    "radius": (1e-9, 1e12),
+    "radius_fraction": (1e-4, 10.0),
+    "taps": (2, 64),
+    "falloff": (0.01, 1.0),
+    "strength": (0.01, 100.0),
+    "cell_ratio": (1 / 64, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """What to bake and how.
+
+    radius:          AO radius R in world units (distance of the last tap).
+                     ``None``: use ``radius_fraction`` of the scene's bbox diagonal.
+    radius_fraction: R as a fraction of the scene's bounding-box diagonal,
+                     used when ``radius`` is ``None``.
+    taps:            K samples along the normal, at h_i = (0.01 + 0.12 i/(K-1)) R/0.13.
+    falloff:         weight factor per tap (0.95 in the original).
+    strength:        ao = clamp(1 - strength * occ, 0, 1) (3 in the original).
+    sky:             multiply by the sky term 0.5 + 0.5 n.up (a lighting choice).
+    up:              the up axis of the sky term; glTF is +y, many OBJ/STL are +z.
+    method:          "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
+                     at every tap (the reference; fine for small vertex bakes).
+    cell_ratio:      grid cell size as a fraction of R.
+    encoding:        vertex AO in glTF: "color" (COLOR_0), "uv" (spare TEXCOORD
+                     + grey-ramp occlusionTexture) or "attribute" (_OCCLUSION).
+    existing_color:  when a primitive already has COLOR_0 and encoding is "color":
+                     "multiply" it by AO, "replace" it, or "error".  The original
+                     is kept in the next free COLOR_n either way.
+    """
+
+    radius: float | None = None
+    radius_fraction: float = 0.1
+    taps: int = 5
+    falloff: float = 0.95
+    strength: float = 3.0
+    sky: bool = False
+    up: str = "+y"
+    method: str = "grid"
+    cell_ratio: float = 0.125
+    encoding: str = "color"
+    existing_color: str = "multiply"
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in RANGES.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            kind = int if name == "taps" else float
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise SettingsError(f"setting {name!r} must be a number, got {value!r}")
+            if kind is int and int(value) != value:
+                raise SettingsError(f"setting {name!r} must be a whole number, got {value!r}")
+            if not (math.isfinite(value) and low <= value <= high):
+                raise SettingsError(
+                    f"setting {name!r} = {value!r} is out of range: pick a value in [{low:g}, {high:g}]"
+                )
+        _choice("up", self.up, UP_AXES)
+        _choice("method", self.method, METHODS)
+        _choice("encoding", self.encoding, ENCODINGS)
+        _choice("existing_color", self.existing_color, EXISTING_COLOR)
+        if not isinstance(self.sky, bool):
+            raise SettingsError(f"setting 'sky' must be true or false, got {self.sky!r}")
+        object.__setattr__(self, "taps", int(self.taps))
+
+    @property
+    def up_vector(self) -> tuple[float, float, float]:
+        """The up axis as a unit vector."""
+        axis = "xyz".index(self.up[1])
+        vec = [0.0, 0.0, 0.0]
+        vec[axis] = 1.0 if self.up[0] == "+" else -1.0
+        return tuple(vec)  # type: ignore[return-value]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> "BakeSettings":
+        return dataclasses.replace(self, **changes)
+
+
+DEFAULTS = BakeSettings()
+FIELDS = tuple(f.name for f in dataclasses.fields(BakeSettings))
+
+
+def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise SettingsError(f"setting {name!r} = {value!r} is not valid: pick one of {', '.join(choices)}")
+
+
+def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAULTS, where: str = "settings") -> BakeSettings:
+    """Apply ``values`` (field name -> value) over ``base``; unknown keys are errors."""
+    unknown = sorted(set(values) - set(FIELDS))
+    if unknown:
+        raise SettingsError(
+            f"{where}: unknown setting(s) {', '.join(map(repr, unknown))}; known settings are {', '.join(FIELDS)}"
+        )
+    if "radius" in values and "radius_fraction" in values:
+        raise SettingsError(f"{where}: 'radius' and 'radius_fraction' can not be used together: pick one")
+    changes = dict(values)
+    if "radius_fraction" in changes:
+        changes["radius"] = None
+    try:
+        return dataclasses.replace(base, **changes)
+    except SettingsError as exc:
+        raise SettingsError(f"{where}: {exc}") from None
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML settings file into a mapping (validated by ``settings_from_mapping``)."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise SettingsError(f"{path}: config file not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SettingsError(f"{path}: not a valid TOML file: {exc}") from None
+    nested = [k for k, v in data.items() if isinstance(v, dict)]
+    if nested:
+        raise SettingsError(f"{path}: tables are not settings ({', '.join(nested)}); use top-level keys")
+    return data
