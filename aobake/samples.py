@@ -6,7 +6,8 @@ finite and non-zero, else the area-weighted normal of the faces around the
 vertex, averaged over vertices at the same position within one part (so UV
 seams don't split the normal).  STL stores no shared vertices, so there each
 vertex keeps its own face's normal: flat shading, as STL is drawn.
-A vertex with no usable normal at all (only zero-area faces) is not sampled:
+Where adjacent faces cancel (inconsistent winding), the largest face's normal
+is used.  A vertex with no usable normal at all (only zero-area faces) is not sampled:
 its AO is 1 and the count is reported.
 """
 
@@ -57,12 +58,31 @@ def vertex_samples(scene: Scene) -> Samples:
     if need.any():
         computed = face_area_normals(scene, merge_positions=scene.format != "stl")
         normals[need] = computed[need]
+        # Where faces cancel (inconsistent winding) or have no area, take the
+        # largest adjacent face's normal instead.
+        still = need & (np.linalg.norm(normals, axis=1) <= 1e-12)
+        if still.any():
+            normals[still] = largest_face_normal(scene)[still]
     length = np.linalg.norm(normals, axis=1)
     usable = used & (length > 1e-12)
     normals[usable] /= length[usable, None]
     normals[~usable] = 0.0
     return Samples(points=scene.vertices.copy(), normals=normals, active=usable,
                    repaired=repaired, unusable=int((used & ~usable).sum()))
+
+
+def largest_face_normal(scene: Scene) -> np.ndarray:
+    """For each vertex, the (unnormalised) normal of its largest adjacent face."""
+    v, f = scene.vertices, scene.faces
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    order = np.argsort(np.linalg.norm(cross, axis=1), kind="stable")
+    best = np.full(len(v), -1)
+    for k in range(3):
+        best[f[order, k]] = order  # later (larger) faces overwrite smaller ones
+    out = np.zeros((len(v), 3))
+    has = best >= 0
+    out[has] = cross[best[has]]
+    return out
 
 
 def face_area_normals(scene: Scene, merge_positions: bool = True) -> np.ndarray:

@@ -104,13 +104,13 @@ class BakeSettings:
         return dataclasses.replace(self, **changes)
 
 
-DEFAULTS = BakeSettings()
-FIELDS = tuple(f.name for f in dataclasses.fields(BakeSettings))
-
-
 def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise SettingsError(f"setting {name!r} = {value!r} is not valid: pick one of {', '.join(choices)}")
+
+
+DEFAULTS = BakeSettings()
+FIELDS = tuple(f.name for f in dataclasses.fields(BakeSettings))
 
 
 def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAULTS, where: str = "settings") -> BakeSettings:
