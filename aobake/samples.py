@@ -77,8 +77,7 @@ def largest_face_normal(scene: Scene) -> np.ndarray:
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     order = np.argsort(np.linalg.norm(cross, axis=1), kind="stable")
     best = np.full(len(v), -1)
-    for k in range(3):
-        best[f[order, k]] = order  # later (larger) faces overwrite smaller ones
+    best[f[order].ravel()] = np.repeat(order, 3)  # later (larger) faces overwrite smaller ones
     out = np.zeros((len(v), 3))
     has = best >= 0
     out[has] = cross[best[has]]

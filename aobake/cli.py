@@ -1,0 +1,191 @@
+"""The ``aobake`` command line (click).  Defaults come from ``aobake.settings.DEFAULTS``.
+
+Exit codes: 0 ok, 1 bake failed, 2 usage or bad settings, 3 unreadable or invalid input.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import click
+from click.core import ParameterSource
+
+from . import __version__
+from .errors import EXIT_FAILED, AobakeError, OutputError
+from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, FIELDS, METHODS, RANGES, UP_AXES, load_toml,
+                       settings_from_mapping)
+
+
+def _range(name):
+    low, high = RANGES[name]
+    return click.IntRange(int(low), int(high)) if name == "taps" else click.FloatRange(low, high)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="aobake")
+def main():
+    """Bake ambient occlusion into game assets (calcAO over a signed distance field).
+
+    \b
+    Examples:
+      aobake bake scene.glb scene_ao.glb
+      aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z --sky
+      aobake info scene.glb
+    """
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.argument("output", type=click.Path(path_type=Path))
+@click.option("--radius", type=_range("radius"), default=None,
+              help="AO radius in world units (distance of the last tap). [default: --radius-fraction of the "
+                   "bbox diagonal]")
+@click.option("--radius-fraction", type=_range("radius_fraction"), default=DEFAULTS.radius_fraction,
+              show_default=True, help="AO radius as a fraction of the scene's bounding-box diagonal.")
+@click.option("--taps", type=_range("taps"), default=DEFAULTS.taps, show_default=True,
+              help="Samples along the normal (5 = the original calcAO).")
+@click.option("--falloff", type=_range("falloff"), default=DEFAULTS.falloff, show_default=True,
+              help="Weight factor from one tap to the next.")
+@click.option("--strength", type=_range("strength"), default=DEFAULTS.strength, show_default=True,
+              help="ao = clamp(1 - strength * occlusion).")
+@click.option("--sky/--no-sky", default=DEFAULTS.sky, show_default=True,
+              help="Multiply by the sky term 0.5 + 0.5 n.up (a lighting choice, off for plain AO).")
+@click.option("--up", type=click.Choice(UP_AXES), default=DEFAULTS.up, show_default=True,
+              help="Up axis of the sky term (+y is glTF's; many OBJ/STL files are +z).")
+@click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
+              help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference).")
+@click.option("--cell-ratio", type=_range("cell_ratio"), default=DEFAULTS.cell_ratio, show_default=True,
+              help="Grid cell size as a fraction of the radius (smaller: more accurate, slower).")
+@click.option("--encoding", type=click.Choice(ENCODINGS), default=DEFAULTS.encoding, show_default=True,
+              help="Vertex AO in glTF: color (COLOR_0), uv (TEXCOORD_n + grey-ramp occlusionTexture), "
+                   "attribute (_OCCLUSION).")
+@click.option("--existing-color", type=click.Choice(EXISTING_COLOR), default=DEFAULTS.existing_color,
+              show_default=True, help="With --encoding color, what to do with an existing COLOR_0 "
+                                      "(the original is kept as the next COLOR_n).")
+@click.option("--config", type=click.Path(path_type=Path), default=None,
+              help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
+                   "flags override it.")
+@click.option("--report", type=click.Path(path_type=Path), default=None,
+              help="Write a JSON report (settings, counts, timings, AO min/mean/max, warnings).")
+@click.option("-v", "--verbose", is_flag=True, help="Show per-stage timings.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+@click.pass_context
+def bake(ctx, input, output, config, report, verbose, quiet, **flags):
+    """Bake per-vertex AO of INPUT into OUTPUT (.glb, .gltf or .ply).
+
+    glTF input keeps everything the bake does not touch; other formats become
+    a new .glb/.gltf, or a .ply with vertex colours.
+
+    \b
+    Examples:
+      aobake bake scene.glb scene_ao.glb
+      aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z
+      aobake bake model.ply model_ao.ply --method exact
+      aobake bake scene.gltf out.gltf --encoding uv --report out.json
+    """
+    explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
+    if {"radius", "radius_fraction"} <= explicit:
+        raise click.UsageError("--radius and --radius-fraction can not be used together: pick one")
+    try:
+        values = load_toml(config) if config else {}
+        where = str(config) if config else "settings"
+        settings = settings_from_mapping(values, where=where)
+        overrides = {name: flags[name] for name in explicit}
+        if "radius" in overrides:
+            settings = settings.replace(radius_fraction=DEFAULTS.radius_fraction)
+        if "radius_fraction" in overrides:
+            overrides["radius"] = None
+        settings = settings.replace(**overrides) if overrides else settings
+    except AobakeError as exc:
+        _fail(exc, quiet=False)
+
+    from .pipeline import bake as run_bake
+
+    def progress(stage, message):
+        if verbose and not quiet:
+            click.echo(f"[{stage}] {message}", err=True)
+
+    started = time.perf_counter()
+    try:
+        result = run_bake(input, output, settings, progress=progress)
+    except AobakeError as exc:
+        _fail(exc)
+    except Exception as exc:  # a bug: say so, with the traceback under -v
+        if verbose:
+            traceback.print_exc()
+        click.echo(f"error: {input}: internal error ({type(exc).__name__}: {exc}); please report it", err=True)
+        sys.exit(EXIT_FAILED)
+    total = time.perf_counter() - started
+    if not quiet:
+        for warning in result.warnings:
+            click.echo(f"warning: {warning}", err=True)
+        if verbose:
+            for stage, seconds in result.timings.items():
+                click.echo(f"  {stage:<8} {seconds:8.3f} s", err=True)
+            if "grid_nodes_computed" in result.counts:
+                c = result.counts
+                click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
+                           f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
+        a = result.ao
+        click.echo(f"wrote {output}: {result.counts['samples']:,} vertices, radius {result.radius:.4g}, "
+                   f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+    if report:
+        data = result.to_dict()
+        data["timings"]["total"] = total
+        try:
+            from .write import _commit
+
+            _commit({Path(report): json.dumps(data, indent=2).encode()}, (), ())
+        except OutputError as exc:
+            _fail(exc)
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(input, as_json):
+    """Show what the baker sees in INPUT: nodes, primitives, triangles, bbox, UV sets, watertight, problems.
+
+    \b
+    Example:
+      aobake info scene.glb
+    """
+    from .info import describe
+
+    try:
+        data = describe(input)
+    except AobakeError as exc:
+        _fail(exc)
+    if as_json:
+        click.echo(json.dumps(data, indent=2))
+        return
+    click.echo(f"{data['file']} ({data['format']})")
+    if data["nodes"] is not None:
+        click.echo(f"  nodes:       {data['nodes']}")
+    click.echo(f"  parts:       {len(data['parts'])}")
+    for p in data["parts"]:
+        flags = [f"{p['uv_sets']} UV set(s)"] + (["double-sided"] if p["double_sided"] else []) + \
+                (["mirrored transform"] if p["mirrored"] else [])
+        click.echo(f"    {p['name']}: {p['triangles']:,} triangles, {p['vertices']:,} vertices, {', '.join(flags)}")
+    click.echo(f"  triangles:   {data['triangles']:,}")
+    click.echo(f"  vertices:    {data['vertices']:,}")
+    lo, hi = data["bbox_min"], data["bbox_max"]
+    click.echo(f"  bbox:        [{', '.join(f'{x:.4g}' for x in lo)}] .. [{', '.join(f'{x:.4g}' for x in hi)}] "
+               f"(diagonal {data['bbox_diagonal']:.4g})")
+    click.echo(f"  watertight:  {'yes' if data['watertight'] else 'no'}; winding consistent: "
+               f"{'yes' if data['winding_consistent'] else 'no'}; bodies: {data['bodies']}")
+    click.echo("  problems:    " + ("none" if not data["problems"] else ""))
+    for problem in data["problems"]:
+        click.echo(f"    - {problem}")
+
+
+def _fail(exc: AobakeError, quiet: bool = False):
+    click.echo(f"error: {exc}", err=True)
+    sys.exit(exc.exit_code)
+
+
+assert set(FIELDS) >= {"radius", "radius_fraction"}  # flags above use these field names

@@ -1,0 +1,3 @@
+from aobake.cli import main
+
+main()
