@@ -1,0 +1,121 @@
+"""The CLI in-process (exact exit codes and messages), and once through the installed command."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from aobake.cli import main
+
+from conftest import ROOT, asset
+
+SAMPLE = ROOT / "samples" / "blocks.glb"
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_bake_sample_and_report(tmp_path):
+    out, report = tmp_path / "blocks_ao.glb", tmp_path / "r.json"
+    result = run("bake", SAMPLE, out, "--report", report, "-v")
+    assert result.exit_code == 0, result.output
+    assert f"wrote {out}" in result.stdout
+    assert "sdf" in result.stderr and "nodes computed" in result.stderr
+    data = json.loads(report.read_text())
+    assert data["settings"]["taps"] == 5 and data["counts"]["samples"] > 0
+    assert set(data["timings"]) >= {"load", "samples", "sdf", "ao", "write", "total"}
+    assert 0 <= data["ao"]["min"] <= data["ao"]["mean"] <= data["ao"]["max"] <= 1
+
+
+def test_obj_to_glb_with_radius_and_up(tmp_path):
+    out = tmp_path / "bunny.glb"
+    result = run("bake", asset("bunny.ply"), out, "--radius", "0.01", "--up", "+z", "--sky")
+    assert result.exit_code == 0, result.output
+    assert "radius 0.01" in result.stdout
+
+
+def test_ply_out_has_vertex_colours(tmp_path):
+    import trimesh
+
+    out = tmp_path / "m.ply"
+    assert run("bake", asset("bunny.ply"), out, "--method", "exact").exit_code == 0
+    mesh = trimesh.load(out, process=False)
+    assert mesh.visual.vertex_colors.shape[0] == len(mesh.vertices)
+    assert "ao" in mesh.metadata["_ply_raw"]["vertex"]["data"].dtype.names
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--taps", "1"], 2, "--taps"),
+    (["--radius", "1", "--radius-fraction", "0.2"], 2, "--radius and --radius-fraction can not be used together"),
+    (["--method", "magic"], 2, "'magic' is not one of"),
+])
+def test_bad_settings_are_usage_errors(tmp_path, args, code, message):
+    result = run("bake", SAMPLE, tmp_path / "o.glb", *args)
+    assert result.exit_code == code
+    assert message in result.output
+    assert not (tmp_path / "o.glb").exists()
+
+
+def test_bad_input_exit_code(tmp_path):
+    bad = tmp_path / "bad.glb"
+    bad.write_bytes(b"glTF\x02\x00\x00\x00\x10\x00\x00\x00garbage")
+    result = run("bake", bad, tmp_path / "o.glb")
+    assert result.exit_code == 3
+    assert "bad.glb" in result.stderr
+    assert not (tmp_path / "o.glb").exists()
+    assert run("bake", tmp_path / "missing.obj", tmp_path / "o.glb").exit_code == 3
+
+
+def test_output_problems_fail_before_baking(tmp_path):
+    src = tmp_path / "in.glb"
+    shutil.copy(SAMPLE, src)
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()
+    same = run("bake", src, src)
+    assert same.exit_code == 1 and "output is the input" in same.stderr
+    assert hashlib.sha256(src.read_bytes()).hexdigest() == digest
+    missing = run("bake", src, tmp_path / "nope" / "o.glb")
+    assert missing.exit_code == 1 and "does not exist" in missing.stderr
+    assert run("bake", src, tmp_path / "o.fbx").exit_code == 1
+
+
+def test_config_file(tmp_path):
+    cfg = tmp_path / "aobake.toml"
+    cfg.write_text("taps = 7\nradius_fraction = 0.05\n")
+    report = tmp_path / "r.json"
+    result = run("bake", SAMPLE, tmp_path / "o.glb", "--config", cfg, "--report", report, "--taps", "6")
+    assert result.exit_code == 0, result.output
+    settings = json.loads(report.read_text())["settings"]
+    assert settings["taps"] == 6 and settings["radius_fraction"] == 0.05  # flag beats file
+    cfg.write_text("tapz = 7\n")
+    bad = run("bake", SAMPLE, tmp_path / "o2.glb", "--config", cfg)
+    assert bad.exit_code == 2 and "unknown setting(s) 'tapz'" in bad.stderr
+
+
+def test_info(tmp_path):
+    result = run("info", asset("CesiumMilkTruck.glb"))
+    assert result.exit_code == 0
+    assert "nodes:       5" in result.stdout and "UV set" in result.stdout and "watertight" in result.stdout
+    as_json = json.loads(run("info", asset("igea.ply"), "--json").stdout)
+    assert as_json["triangles"] == 268_686 and as_json["watertight"]
+
+
+def test_installed_command_end_to_end(tmp_path):
+    exe = Path(sys.executable).parent / "aobake"
+    if not exe.exists():
+        exe = shutil.which("aobake")
+    assert exe, "the aobake command is not installed (pip install -e .)"
+    out = tmp_path / "blocks_ao.glb"
+    proc = subprocess.run([str(exe), "bake", str(SAMPLE), str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert out.exists() and proc.stdout.startswith("wrote")
+    shim = subprocess.run([sys.executable, str(ROOT / "cli.py"), "--version"], capture_output=True, text=True)
+    assert shim.returncode == 0 and "aobake" in shim.stdout

@@ -1,0 +1,63 @@
+"""Writes are atomic: a failure mid-write leaves no partial file, no temporary, and the old output."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from aobake.errors import OutputError
+from aobake.pipeline import bake
+
+from conftest import ROOT, asset
+
+SAMPLE = ROOT / "samples" / "blocks.glb"
+
+
+def test_failed_rename_leaves_nothing(tmp_path, monkeypatch):
+    out = tmp_path / "o.glb"
+    out.write_bytes(b"previous")
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device", str(dst))
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OutputError, match="No space left"):
+        bake(SAMPLE, out)
+    assert out.read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.glb"]
+
+
+def test_failed_write_mid_file(tmp_path, monkeypatch):
+    out = tmp_path / "o.gltf"  # several files: .gltf + .bin
+    real_fdopen = os.fdopen
+    calls = {"n": 0}
+
+    class Failing:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def write(self, data):
+            calls["n"] += 1
+            if calls["n"] == 2:  # the second file fails half-way
+                self.fh.write(data[: len(data) // 2])
+                raise OSError(5, "I/O error", "disk")
+            return self.fh.write(data)
+
+        def flush(self):
+            self.fh.flush()
+
+        def fileno(self):
+            return self.fh.fileno()
+
+    monkeypatch.setattr(os, "fdopen", lambda fd, mode: Failing(real_fdopen(fd, mode)))
+    with pytest.raises(OutputError):
+        bake(asset("TestScene.gltf"), out)
+    assert list(tmp_path.iterdir()) == []
