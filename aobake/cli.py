@@ -16,7 +16,7 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, FIELDS, METHODS, RANGES, UP_AXES, load_toml,
+from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, FIELDS, METHODS, RANGES, UP_CHOICES, load_toml,
                        settings_from_mapping)
 
 
@@ -54,7 +54,7 @@ def main():
               help="ao = clamp(1 - strength * occlusion).")
 @click.option("--sky/--no-sky", default=DEFAULTS.sky, show_default=True,
               help="Multiply by the sky term 0.5 + 0.5 n.up (a lighting choice, off for plain AO).")
-@click.option("--up", type=click.Choice(UP_AXES), default=DEFAULTS.up, show_default=True,
+@click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis of the sky term (+y is glTF's; many OBJ/STL files are +z).")
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
               help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference).")

@@ -20,6 +20,7 @@ METHODS = ("grid", "exact")
 ENCODINGS = ("color", "uv", "attribute")
 EXISTING_COLOR = ("multiply", "replace", "error")
 UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
+UP_CHOICES = UP_AXES + ("x", "y", "z")  # a bare axis means its + direction
 
 # Ranges, stated once: (low, high), both inclusive.
 RANGES: dict[str, tuple[float, float]] = {
@@ -47,7 +48,9 @@ class BakeSettings:
     up:              the up axis of the sky term; glTF is +y, many OBJ/STL are +z.
     method:          "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
                      at every tap (the reference; fine for small vertex bakes).
-    cell_ratio:      grid cell size as a fraction of R.
+    cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
+                     largest cell whose mean error against the exact SDF stays
+                     under one 8-bit step on the five assets measured (README).
     encoding:        vertex AO in glTF: "color" (COLOR_0), "uv" (spare TEXCOORD
                      + grey-ramp occlusionTexture) or "attribute" (_OCCLUSION).
     existing_color:  when a primitive already has COLOR_0 and encoding is "color":
@@ -63,7 +66,7 @@ class BakeSettings:
     sky: bool = False
     up: str = "+y"
     method: str = "grid"
-    cell_ratio: float = 0.125
+    cell_ratio: float = 1 / 12
     encoding: str = "color"
     existing_color: str = "multiply"
 
@@ -81,6 +84,8 @@ class BakeSettings:
                 raise SettingsError(
                     f"setting {name!r} = {value!r} is out of range: pick a value in [{low:g}, {high:g}]"
                 )
+        if self.up in ("x", "y", "z"):
+            object.__setattr__(self, "up", "+" + self.up)
         _choice("up", self.up, UP_AXES)
         _choice("method", self.method, METHODS)
         _choice("encoding", self.encoding, ENCODINGS)
