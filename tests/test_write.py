@@ -61,3 +61,20 @@ def test_failed_write_mid_file(tmp_path, monkeypatch):
     with pytest.raises(OutputError):
         bake(asset("TestScene.gltf"), out)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_same_input_same_bytes(tmp_path):
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    bake(SAMPLE, a)
+    bake(SAMPLE, b)
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_input_is_never_modified(tmp_path):
+    import hashlib
+
+    src = asset("TestScene.gltf")
+    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in src.parent.glob("TestScene.*")}
+    bake(src, tmp_path / "o.gltf")
+    after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in src.parent.glob("TestScene.*")}
+    assert before == after
