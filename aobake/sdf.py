@@ -23,7 +23,7 @@ import numpy as np
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
-CHUNK = 1 << 18  # points per libigl call: bounds temporary memory
+CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 
 
 class ExactSdf:
@@ -34,6 +34,9 @@ class ExactSdf:
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.queries = 0
+        # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
+        self.tree = igl.AABB()
+        self.tree.init(self.vertices, self.faces)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
@@ -43,7 +46,7 @@ class ExactSdf:
         out = np.empty(len(points))
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
-            d2, _, _ = igl.point_mesh_squared_distance(q, self.vertices, self.faces)
+            d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
             w = igl.fast_winding_number(self.vertices, self.faces, q)
             out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * np.where(np.abs(w) > 0.5, -1.0, 1.0)
         self.queries += len(points)
