@@ -16,8 +16,9 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, FIELDS, METHODS, RANGES, UP_CHOICES, load_toml,
+from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, METHODS, RANGES, UP_CHOICES, load_toml,
                        settings_from_mapping)
+from .write import check_folder, commit_files
 
 
 def _range(name):
@@ -95,13 +96,13 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
         where = str(config) if config else "settings"
         settings = settings_from_mapping(values, where=where)
         overrides = {name: flags[name] for name in explicit}
-        if "radius" in overrides:
-            settings = settings.replace(radius_fraction=DEFAULTS.radius_fraction)
-        if "radius_fraction" in overrides:
+        if "radius_fraction" in overrides:  # a flag beats a config file's radius
             overrides["radius"] = None
         settings = settings.replace(**overrides) if overrides else settings
+        if report:
+            check_folder(report)  # before the bake: a bad --report must not leave a lone output
     except AobakeError as exc:
-        _fail(exc, quiet=False)
+        _fail(exc)
 
     from .pipeline import bake as run_bake
 
@@ -137,9 +138,7 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
         data = result.to_dict()
         data["timings"]["total"] = total
         try:
-            from .write import _commit
-
-            _commit({Path(report): json.dumps(data, indent=2).encode()}, (), ())
+            commit_files({Path(report): json.dumps(data, indent=2).encode()}, protected=[input])
         except OutputError as exc:
             _fail(exc)
 
@@ -183,9 +182,7 @@ def info(input, as_json):
         click.echo(f"    - {problem}")
 
 
-def _fail(exc: AobakeError, quiet: bool = False):
+def _fail(exc: AobakeError):
     click.echo(f"error: {exc}", err=True)
     sys.exit(exc.exit_code)
 
-
-assert set(FIELDS) >= {"radius", "radius_fraction"}  # flags above use these field names

@@ -3,13 +3,13 @@
 The document is edited in place with pygltflib, never re-exported through a
 lossy path: everything the bake does not touch (nodes, materials, animations,
 skins, extras, extensions, existing buffers) is written back as it was read.
-New data goes into a new buffer, so existing bufferViews keep their offsets.
+New data is collected in ``Document.new_data`` (bufferViews on buffer -1) and
+placed by the writer as one new buffer, so existing bufferViews keep their offsets.
 """
 
 from __future__ import annotations
 
 import base64
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote
@@ -69,8 +69,7 @@ class Document:
         component = {np.dtype("float32"): FLOAT, np.dtype("uint8"): UNSIGNED_BYTE,
                      np.dtype("uint16"): UNSIGNED_SHORT, np.dtype("uint32"): UNSIGNED_INT}[data.dtype]
         kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[data.shape[1]]
-        view = self.add_buffer_view(data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes(), target=target,
-                                    stride=data.strides[0] if target == ARRAY_BUFFER and data.itemsize * data.shape[1] % 4 == 0 and data.shape[1] > 1 else None)
+        view = self.add_buffer_view(data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes(), target=target)
         acc = pygltflib.Accessor(bufferView=view, componentType=component, count=int(data.shape[0]),
                                  type=kind, normalized=True if normalized else None)
         if minmax:
@@ -79,13 +78,11 @@ class Document:
         self.gltf.accessors.append(acc)
         return len(self.gltf.accessors) - 1
 
-    def add_buffer_view(self, blob: bytes, *, target: int | None = None, stride: int | None = None) -> int:
+    def add_buffer_view(self, blob: bytes, *, target: int | None = None) -> int:
         """Append ``blob`` to the new buffer (4-byte aligned) and return a bufferView index."""
         pad = (-len(self.new_data)) % 4
         self.new_data.extend(b"\0" * pad)
         view = pygltflib.BufferView(buffer=-1, byteOffset=len(self.new_data), byteLength=len(blob), target=target)
-        if stride:
-            view.byteStride = stride
         self.new_data.extend(blob)
         self.gltf.bufferViews.append(view)
         return len(self.gltf.bufferViews) - 1
@@ -223,63 +220,3 @@ def node_local_matrix(node: pygltflib.Node) -> np.ndarray:
     m[:3, :3] = r * s[None, :]
     m[:3, 3] = t
     return m
-
-
-def save_document(doc: Document, out_path: Path, new_buffer_uri: str | None) -> dict[str, bytes]:
-    """Serialise ``doc`` for ``out_path``; returns {file name: bytes} to write atomically.
-
-    For .glb the new data is appended to the binary chunk when buffer 0 is the
-    GLB chunk (bufferViews keep their offsets); otherwise it becomes a new buffer.
-    For .gltf it is an external file named ``new_buffer_uri``.
-    """
-    gltf = doc.gltf
-    is_glb = out_path.suffix.lower() == ".glb"
-    files: dict[str, bytes] = {}
-    new_index = None
-    if doc.new_data:
-        if is_glb and gltf.buffers and gltf.buffers[0].uri is None:
-            # Extend the GLB chunk in place: old views keep their offsets.
-            base = bytearray(doc.buffers[0])
-            base.extend(b"\0" * ((-len(base)) % 4))
-            shift = len(base)
-            base.extend(doc.new_data)
-            doc.buffers[0] = bytes(base)
-            gltf.buffers[0].byteLength = len(base)
-            for view in gltf.bufferViews:
-                if view.buffer == -1:
-                    view.buffer = 0
-                    view.byteOffset = (view.byteOffset or 0) + shift
-        else:
-            new_index = len(gltf.buffers)
-            uri = None if is_glb else new_buffer_uri
-            gltf.buffers.append(pygltflib.Buffer(byteLength=len(doc.new_data), uri=uri))
-            doc.buffers.append(bytes(doc.new_data))
-            for view in gltf.bufferViews:
-                if view.buffer == -1:
-                    view.buffer = new_index
-            if uri is not None:
-                files[uri] = bytes(doc.new_data)
-        doc.new_data = bytearray()
-    if is_glb:
-        embedded = [i for i, b in enumerate(gltf.buffers) if b.uri is None]
-        if len(embedded) > 1 or (embedded and embedded[0] != 0):
-            raise AssertionError("a GLB can embed only buffer 0")
-        blob = doc.buffers[0] if embedded else b""
-        gltf.set_binary_blob(blob)
-        files[out_path.name] = b"".join(gltf.save_to_bytes())
-    else:
-        files[out_path.name] = gltf.gltf_to_json().encode("utf-8")
-    return files
-
-
-def glb_chunks(data: bytes) -> tuple[bytes, bytes]:
-    """Split a GLB into (json, bin) chunks (used by tests and `info`)."""
-    magic, version, length = struct.unpack_from("<4sII", data, 0)
-    json_len, json_type = struct.unpack_from("<II", data, 12)
-    json_chunk = data[20:20 + json_len]
-    bin_chunk = b""
-    off = 20 + json_len
-    if off + 8 <= len(data):
-        bin_len, _ = struct.unpack_from("<II", data, off)
-        bin_chunk = data[off + 8: off + 8 + bin_len]
-    return json_chunk, bin_chunk

@@ -16,8 +16,7 @@ def describe(path: str | Path) -> dict:
     scene = load_scene(path)
     lo, hi = scene.bounds
     v, f = scene.vertices, scene.faces
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    area = np.linalg.norm(cross, axis=1) / 2
+    area = np.linalg.norm(scene.face_cross(), axis=1) / 2
     merged = trimesh.Trimesh(v, f, process=True, validate=False)
     used = np.zeros(len(v), bool)
     used[f.ravel()] = True

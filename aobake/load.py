@@ -91,6 +91,11 @@ class Scene:
         used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
+    def face_cross(self) -> np.ndarray:
+        """(F, 3) cross products of each triangle's edges: outward normal times twice its area."""
+        v, f = self.vertices, self.faces
+        return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
     @property
     def diagonal(self) -> float:
         lo, hi = self.bounds

@@ -7,7 +7,7 @@ cells the samples' taps land in (design-notes.md, the band argument).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -66,7 +66,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
                          up=settings.up_vector, active=samples.active)
     with clock("write"):
         written = write_output(scene, result.ao, Path(output_path), settings, samples.normals)
-    return _report(scene, samples, field, result, written, settings, radius, clock.times)
+    return _report(scene, samples, exact, field, result, written, settings, radius, clock.times)
 
 
 def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
@@ -74,17 +74,15 @@ def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
     return float(settings.radius) if settings.radius is not None else settings.radius_fraction * scene.diagonal
 
 
-def _report(scene, samples, field, result, written, settings, radius, times) -> BakeReport:
+def _report(scene, samples, exact, field, result, written, settings, radius, times) -> BakeReport:
     active = samples.active
     values = result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
               "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
-              "early_stops": int(result.stopped), "exact_sdf_queries": int(getattr(field, "queries", 0))}
-    if hasattr(field, "computed"):
+              "early_stops": int(result.stopped), "exact_sdf_queries": int(exact.queries)}
+    if field is not exact:
         counts.update(grid_nodes_computed=field.computed, grid_nodes_dense=field.dense,
                       grid_cell=field.cell, grid_shape=list(field.shape))
-    else:
-        counts["exact_sdf_queries"] = int(field.queries)
     warnings = list(scene.warnings) + list(written.warnings)
     if samples.repaired:
         warnings.append(f"{samples.repaired} vertex normals were zero or not finite: recomputed from faces")

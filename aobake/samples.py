@@ -74,7 +74,7 @@ def vertex_samples(scene: Scene) -> Samples:
 def largest_face_normal(scene: Scene) -> np.ndarray:
     """For each vertex, the (unnormalised) normal of its largest adjacent face."""
     v, f = scene.vertices, scene.faces
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    cross = scene.face_cross()
     order = np.argsort(np.linalg.norm(cross, axis=1), kind="stable")
     best = np.full(len(v), -1)
     best[f[order].ravel()] = np.repeat(order, 3)  # later (larger) faces overwrite smaller ones
@@ -91,7 +91,7 @@ def face_area_normals(scene: Scene, merge_positions: bool = True) -> np.ndarray:
     share their accumulated normal.
     """
     v, f = scene.vertices, scene.faces
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # |cross| = 2 * area
+    cross = scene.face_cross()  # |cross| = 2 * area
     if merge_positions:
         part_of = np.zeros(len(v), np.float64)
         for i, part in enumerate(scene.parts):

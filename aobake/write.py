@@ -36,7 +36,7 @@ import numpy as np
 import pygltflib
 
 from .errors import OutputError
-from .gltf import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, Document
+from .gltf import ELEMENT_ARRAY_BUFFER, Document
 from .load import Scene
 from .settings import BakeSettings
 
@@ -64,13 +64,19 @@ def check_output(input_path: Path, output_path: Path) -> None:
             output_path.exists() and input_path.exists() and os.path.samefile(output_path, input_path)):
         raise OutputError(f"{output_path}: output is the input file; aobake never overwrites its input, "
                           f"pick another output path")
-    folder = output_path.parent if str(output_path.parent) else Path(".")
+    check_folder(output_path)
+
+
+def check_folder(path: Path) -> None:
+    """Refuse a file path whose folder is missing or read-only, or that is a folder."""
+    path = Path(path)
+    folder = path.parent
     if not folder.is_dir():
-        raise OutputError(f"{output_path}: output folder {str(folder)!r} does not exist")
+        raise OutputError(f"{path}: output folder {str(folder)!r} does not exist")
     if not os.access(folder, os.W_OK):
-        raise OutputError(f"{output_path}: output folder {str(folder)!r} is not writable")
-    if output_path.is_dir():
-        raise OutputError(f"{output_path}: is a folder; give an output file name")
+        raise OutputError(f"{path}: output folder {str(folder)!r} is not writable")
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder; give an output file name")
 
 
 def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSettings,
@@ -79,14 +85,15 @@ def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSetti
     output = Path(output)
     suffix = output.suffix.lower()
     if suffix == ".ply":
-        return _commit({output: _ply_bytes(scene, ao)}, (), ())
+        return commit_files({output: _ply_bytes(scene, ao)}, (), (), [scene.source])
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts  # the loaded document stays as read
     else:
         doc, parts = _document_from_scene(scene, normals)
     changes, warnings = encode_vertex_ao(doc, parts, ao, settings)
     files, extra_warnings = _gltf_files(doc, scene.source, output)
-    return _commit(files, tuple(changes), tuple(warnings) + tuple(extra_warnings))
+    protected = [scene.source] + _external_files(scene.document, scene.source)
+    return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
 
 
 # -- glTF encodings ----------------------------------------------------------
@@ -249,19 +256,16 @@ def _gltf_files(doc: Document, source: Path, output: Path):
 
 
 def _merge_buffers(doc: Document) -> None:
-    """Move every non-data-URI-free buffer into buffer 0 (GLB chunk), keeping all bytes."""
+    """Pack every buffer (GLB chunk, external, data URI) into buffer 0, the GLB chunk; bytes are kept."""
     gltf = doc.gltf
     if not gltf.buffers:
         return
     combined = bytearray()
     offsets = []
-    keep = []
-    for i, buf in enumerate(gltf.buffers):
-        pad = (-len(combined)) % 8
-        combined.extend(b"\0" * pad)
+    for data in doc.buffers:
+        combined.extend(b"\0" * ((-len(combined)) % 8))
         offsets.append(len(combined))
-        combined.extend(doc.buffers[i])
-        keep.append(i)
+        combined.extend(data)
     for view in gltf.bufferViews:
         view.byteOffset = (view.byteOffset or 0) + offsets[view.buffer]
         view.buffer = 0
@@ -281,7 +285,11 @@ def _document_from_scene(scene: Scene, normals: np.ndarray | None):
         faces = scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
         attrs = pygltflib.Attributes(POSITION=doc.add_accessor(scene.vertices[sl].astype(np.float32), minmax=True))
         if normals is not None:
-            attrs.NORMAL = doc.add_accessor(normals[sl].astype(np.float32))
+            # Vertices no triangle uses (or only zero-area ones) carry a zero
+            # probe normal; glTF requires unit normals, and these are never seen.
+            unit = normals[sl].copy()
+            unit[np.linalg.norm(unit, axis=1) < 0.5] = (0.0, 1.0, 0.0)
+            attrs.NORMAL = doc.add_accessor(unit.astype(np.float32))
         indices = doc.add_accessor(faces.astype(np.uint32).ravel(), target=ELEMENT_ARRAY_BUFFER)
         gltf.meshes.append(pygltflib.Mesh(name=part.name, primitives=[
             pygltflib.Primitive(attributes=attrs, indices=indices, mode=4)]))
@@ -305,8 +313,25 @@ def _ply_bytes(scene: Scene, ao: np.ndarray) -> bytes:
 
 # -- atomic commit -----------------------------------------------------------
 
-def _commit(files: dict[Path, bytes], changes, warnings) -> Written:
-    """Write every file to a temporary beside it, then rename all; on failure leave nothing."""
+def _external_files(doc: Document | None, source: Path) -> list[Path]:
+    """The files an input glTF names by URI (buffers, images): never to be overwritten."""
+    if doc is None:
+        return []
+    uris = [getattr(item, "uri", None) for item in list(doc.gltf.buffers) + list(doc.gltf.images)]
+    return [source.parent / unquote(u) for u in uris if u and not u.startswith("data:")]
+
+
+def commit_files(files: dict[Path, bytes], changes=(), warnings=(), protected=()) -> Written:
+    """Write every file to a temporary beside it, then rename all; on failure leave nothing.
+
+    A destination that is one of the ``protected`` files (the input and what it
+    references) is refused before anything is written.
+    """
+    guarded = {Path(p).resolve() for p in protected}
+    for final in files:
+        if Path(final).resolve() in guarded:
+            raise OutputError(f"{final}: writing it would overwrite an input file; pick another output name "
+                              f"or folder")
     temps: list[tuple[Path, Path]] = []
     try:
         for final, data in files.items():

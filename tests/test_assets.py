@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from aobake.ao import calc_ao, tap_points
+from aobake.accuracy import grid_errors
 from aobake.load import load_scene
-from aobake.pipeline import bake, resolve_radius
-from aobake.samples import vertex_samples
-from aobake.sdf import ExactSdf, build_grid
+from aobake.pipeline import bake
 from aobake.settings import DEFAULTS
 
 from conftest import MESH_FILES, asset
@@ -25,28 +22,12 @@ def test_every_asset_bakes(name, tmp_path):
     assert (tmp_path / "out.glb").stat().st_size > 0
 
 
-def grid_errors(name, ratios):
-    scene = load_scene(asset(name))
-    s = vertex_samples(scene)
-    radius = resolve_radius(DEFAULTS, scene)
-    exact = ExactSdf(scene.vertices, scene.faces)
-    ref = calc_ao(exact, s.points, s.normals, radius, active=s.active).ao[s.active]
-    taps = tap_points(s.points[s.active], s.normals[s.active], radius, 5)
-    out = []
-    for ratio in ratios:
-        grid = build_grid(exact, taps, ratio * radius)
-        got = calc_ao(grid, s.points, s.normals, radius, active=s.active).ao[s.active]
-        assert np.isfinite(got).all()
-        err = np.abs(got - ref)
-        out.append((err.mean(), np.percentile(err, 99)))
-    return out
-
-
 @pytest.mark.parametrize("name", ["bunny.ply", "spot/spot_triangulated.obj", "CesiumMilkTruck.glb"])
 def test_grid_converges_to_exact(name):
     ratios = [1 / 2, 1 / 4, 1 / 8, 1 / 16]
-    errors = grid_errors(name, ratios)
-    means = [e[0] for e in errors]
+    rows = grid_errors(load_scene(asset(name)), ratios)[1:]
+    assert all(r["finite"] for r in rows)
+    means = [r["mean"] for r in rows]
     # trilinear error shrinks with the cell (first order at creases, second on smooth parts)
     assert all(b < a for a, b in zip(means, means[1:])), means
     # at 1/16 of R the mean error is far under one 8-bit step on these assets

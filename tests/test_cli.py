@@ -85,6 +85,9 @@ def test_output_problems_fail_before_baking(tmp_path):
     missing = run("bake", src, tmp_path / "nope" / "o.glb")
     assert missing.exit_code == 1 and "does not exist" in missing.stderr
     assert run("bake", src, tmp_path / "o.fbx").exit_code == 1
+    bad_report = run("bake", src, tmp_path / "o.glb", "--report", tmp_path / "nope" / "r.json")
+    assert bad_report.exit_code == 1 and "does not exist" in bad_report.stderr
+    assert not (tmp_path / "o.glb").exists()  # refused before baking, not after
 
 
 def test_config_file(tmp_path):

@@ -155,7 +155,8 @@ def test_existing_color_is_kept(tmp_path):
     assert not (tmp_path / "x.glb").exists()
 
 
-@pytest.mark.parametrize("name", ["stanford-bunny.obj", "soup.stl", "igea.ply"])
+# bunny.ply has vertices no triangle uses: their NORMAL must still be unit
+@pytest.mark.parametrize("name", ["stanford-bunny.obj", "soup.stl", "igea.ply", "bunny.ply"])
 def test_non_gltf_to_glb_is_valid(name, tmp_path):
     scene, ao, out = baked(name, tmp_path, "uv", ".glb")
     (report,) = validate(out)

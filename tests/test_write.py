@@ -78,3 +78,14 @@ def test_input_is_never_modified(tmp_path):
     bake(src, tmp_path / "o.gltf")
     after = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in src.parent.glob("TestScene.*")}
     assert before == after
+
+
+def test_commit_refuses_to_overwrite_protected_inputs(tmp_path):
+    from aobake.write import commit_files
+
+    src = tmp_path / "in.bin"
+    src.write_bytes(b"input")
+    with pytest.raises(OutputError, match="overwrite an input file"):
+        commit_files({tmp_path / "new.glb": b"x", tmp_path / "." / "in.bin": b"y"}, protected=[src])
+    assert src.read_bytes() == b"input"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.bin"]
