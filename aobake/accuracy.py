@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .ao import calc_ao, tap_points
+from .ao import calc_ao, tap_heights
 from .load import Scene
 from .pipeline import resolve_radius
 from .samples import vertex_samples
@@ -26,10 +26,10 @@ def grid_errors(scene: Scene, ratios, settings: BakeSettings = DEFAULTS) -> list
     t0 = time.perf_counter()
     ref = calc_ao(exact, s.points, s.normals, radius, **kw).ao[s.active]
     rows = [{"ratio": None, "seconds": time.perf_counter() - t0, "mean": 0.0, "p99": 0.0, "max": 0.0}]
-    taps = tap_points(s.points[s.active], s.normals[s.active], radius, settings.taps)
+    heights = tap_heights(radius, settings.taps)
     for ratio in ratios:
         t0 = time.perf_counter()
-        grid = build_grid(exact, taps, ratio * radius)
+        grid = build_grid(exact, s.points[s.active], s.normals[s.active], heights, ratio * radius)
         got = calc_ao(grid, s.points, s.normals, radius, **kw).ao[s.active]
         err = np.abs(got - ref)
         rows.append({"ratio": ratio, "seconds": time.perf_counter() - t0, "mean": float(err.mean()),

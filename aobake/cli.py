@@ -16,14 +16,14 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (DEFAULTS, ENCODINGS, EXISTING_COLOR, METHODS, RANGES, UP_CHOICES, load_toml,
-                       settings_from_mapping)
+from .settings import (INTEGERS, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, METHODS, RANGES,
+                       UP_CHOICES, UV_MODES, load_toml, settings_from_mapping)
 from .write import check_folder, commit_files
 
 
 def _range(name):
     low, high = RANGES[name]
-    return click.IntRange(int(low), int(high)) if name == "taps" else click.FloatRange(low, high)
+    return click.IntRange(int(low), int(high)) if name in INTEGERS else click.FloatRange(low, high)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
@@ -67,6 +67,27 @@ def main():
 @click.option("--existing-color", type=click.Choice(EXISTING_COLOR), default=DEFAULTS.existing_color,
               show_default=True, help="With --encoding color, what to do with an existing COLOR_0 "
                                       "(the original is kept as the next COLOR_n).")
+@click.option("--texture", type=_range("texture"), default=None, metavar="SIZE",
+              help="Bake AO textures of SIZE x SIZE texels (one per material) instead of vertex AO.")
+@click.option("--uv", type=click.Choice(UV_MODES + tuple(str(k) for k in range(8))), default=DEFAULTS.uv,
+              show_default=True, help="Texture layout: auto (the first existing UV set that can carry a bake, "
+                                      "else generated), existing (TEXCOORD_0 as it is), generate (xatlas), or a "
+                                      "set index.")
+@click.option("--format", "image_format", type=click.Choice(IMAGE_FORMATS), default=DEFAULTS.image_format,
+              show_default=True, help="Texture file format; exr also writes a 16-bit PNG the glTF refers to.")
+@click.option("--bit-depth", type=click.Choice([str(b) for b in BIT_DEPTHS]), default=str(DEFAULTS.bit_depth),
+              show_default=True, help="PNG bits per channel.")
+@click.option("--supersample", type=_range("supersample"), default=DEFAULTS.supersample, show_default=True,
+              help="Average N x N samples per texel.")
+@click.option("--padding", type=_range("padding"), default=None,
+              help="Texels of dilation around charts (and gap between generated charts). "
+                   "[default: max(2, SIZE / 128)]")
+@click.option("--pack-orm", is_flag=True, default=DEFAULTS.pack_orm,
+              help="Write AO into R of the material's metallicRoughness image (same UV set), keeping G and B.")
+@click.option("--include-unlit", is_flag=True, default=DEFAULTS.include_unlit,
+              help="Bake maps for unlit (KHR_materials_unlit) materials too.")
+@click.option("--blend-occludes", is_flag=True, default=DEFAULTS.blend_occludes,
+              help="Alpha-blended primitives (glass, decals) cast occlusion too (by default they only receive it).")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
               help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
                    "flags override it.")
@@ -76,10 +97,11 @@ def main():
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @click.pass_context
 def bake(ctx, input, output, config, report, verbose, quiet, **flags):
-    """Bake per-vertex AO of INPUT into OUTPUT (.glb, .gltf or .ply).
+    """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
-    a new .glb/.gltf, or a .ply with vertex colours.
+    a new .glb/.gltf, or a .ply with vertex colours.  A texture bake wires one
+    AO image per material in as its occlusionTexture.
 
     \b
     Examples:
@@ -87,6 +109,10 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
       aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z
       aobake bake model.ply model_ao.ply --method exact
       aobake bake scene.gltf out.gltf --encoding uv --report out.json
+      aobake bake crate.glb crate_ao.glb --texture 2048
+      aobake bake crate.glb crate_ao.glb --texture 1024 --uv generate
+      aobake bake statue.obj statue_ao.glb --texture 2048 --format exr --supersample 2
+      aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
     """
     explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     if {"radius", "radius_fraction"} <= explicit:
@@ -96,6 +122,8 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
         where = str(config) if config else "settings"
         settings = settings_from_mapping(values, where=where)
         overrides = {name: flags[name] for name in explicit}
+        if "bit_depth" in overrides:
+            overrides["bit_depth"] = int(overrides["bit_depth"])
         if "radius_fraction" in overrides:  # a flag beats a config file's radius
             overrides["radius"] = None
         settings = settings.replace(**overrides) if overrides else settings
@@ -131,8 +159,12 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
                 c = result.counts
                 click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
                            f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
+        for group in result.uv:
+            click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
+                       "; ".join(m["reason"] for m in group["materials"]), err=True)
         a = result.ao
-        click.echo(f"wrote {output}: {result.counts['samples']:,} vertices, radius {result.radius:.4g}, "
+        what = "texel samples" if settings.texture else "vertices"
+        click.echo(f"wrote {output}: {result.counts['samples']:,} {what}, radius {result.radius:.4g}, "
                    f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
     if report:
         data = result.to_dict()

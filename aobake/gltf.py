@@ -55,9 +55,19 @@ class Document:
     new_data: bytearray = field(default_factory=bytearray)
 
     # -- reading -----------------------------------------------------------
-    def accessor(self, index: int) -> np.ndarray:
-        """Decode accessor ``index`` into a (count, n) array (float64 if normalized)."""
-        return read_accessor(self, index)
+    def accessor(self, index: int, raw: bool = False) -> np.ndarray:
+        """Decode accessor ``index`` into a (count, n) array (float64 if normalized, unless ``raw``)."""
+        return read_accessor(self, index, raw)
+
+    def gather_accessor(self, index: int, rows: np.ndarray, minmax: bool = False) -> int:
+        """A new accessor holding rows ``rows`` of accessor ``index``, same type and normalization."""
+        old = self.gltf.accessors[index]
+        data = self.accessor(index, raw=True)[rows]
+        target = ARRAY_BUFFER if old.type in ("SCALAR", "VEC2", "VEC3", "VEC4") else None
+        new = self.add_accessor(data, target=target, normalized=bool(old.normalized),
+                                minmax=minmax or old.min is not None)
+        self.gltf.accessors[new].name = old.name
+        return new
 
     # -- writing -----------------------------------------------------------
     def add_accessor(self, data: np.ndarray, *, target: int | None = ARRAY_BUFFER,
@@ -66,10 +76,21 @@ class Document:
         data = np.ascontiguousarray(data)
         if data.ndim == 1:
             data = data[:, None]
-        component = {np.dtype("float32"): FLOAT, np.dtype("uint8"): UNSIGNED_BYTE,
-                     np.dtype("uint16"): UNSIGNED_SHORT, np.dtype("uint32"): UNSIGNED_INT}[data.dtype]
+        component = {np.dtype(v).name: k for k, v in COMPONENT_DTYPES.items()}[data.dtype.name]
         kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[data.shape[1]]
-        view = self.add_buffer_view(data.astype(data.dtype.newbyteorder("<"), copy=False).tobytes(), target=target)
+        little = data.astype(data.dtype.newbyteorder("<"), copy=False)
+        element = little.dtype.itemsize * data.shape[1]
+        stride = None
+        if target == ARRAY_BUFFER and element % 4:  # vertex attributes: elements 4-byte aligned
+            stride = element + (-element) % 4
+            padded = np.zeros((len(data), stride), np.uint8)
+            padded[:, :element] = little.view(np.uint8).reshape(len(data), element)
+            blob = padded.tobytes()
+        else:
+            blob = little.tobytes()
+        view = self.add_buffer_view(blob, target=target)
+        if stride:
+            self.gltf.bufferViews[view].byteStride = stride
         acc = pygltflib.Accessor(bufferView=view, componentType=component, count=int(data.shape[0]),
                                  type=kind, normalized=True if normalized else None)
         if minmax:
@@ -134,7 +155,7 @@ def open_document(path: Path) -> Document:
     return Document(gltf=gltf, buffers=buffers, path=path)
 
 
-def read_accessor(doc: Document, index: int) -> np.ndarray:
+def read_accessor(doc: Document, index: int, raw: bool = False) -> np.ndarray:
     gltf = doc.gltf
     where = f"{doc.path}: accessor {index}"
     if index is None or not 0 <= index < len(gltf.accessors):
@@ -173,7 +194,7 @@ def read_accessor(doc: Document, index: int) -> np.ndarray:
         if idx.size and idx.max() >= count:
             raise LoadError(f"{where}: sparse index {int(idx.max())} outside count {count}")
         out[idx.astype(np.int64)] = vals
-    if acc.normalized and dtype.kind in "iu":
+    if acc.normalized and dtype.kind in "iu" and not raw:
         bits = dtype.itemsize * 8
         scale = float((1 << (bits - 1)) - 1 if dtype.kind == "i" else (1 << bits) - 1)
         return np.maximum(out.astype(np.float64) / scale, -1.0)

@@ -1,13 +1,18 @@
-"""Images through OpenImageIO: encode arrays as PNG bytes.
+"""Images through OpenImageIO: encode arrays as PNG or EXR bytes, decode glTF images.
 
-Values are linear (glTF's occlusionTexture is not sRGB-encoded), in [0, 1],
-quantised by rounding.
+Values are linear: glTF's occlusionTexture (and metallicRoughness) data is
+not sRGB-encoded, so AO values are stored as they are, in [0, 1], quantised
+by rounding (8- or 16-bit PNG) or as 32-bit floats (EXR).  OpenImageIO's
+Python binding writes and reads files, so bytes pass through a temporary file.
 """
 
 from __future__ import annotations
 
+import base64
 import os
 import tempfile
+from contextlib import contextmanager
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -17,23 +22,99 @@ def encode_png(values: np.ndarray, bits: int = 8) -> bytes:
     import OpenImageIO as oiio
 
     arr = np.clip(np.asarray(values, np.float64), 0, 1)
-    if arr.ndim == 2:
-        arr = arr[:, :, None]
     dtype, fmt = (np.uint8, oiio.UINT8) if bits == 8 else (np.uint16, oiio.UINT16)
-    data = np.round(arr * np.iinfo(dtype).max).astype(dtype)
-    h, w, c = data.shape
-    fd, path = tempfile.mkstemp(suffix=".png")
-    os.close(fd)
+    return _encode(np.round(arr * np.iinfo(dtype).max).astype(dtype), fmt, ".png")
+
+
+def encode_exr(values: np.ndarray) -> bytes:
+    """EXR bytes (32-bit float, zip compressed) of a (H, W) or (H, W, C) array, linear values."""
+    import OpenImageIO as oiio
+
+    return _encode(np.asarray(values, np.float32), oiio.FLOAT, ".exr")
+
+
+def decode(blob: bytes, suffix: str = ".png") -> np.ndarray:
+    """(H, W, C) float64 in [0, 1] (integer formats) or as stored (float formats) from image bytes."""
+    import OpenImageIO as oiio
+
+    with _temporary(suffix) as path:
+        with open(path, "wb") as fh:
+            fh.write(blob)
+        image = oiio.ImageInput.open(path)
+        if image is None:
+            raise ValueError(f"OpenImageIO can't read the image: {oiio.geterror()}")
+        try:
+            pixels = image.read_image(oiio.FLOAT)
+        finally:
+            image.close()
+    pixels = np.asarray(pixels, np.float64)
+    return pixels if pixels.ndim == 3 else pixels[:, :, None]
+
+
+def read_texture_image(doc, texture: int) -> np.ndarray | None:
+    """The pixels of glTF texture ``texture``'s image, (H, W, C) float64, or None if it can't be read."""
+    blob, mime = image_bytes(doc, texture)
+    if blob is None:
+        return None
     try:
+        return decode(blob, ".jpg" if mime == "image/jpeg" else ".png")
+    except ValueError:
+        return None
+
+
+def image_bytes(doc, texture: int):
+    """(bytes or None, mimeType) of glTF texture ``texture``'s source image (bufferView, data URI or file)."""
+    gltf = doc.gltf
+    if texture is None or not 0 <= texture < len(gltf.textures):
+        return None, None
+    source = gltf.textures[texture].source
+    if source is None or not 0 <= source < len(gltf.images):
+        return None, None
+    image = gltf.images[source]
+    mime = image.mimeType
+    if image.bufferView is not None:
+        view = gltf.bufferViews[image.bufferView]
+        start = view.byteOffset or 0
+        return doc.buffers[view.buffer][start:start + view.byteLength], mime
+    uri = image.uri or ""
+    if uri.startswith("data:"):
+        mime = mime or uri[5:].split(";", 1)[0]
+        return base64.b64decode(uri.split(",", 1)[1]), mime
+    try:
+        path = doc.path.parent / unquote(uri)
+        return path.read_bytes(), mime or ("image/jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "image/png")
+    except OSError:
+        return None, mime
+
+
+def _encode(data: np.ndarray, fmt, suffix: str) -> bytes:
+    import OpenImageIO as oiio
+
+    if data.ndim == 2:
+        data = data[:, :, None]
+    h, w, c = data.shape
+    with _temporary(suffix) as path:
         out = oiio.ImageOutput.create(path)
         if out is None:
-            raise RuntimeError(f"OpenImageIO can't write PNG: {oiio.geterror()}")
+            raise RuntimeError(f"OpenImageIO can't write {suffix}: {oiio.geterror()}")
         spec = oiio.ImageSpec(w, h, c, fmt)
         spec.attribute("oiio:ColorSpace", "linear")
+        if suffix == ".exr":
+            spec.attribute("compression", "zip")
+            if c == 1:
+                spec.channelnames = ("Y",)
         out.open(path, spec)
         out.write_image(data)
         out.close()
         with open(path, "rb") as fh:
             return fh.read()
+
+
+@contextmanager
+def _temporary(suffix: str):
+    fd, path = tempfile.mkstemp(suffix=suffix)
+    os.close(fd)
+    try:
+        yield path
     finally:
         os.unlink(path)

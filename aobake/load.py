@@ -13,6 +13,7 @@ unit length or NaN where the file gave none.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,9 @@ class Part:
     double_sided:  the glTF material says doubleSided.
     texcoords:     how many TEXCOORD_n sets the source has.
     flipped:       the world transform has negative determinant (winding flipped).
+    material:      glTF material index (None: no material, or non-glTF input).
+    alpha_mode:    the material's alphaMode: "OPAQUE", "MASK" or "BLEND".
+    unlit:         the material uses KHR_materials_unlit (it ignores occlusion).
     """
 
     node: int | None
@@ -51,6 +55,9 @@ class Part:
     double_sided: bool = False
     texcoords: int = 0
     flipped: bool = False
+    material: int | None = None
+    alpha_mode: str = "OPAQUE"
+    unlit: bool = False
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,9 @@ class Scene:
     format:    "gltf", "glb", "obj", "ply", "stl" or "off".
     document:  the parsed glTF document (None for other formats).
     warnings:  what the loader skipped or repaired, in words.
+    uv0:       (V, 2) float64 first UV set of non-glTF input in glTF's convention
+               (v down), NaN rows where a part has none; None if no part has UVs.
+               glTF UV sets are read from ``document`` (``part_texcoords``).
     """
 
     vertices: np.ndarray
@@ -75,6 +85,7 @@ class Scene:
     format: str
     document: Document | None = None
     warnings: tuple[str, ...] = ()
+    uv0: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         v, n, f = self.vertices, self.normals, self.faces
@@ -82,7 +93,7 @@ class Scene:
             raise ValueError("vertices and normals must be (V, 3)")
         if f.ndim != 2 or f.shape[1] != 3:
             raise ValueError("faces must be (F, 3)")
-        for arr in (v, n, f):
+        for arr in (v, n, f) + ((self.uv0,) if self.uv0 is not None else ()):
             arr.setflags(write=False)
 
     @property
@@ -90,6 +101,31 @@ class Scene:
         """(2, 3) min and max corner over the vertices used by triangles."""
         used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
         return np.stack([used.min(axis=0), used.max(axis=0)])
+
+    def occluder_faces(self, blend_occludes: bool = False) -> np.ndarray:
+        """The triangles that occlude: all but those of alpha-blended parts (unless ``blend_occludes``)."""
+        if blend_occludes or all(p.alpha_mode != "BLEND" for p in self.parts):
+            return self.faces
+        keep = np.ones(len(self.faces), bool)
+        for p in self.parts:
+            if p.alpha_mode == "BLEND":
+                keep[p.face_offset: p.face_offset + p.face_count] = False
+        return self.faces[keep]
+
+    def part_faces(self, part: Part) -> np.ndarray:
+        """A part's triangles as indices into its own vertices, wound as in the world scene."""
+        return self.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
+
+    def part_texcoords(self, part: Part, k: int) -> np.ndarray | None:
+        """A part's TEXCOORD_k as (n, 2) float64 (glTF convention), or None if it has none."""
+        if k >= part.texcoords:
+            return None
+        if self.document is not None:
+            prim = self.document.gltf.meshes[part.mesh].primitives[part.primitive]
+            return self.document.accessor(getattr(prim.attributes, f"TEXCOORD_{k}")).astype(np.float64)[:, :2]
+        if self.uv0 is None or k != 0:
+            return None
+        return self.uv0[part.vertex_offset: part.vertex_offset + part.vertex_count]
 
     def face_cross(self) -> np.ndarray:
         """(F, 3) cross products of each triangle's edges: outward normal times twice its area."""
@@ -183,7 +219,10 @@ def _load_gltf(path: Path) -> Scene:
             label = f"node {node_index}" + (f" {node.name!r}" if node.name else "") + \
                     f" / mesh {node.mesh}" + (f" {mesh.name!r}" if mesh.name else "") + f" / primitive {prim_index}"
             parts.append(Part(node_index, node.mesh, prim_index, label, n_verts, count, n_faces, len(tri),
-                              bool(material and material.doubleSided), n_uv, flipped))
+                              bool(material and material.doubleSided), n_uv, flipped,
+                              material=prim.material if material is not None else None,
+                              alpha_mode=(material.alphaMode or "OPAQUE") if material else "OPAQUE",
+                              unlit=bool(material and "KHR_materials_unlit" in (material.extensions or {}))))
             verts.append(pos_w)
             norms.append(nrm_w)
             faces.append(tri + n_verts)
@@ -263,7 +302,7 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
         loaded = trimesh.load(str(path), force="scene", process=False)
     except Exception as exc:
         raise LoadError(f"{path}: can't be read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
-    verts, norms, faces, parts, warnings = [], [], [], [], []
+    verts, norms, faces, parts, warnings, uvs = [], [], [], [], [], []
     n_verts = n_faces = 0
     for node_name in loaded.graph.nodes_geometry:
         transform, geom_name = loaded.graph[node_name]
@@ -273,12 +312,14 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
             tri = np.asarray(geom.faces, np.int64).reshape(-1, 3)
             given = "vertex_normals" in geom._cache and fmt != "stl"
             nrm = np.asarray(geom.vertex_normals, np.float64) if given else np.full_like(pos, np.nan)
-            n_uv = int(getattr(geom.visual, "uv", None) is not None)
+            uv = getattr(geom.visual, "uv", None)
+            uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(pos) else None
+            n_uv = int(uv is not None)
         elif isinstance(geom, trimesh.PointCloud) and fmt == "ply":
             pos = np.asarray(geom.vertices, np.float64)
             tri = _ply_tristrips(geom.metadata.get("_ply_raw", {}), len(pos), path)
             nrm = np.full_like(pos, np.nan)
-            n_uv = 0
+            uv, n_uv = None, 0
         else:
             continue
         if tri.size and (tri.min() < 0 or tri.max() >= len(pos)):
@@ -290,10 +331,15 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
         parts.append(Part(None, None, None, str(geom_name), n_verts, len(pos), n_faces, len(tri), False, n_uv))
         verts.append(pos)
         norms.append(nrm)
+        # OBJ/PLY UVs have v up; glTF's (and aobake's) v points down the image.
+        uvs.append(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]) if uv is not None else np.full((len(pos), 2), np.nan))
         faces.append(tri + n_verts)
         n_verts += len(pos)
         n_faces += len(tri)
-    return _assemble(path, fmt, verts, norms, faces, parts, warnings, None)
+    scene = _assemble(path, fmt, verts, norms, faces, parts, warnings, None)
+    if any(p.texcoords for p in parts):
+        scene = dataclasses.replace(scene, uv0=np.concatenate(uvs))
+    return scene
 
 
 def _ply_tristrips(raw: dict, n_vertices: int, path: Path) -> np.ndarray:

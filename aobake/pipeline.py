@@ -1,7 +1,11 @@
-"""The whole bake, end to end: load -> samples -> sdf -> ao -> write.
+"""The whole bake, end to end: load -> [uv] -> samples -> sdf -> ao -> write.
 
-The SDF stage comes after the samples because it computes values only in the
-cells the samples' taps land in (design-notes.md, the band argument).
+A vertex bake samples the vertices; a texture bake (``settings.texture``)
+first chooses or generates the UV layout of each AO image, then samples its
+texels.  Neither computes what it won't write: a vertex bake never unwraps,
+a texture bake never evaluates per-vertex AO.  The SDF stage comes after the
+samples because it computes values only in the cells the samples' taps land
+in (design-notes.md, the band argument).
 """
 
 from __future__ import annotations
@@ -14,19 +18,23 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .ao import calc_ao, tap_points
+from .ao import calc_ao, tap_heights
 from .load import Scene, load_scene
 from .samples import vertex_samples
 from .sdf import ExactSdf, build_grid
 from .settings import DEFAULTS, BakeSettings
+from .texels import ao_images, texel_samples
+from .uv import plan_uvs
 from .write import check_output, write_output
+from .write_texture import write_texture_output
 
 Progress = Callable[[str, str], None]  # (stage, message)
 
 
 @dataclass(frozen=True)
 class BakeReport:
-    """What a bake did: settings, counts, per-stage seconds, AO statistics, warnings, files."""
+    """What a bake did: settings, counts, per-stage seconds, AO statistics, warnings, files,
+    and for a texture bake which UV layout each image used and why."""
 
     input: str
     outputs: tuple[str, ...]
@@ -37,6 +45,7 @@ class BakeReport:
     ao: dict
     warnings: tuple[str, ...]
     changes: tuple[str, ...]
+    uv: tuple[dict, ...] = ()
     version: str = __version__
 
     def to_dict(self) -> dict:
@@ -45,28 +54,39 @@ class BakeReport:
 
 def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings = DEFAULTS,
          progress: Progress | None = None) -> BakeReport:
-    """Bake per-vertex AO of ``input_path`` into ``output_path``."""
-    say = progress or (lambda stage, message: None)
-    clock = _Clock(say)
-    check_output(Path(input_path), Path(output_path))
+    """Bake AO of ``input_path`` into ``output_path``: per vertex, or textures with ``settings.texture``."""
+    clock = _Clock(progress or (lambda stage, message: None))
+    output_path = Path(output_path)
+    check_output(Path(input_path), output_path, texture=settings.texture is not None)
     with clock("load"):
         scene = load_scene(input_path)
     radius = resolve_radius(settings, scene)
+    plan = texels = None
+    if settings.texture:
+        with clock("uv"):
+            plan = plan_uvs(scene, settings)
     with clock("samples"):
-        samples = vertex_samples(scene)
+        samples = vertices = vertex_samples(scene)
+        if plan:
+            texels = texel_samples(scene, plan, vertices.normals, settings.supersample)
+            samples = texels.samples
     with clock("sdf"):
-        exact = ExactSdf(scene.vertices, scene.faces)
-        field = exact
-        if settings.method == "grid":
-            taps = tap_points(samples.points[samples.active], samples.normals[samples.active], radius, settings.taps)
-            field = build_grid(exact, taps, settings.cell_ratio * radius)
+        exact = field = ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes))
+        if settings.method == "grid" and samples.active.any():
+            on = samples.active
+            field = build_grid(exact, samples.points[on], samples.normals[on], tap_heights(radius, settings.taps),
+                               settings.cell_ratio * radius)
     with clock("ao"):
         result = calc_ao(field, samples.points, samples.normals, radius, taps=settings.taps,
                          falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
                          up=settings.up_vector, active=samples.active)
     with clock("write"):
-        written = write_output(scene, result.ao, Path(output_path), settings, samples.normals)
-    return _report(scene, samples, exact, field, result, written, settings, radius, clock.times)
+        if plan:
+            images = ao_images(texels, result.ao, plan, settings.texture_padding)
+            written = write_texture_output(scene, plan, images, output_path, settings, vertices.normals)
+        else:
+            written = write_output(scene, result.ao, output_path, settings, samples.normals)
+    return _report(scene, samples, exact, field, result, written, settings, radius, clock.times, plan)
 
 
 def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
@@ -74,7 +94,7 @@ def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
     return float(settings.radius) if settings.radius is not None else settings.radius_fraction * scene.diagonal
 
 
-def _report(scene, samples, exact, field, result, written, settings, radius, times) -> BakeReport:
+def _report(scene, samples, exact, field, result, written, settings, radius, times, plan) -> BakeReport:
     active = samples.active
     values = result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
@@ -83,7 +103,9 @@ def _report(scene, samples, exact, field, result, written, settings, radius, tim
     if field is not exact:
         counts.update(grid_nodes_computed=field.computed, grid_nodes_dense=field.dense,
                       grid_cell=field.cell, grid_shape=list(field.shape))
-    warnings = list(scene.warnings) + list(written.warnings)
+    if plan is not None:
+        counts["images"] = len(plan.groups)
+    warnings = list(scene.warnings) + (list(plan.notes) if plan else []) + list(written.warnings)
     if samples.repaired:
         warnings.append(f"{samples.repaired} vertex normals were zero or not finite: recomputed from faces")
     if samples.unusable:
@@ -92,7 +114,8 @@ def _report(scene, samples, exact, field, result, written, settings, radius, tim
         input=str(scene.source), outputs=tuple(str(p) for p in written.files), settings=settings.to_dict(),
         radius=radius, counts=counts, timings=dict(times),
         ao={"min": float(values.min()), "mean": float(values.mean()), "max": float(values.max())},
-        warnings=tuple(warnings), changes=written.changes)
+        warnings=tuple(warnings), changes=written.changes,
+        uv=tuple(g.describe() for g in plan.groups) if plan else ())
 
 
 class _Clock:

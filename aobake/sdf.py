@@ -20,10 +20,12 @@ from dataclasses import dataclass
 
 import igl
 import numpy as np
+from numba import njit, prange
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
+FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
 
 
 class ExactSdf:
@@ -35,15 +37,20 @@ class ExactSdf:
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.queries = 0
         # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
-        self.tree = igl.AABB()
-        self.tree.init(self.vertices, self.faces)
+        self.tree = None
+        if len(self.faces):
+            self.tree = igl.AABB()
+            self.tree.init(self.vertices, self.faces)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
 
     def local(self, points: np.ndarray) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``."""
-        out = np.empty(len(points))
+        out = np.full(len(points), FAR)
+        if self.tree is None:  # nothing occludes (every part alpha-blended)
+            self.queries += len(points)
+            return out
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
             d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
@@ -64,6 +71,9 @@ class SdfGrid:
     cells:    (C,) int64 sorted keys of the cells that hold samples.
     corners:  (C, 8) int64 index into ``values`` of each cell's corner nodes.
     values:   (M,) float64 SDF at the M computed nodes.
+    lookup:   dense int32 map from cell key to its row in ``cells`` (-1: none),
+              when the dense grid is small enough (``DENSE_LIMIT``); else None
+              and cells are found by binary search.
     """
 
     center: np.ndarray
@@ -73,6 +83,7 @@ class SdfGrid:
     cells: np.ndarray
     corners: np.ndarray
     values: np.ndarray
+    lookup: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for arr in (self.center, self.origin, self.cells, self.corners, self.values):
@@ -89,41 +100,110 @@ class SdfGrid:
         return int(np.prod(np.asarray(self.shape, np.int64)))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        local = (np.asarray(points, np.float64) - self.center - self.origin) / self.cell
-        ijk = np.floor(local).astype(np.int64)
-        if np.any(ijk < 0) or np.any(ijk >= np.asarray(self.shape) - 1):
+        local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
+        out = np.empty(len(local))
+        lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
+        status = _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners,
+                            self.values, out)
+        if status == 1:
             raise ValueError("SdfGrid queried outside its box")
-        frac = local - ijk
-        keys = _cell_keys(ijk, self.shape)
-        slot = np.searchsorted(self.cells, keys)
-        slot = np.minimum(slot, len(self.cells) - 1)
-        if np.any(self.cells[slot] != keys):
+        if status == 2:
             raise ValueError("SdfGrid queried outside the cells it was built for")
-        corner_values = self.values[self.corners[slot]]  # (N, 8)
-        fx, fy, fz = frac[:, 0:1], frac[:, 1:2], frac[:, 2:3]
-        wx = np.hstack([1 - fx, fx])
-        wy = np.hstack([1 - fy, fy])
-        wz = np.hstack([1 - fz, fz])
-        weights = (wx[:, None, None, :] * wy[:, None, :, None] * wz[:, :, None, None]).reshape(-1, 8)
-        return np.einsum("ij,ij->i", weights, corner_values)
+        return out
 
 
-def build_grid(exact: ExactSdf, points: np.ndarray, cell: float) -> SdfGrid:
-    """A grid holding exact values at the corners of every cell that one of ``points`` falls in."""
-    local = np.asarray(points, np.float64).reshape(-1, 3) - exact.center
-    origin = np.floor(local.min(axis=0) / cell) * cell - cell
-    ijk = np.floor((local - origin) / cell).astype(np.int64)
-    shape = tuple(int(v) for v in ijk.max(axis=0) + 3)
-    cells = np.unique(_cell_keys(ijk, shape))
-    cell_ijk = np.stack(np.unravel_index(cells, shape, order="F"), axis=1)
-    node_ijk = (cell_ijk[:, None, :] + CORNERS[None, :, :]).reshape(-1, 3)
-    nodes, corners = np.unique(_cell_keys(node_ijk, shape), return_inverse=True)
+DENSE_LIMIT = 1 << 27  # nodes of the virtual dense grid up to which cells are marked in dense arrays
+
+
+def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights: np.ndarray,
+               cell: float) -> SdfGrid:
+    """A grid holding exact values at the corners of every cell a tap p + h n falls in.
+
+    ``points`` and ``normals`` are (N, 3), ``heights`` the K tap distances; the
+    N x K taps are never stored, only the keys of their cells.
+    """
+    points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    normals = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
+    heights = np.ascontiguousarray(heights, np.float64).ravel()
+    reach = float(np.abs(heights).max()) if len(heights) else 0.0
+    lo, hi = points.min(axis=0) - exact.center - reach, points.max(axis=0) - exact.center + reach
+    origin = np.floor(lo / cell) * cell - cell
+    shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
+    keys = np.empty(len(points) * len(heights), np.int64)
+    _tap_keys(points, normals, heights, exact.center + origin, float(cell), np.asarray(shape, np.int64), keys)
+    dense = int(np.prod(np.asarray(shape, np.int64)))
+    offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
+    lookup = None
+    if dense <= DENSE_LIMIT:
+        mark = np.zeros(dense, bool)
+        mark[keys] = True
+        cells = np.flatnonzero(mark)
+        del mark
+        node_mark = np.zeros(dense, bool)
+        node_keys = cells[:, None] + offsets[None, :]
+        node_mark[node_keys] = True
+        nodes = np.flatnonzero(node_mark)
+        slot = np.full(dense, -1, np.int32)
+        slot[nodes] = np.arange(len(nodes), dtype=np.int32)
+        corners = slot[node_keys].astype(np.int64)
+        lookup = np.full(dense, -1, np.int32)
+        lookup[cells] = np.arange(len(cells), dtype=np.int32)
+    else:
+        cells = np.unique(keys)
+        nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
+        corners = corners.reshape(-1, 8).astype(np.int64)
     node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
     values = exact.local(node_pos)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
-                   cells=cells, corners=corners.reshape(-1, 8).astype(np.int64), values=values)
+                   cells=cells, corners=corners, values=values, lookup=lookup)
+
+
+@njit(cache=True, parallel=True)
+def _tap_keys(points, normals, heights, shift, cell, shape, keys):
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major)."""
+    nx, ny = shape[0], shape[1]
+    m = len(heights)
+    for p in prange(len(points)):
+        for k in range(m):
+            i = int(np.floor((points[p, 0] + heights[k] * normals[p, 0] - shift[0]) / cell))
+            j = int(np.floor((points[p, 1] + heights[k] * normals[p, 1] - shift[1]) / cell))
+            q = int(np.floor((points[p, 2] + heights[k] * normals[p, 2] - shift[2]) / cell))
+            keys[p * m + k] = i + nx * (j + ny * q)
 
 
 def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
     nx, ny, _ = shape
     return ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
+
+
+@njit(cache=True, parallel=True)
+def _trilinear(local, shape, cells, lookup, corners, values, out):
+    """Trilinear SDF at grid-unit points; returns 0, or 1 (outside the box), 2 (outside built cells)."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    status = 0
+    for p in prange(len(local)):
+        fx, fy, fz = np.floor(local[p, 0]), np.floor(local[p, 1]), np.floor(local[p, 2])
+        i, j, k = int(fx), int(fy), int(fz)
+        if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
+            status = 1
+            out[p] = np.nan
+            continue
+        key = i + nx * (j + ny * k)
+        if len(lookup):
+            row = lookup[key]
+        else:
+            row = np.searchsorted(cells, key)
+            if row >= len(cells) or cells[row] != key:
+                row = -1
+        if row < 0:
+            status = 2
+            out[p] = np.nan
+            continue
+        tx, ty, tz = local[p, 0] - fx, local[p, 1] - fy, local[p, 2] - fz
+        c = corners[row]
+        x00 = values[c[0]] * (1 - tx) + values[c[1]] * tx
+        x10 = values[c[2]] * (1 - tx) + values[c[3]] * tx
+        x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
+        x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
+        out[p] = (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz
+    return status

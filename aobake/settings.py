@@ -21,6 +21,9 @@ ENCODINGS = ("color", "uv", "attribute")
 EXISTING_COLOR = ("multiply", "replace", "error")
 UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
 UP_CHOICES = UP_AXES + ("x", "y", "z")  # a bare axis means its + direction
+UV_MODES = ("auto", "existing", "generate")  # or a set index, "0", "1", ...
+IMAGE_FORMATS = ("png", "exr")
+BIT_DEPTHS = (8, 16)
 
 # Ranges, stated once: (low, high), both inclusive.
 RANGES: dict[str, tuple[float, float]] = {
@@ -30,7 +33,11 @@ RANGES: dict[str, tuple[float, float]] = {
     "falloff": (0.01, 1.0),
     "strength": (0.01, 100.0),
     "cell_ratio": (1 / 64, 1.0),
+    "texture": (8, 16384),
+    "supersample": (1, 8),
+    "padding": (0, 512),
 }
+INTEGERS = ("taps", "texture", "supersample", "padding")
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,23 @@ class BakeSettings:
     existing_color:  when a primitive already has COLOR_0 and encoding is "color":
                      "multiply" it by AO, "replace" it, or "error".  The original
                      is kept in the next free COLOR_n either way.
+    texture:         AO texture size in texels (square); ``None``: a vertex bake.
+    uv:              the texture bake's UV layout: "auto" (the first existing set
+                     that can carry a bake, else a generated one), "existing"
+                     (TEXCOORD_0 as it is), "generate" (a new xatlas layout), or
+                     a set index "0", "1", ... used as it is.
+    image_format:    "png" or "exr" (EXR beside the output; glTF refers to a
+                     16-bit PNG copy, since glTF images are PNG or JPEG).
+    bit_depth:       PNG bits per channel, 8 or 16.
+    supersample:     N: average N x N sub-samples per texel.
+    padding:         texels of dilation around every chart (and xatlas's gap
+                     between charts); ``None``: max(2, texture / 128).
+    pack_orm:        write AO into R of the material's metallicRoughness image
+                     (when it shares the UV set), keeping G and B.
+    include_unlit:   bake maps for KHR_materials_unlit materials too (they
+                     ignore occlusion, so they get none by default).
+    blend_occludes:  alpha-blended (BLEND) primitives occlude too; by default
+                     they receive AO but cast none (glass, decals).
     """
 
     radius: float | None = None
@@ -69,13 +93,22 @@ class BakeSettings:
     cell_ratio: float = 1 / 12
     encoding: str = "color"
     existing_color: str = "multiply"
+    texture: int | None = None
+    uv: str = "auto"
+    image_format: str = "png"
+    bit_depth: int = 8
+    supersample: int = 1
+    padding: int | None = None
+    pack_orm: bool = False
+    include_unlit: bool = False
+    blend_occludes: bool = False
 
     def __post_init__(self) -> None:
         for name, (low, high) in RANGES.items():
             value = getattr(self, name)
             if value is None:
                 continue
-            kind = int if name == "taps" else float
+            kind = int if name in INTEGERS else float
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise SettingsError(f"setting {name!r} must be a number, got {value!r}")
             if kind is int and int(value) != value:
@@ -90,9 +123,27 @@ class BakeSettings:
         _choice("method", self.method, METHODS)
         _choice("encoding", self.encoding, ENCODINGS)
         _choice("existing_color", self.existing_color, EXISTING_COLOR)
-        if not isinstance(self.sky, bool):
-            raise SettingsError(f"setting 'sky' must be true or false, got {self.sky!r}")
-        object.__setattr__(self, "taps", int(self.taps))
+        for name in ("sky", "pack_orm", "include_unlit", "blend_occludes"):
+            if not isinstance(getattr(self, name), bool):
+                raise SettingsError(f"setting {name!r} must be true or false, got {getattr(self, name)!r}")
+        if isinstance(self.uv, int) and not isinstance(self.uv, bool):
+            object.__setattr__(self, "uv", str(self.uv))
+        if not (isinstance(self.uv, str) and (self.uv in UV_MODES or (self.uv.isdigit() and int(self.uv) < 8))):
+            raise SettingsError(f"setting 'uv' = {self.uv!r} is not valid: pick one of {', '.join(UV_MODES)} "
+                                f"or a UV set index 0..7")
+        _choice("image_format", self.image_format, IMAGE_FORMATS)
+        if self.bit_depth not in BIT_DEPTHS:
+            raise SettingsError(f"setting 'bit_depth' = {self.bit_depth!r} is not valid: pick 8 or 16")
+        for name in INTEGERS:
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, int(getattr(self, name)))
+
+    @property
+    def texture_padding(self) -> int:
+        """Dilation in texels: ``padding``, or max(2, texture / 128) (16 at 2048: four clean mip levels)."""
+        if self.padding is not None:
+            return self.padding
+        return max(2, round((self.texture or 0) / 128))
 
     @property
     def up_vector(self) -> tuple[float, float, float]:

@@ -54,12 +54,15 @@ class Written:
     warnings: tuple[str, ...]
 
 
-def check_output(input_path: Path, output_path: Path) -> None:
+def check_output(input_path: Path, output_path: Path, texture: bool = False) -> None:
     """Refuse bad output paths before any expensive stage."""
     input_path, output_path = Path(input_path), Path(output_path)
     if output_path.suffix.lower() not in OUTPUT_SUFFIXES:
         raise OutputError(f"{output_path}: unsupported output type {output_path.suffix or '(none)'!r}; "
                           f"pick one of {', '.join(OUTPUT_SUFFIXES)}")
+    if texture and output_path.suffix.lower() == ".ply":
+        raise OutputError(f"{output_path}: a texture bake writes glTF (the image is wired in as the "
+                          f"occlusionTexture): pick a .glb or .gltf output")
     if output_path.resolve() == input_path.resolve() or (
             output_path.exists() and input_path.exists() and os.path.samefile(output_path, input_path)):
         raise OutputError(f"{output_path}: output is the input file; aobake never overwrites its input, "
@@ -89,10 +92,10 @@ def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSetti
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts  # the loaded document stays as read
     else:
-        doc, parts = _document_from_scene(scene, normals)
+        doc, parts = document_from_scene(scene, normals)
     changes, warnings = encode_vertex_ao(doc, parts, ao, settings)
-    files, extra_warnings = _gltf_files(doc, scene.source, output)
-    protected = [scene.source] + _external_files(scene.document, scene.source)
+    files, extra_warnings = gltf_files(doc, scene.source, output)
+    protected = [scene.source] + external_files(scene.document, scene.source)
     return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
 
 
@@ -138,7 +141,7 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
             setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(uv))
             key = (prim.material, k)
             if key not in material_variants:
-                material_variants[key] = _occlusion_material(doc, prim.material, ramp, k, material_variants,
+                material_variants[key] = occlusion_material(doc, prim.material, ramp, k, material_variants,
                                                             changes, warnings)
             prim.material = material_variants[key]
     changes.append(f"vertex AO written as {settings.encoding} on {len(parts)} primitive instance(s)")
@@ -180,7 +183,11 @@ def _add_ramp_texture(doc: Document) -> int:
     return len(gltf.textures) - 1
 
 
-def _occlusion_material(doc, material, ramp, texcoord, variants, changes, warnings) -> int:
+def occlusion_material(doc, material, texture, texcoord, variants, changes, warnings) -> int:
+    """The material index whose occlusionTexture is ``texture`` on ``texcoord``, made from ``material``.
+
+    A material that primitives need on two different UV sets is copied for the second.
+    """
     gltf = doc.gltf
     if material is None:
         base = pygltflib.Material(name="aobake_default", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness())
@@ -198,17 +205,20 @@ def _occlusion_material(doc, material, ramp, texcoord, variants, changes, warnin
             changes.append(f"material {material} copied to {target_index} for primitives whose AO is on "
                            f"TEXCOORD_{texcoord}")
     if target.occlusionTexture is not None and material is not None and not used_by_other_set:
-        warnings.append(f"material {material} {base.name or ''}: its occlusionTexture was replaced by vertex AO")
-    target.occlusionTexture = pygltflib.OcclusionTextureInfo(index=ramp, texCoord=texcoord)
+        warnings.append(f"material {material} {base.name or ''}: its occlusionTexture was replaced by the baked AO")
+    target.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=texcoord)
     return target_index
 
 
 # -- glTF files --------------------------------------------------------------
 
-def _gltf_files(doc: Document, source: Path, output: Path):
-    """Serialise doc for ``output``; copy external resources it needs beside it."""
+def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, bytes] | None = None):
+    """Serialise doc for ``output``; copy external resources it needs beside it.
+
+    ``new_files``: files the writer made that the document names (images beside the output).
+    """
     gltf = doc.gltf
-    files: dict[Path, bytes] = {}
+    files: dict[Path, bytes] = dict(new_files or {})
     warnings: list[str] = []
     is_glb = output.suffix.lower() == ".glb"
     same_folder = source.parent.resolve() == output.parent.resolve()
@@ -274,12 +284,16 @@ def _merge_buffers(doc: Document) -> None:
     doc.buffers = [bytes(combined)]
 
 
-def _document_from_scene(scene: Scene, normals: np.ndarray | None):
-    """A new glTF document with one mesh and node per part of a non-glTF scene, and its parts."""
+def document_from_scene(scene: Scene, normals: np.ndarray | None):
+    """A new glTF document with one mesh and node per part of a non-glTF scene, and its parts.
+
+    Positions, probe normals and the file's UVs (TEXCOORD_0) are kept; OBJ materials are not.
+    """
     gltf = pygltflib.GLTF2(asset=pygltflib.Asset(version="2.0", generator=GENERATOR_NOTE))
     doc = Document(gltf=gltf, buffers=[], path=scene.source)
     gltf.scenes.append(pygltflib.Scene(nodes=[]))
     gltf.scene = 0
+    has_uvs = []
     for i, part in enumerate(scene.parts):
         sl = slice(part.vertex_offset, part.vertex_offset + part.vertex_count)
         faces = scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
@@ -290,12 +304,17 @@ def _document_from_scene(scene: Scene, normals: np.ndarray | None):
             unit = normals[sl].copy()
             unit[np.linalg.norm(unit, axis=1) < 0.5] = (0.0, 1.0, 0.0)
             attrs.NORMAL = doc.add_accessor(unit.astype(np.float32))
+        uv = scene.part_texcoords(part, 0)
+        has_uv = uv is not None and bool(np.isfinite(uv).all())
+        if has_uv:
+            attrs.TEXCOORD_0 = doc.add_accessor(uv.astype(np.float32))
+        has_uvs.append(has_uv)
         indices = doc.add_accessor(faces.astype(np.uint32).ravel(), target=ELEMENT_ARRAY_BUFFER)
         gltf.meshes.append(pygltflib.Mesh(name=part.name, primitives=[
             pygltflib.Primitive(attributes=attrs, indices=indices, mode=4)]))
         gltf.nodes.append(pygltflib.Node(name=part.name, mesh=i))
         gltf.scenes[0].nodes.append(i)
-    parts = tuple(dataclasses.replace(p, node=i, mesh=i, primitive=0, texcoords=0)
+    parts = tuple(dataclasses.replace(p, node=i, mesh=i, primitive=0, texcoords=int(has_uvs[i]))
                   for i, p in enumerate(scene.parts))
     return doc, parts
 
@@ -313,7 +332,7 @@ def _ply_bytes(scene: Scene, ao: np.ndarray) -> bytes:
 
 # -- atomic commit -----------------------------------------------------------
 
-def _external_files(doc: Document | None, source: Path) -> list[Path]:
+def external_files(doc: Document | None, source: Path) -> list[Path]:
     """The files an input glTF names by URI (buffers, images): never to be overwritten."""
     if doc is None:
         return []

@@ -8,7 +8,7 @@ import trimesh
 
 from aobake.ao import calc_ao, tap_heights
 from aobake.sdf import ExactSdf, build_grid
-from aobake.ao import tap_points
+from aobake.ao import tap_heights
 
 from conftest import box_mesh
 
@@ -123,7 +123,7 @@ def test_mesh_wall_grid(x):
     errors = []
     for ratio in (1 / 4, 1 / 8, 1 / 16, 1 / 32):
         cell = ratio * 0.13
-        grid = build_grid(exact, tap_points(ORIGIN, UP, 0.13, 5), cell)
+        grid = build_grid(exact, ORIGIN, UP, tap_heights(0.13, 5), cell)
         errors.append(abs(ao_of(grid)[0] - expected[0]))
     # Trilinear interpolation is exact where the field is linear (one plane
     # closest); error appears only in cells the wall/floor medial plane cuts,

@@ -1,0 +1,144 @@
+"""Rasterise UV triangles: which texel (sub-)samples lie in, or near, which triangle.
+
+Texel space: x to the right, y down the image (glTF's v), one unit per texel,
+texel (i, j) spans [i, i+1) x [j, j+1) and its centre is (i + 0.5, j + 0.5).
+With ``supersample`` N, sample (a, b) of the N x N grid sits at
+((a + 0.5) / N, (b + 0.5) / N) in texel units.
+
+A compiled kernel (numba, parallel over triangles) walks each triangle's
+bounding box twice: once to count the samples it keeps, once to write them.
+``reach`` > 0 keeps samples outside a triangle but within that many texels of
+it (conservative coverage), with barycentrics of the nearest point on the
+triangle, so thin and tiny triangles still get samples and chart edges read
+the surface at the edge itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+CONSERVATIVE_REACH = 0.5 * np.sqrt(2.0)  # half a texel's diagonal: every texel a triangle touches
+MIN_UV_AREA = 1e-12  # twice the texel-space area below which a UV triangle has no interior
+
+
+@dataclass(frozen=True)
+class Hits:
+    """Samples near triangles.
+
+    tri:    (M,) int64 triangle index.
+    sample: (M,) int64 flat sample index, y * (W * N) + x on the N-times-finer grid.
+    bary:   (M, 3) float64 barycentrics of the sample (or of its nearest point on the triangle).
+    dist:   (M,) float64 distance in texels from the sample to the triangle (0 inside).
+    """
+
+    tri: np.ndarray
+    sample: np.ndarray
+    bary: np.ndarray
+    dist: np.ndarray
+
+
+def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, reach: float = 0.0,
+              strict: bool = False) -> Hits:
+    """Samples of a ``width`` x ``height`` texel grid within ``reach`` texels of triangles ``tri`` (T, 3, 2).
+
+    Triangles whose texel-space area is zero are skipped (they cover nothing).
+    ``strict`` (with reach 0): samples exactly on an edge count as outside, so
+    triangles that only share an edge never both claim a sample.
+    """
+    tri = np.ascontiguousarray(tri, np.float64)
+    n = int(supersample)
+    lo = np.nanmin(tri, axis=1) - reach
+    hi = np.nanmax(tri, axis=1) + reach
+    # Sample index range per axis: (k + 0.5) / n in [lo, hi]  <=>  k in [lo n - 0.5, hi n - 0.5].
+    size = np.array([width * n, height * n])
+    with np.errstate(invalid="ignore"):
+        k0 = np.clip(np.nan_to_num(np.ceil(lo * n - 0.5), nan=0), 0, size).astype(np.int64)
+        k1 = np.clip(np.nan_to_num(np.floor(hi * n - 0.5), nan=-1), -1, size - 1).astype(np.int64)
+    span = np.maximum(k1 - k0 + 1, 0)
+    args = (tri, k0, span, n, float(reach), bool(strict), int(width * n))
+    counts = np.zeros(len(tri), np.int64)
+    _raster_pass(*args, counts, False, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    total = int(offsets[-1])
+    out = (np.empty(total, np.int64), np.empty(total, np.int64), np.empty((total, 3)), np.empty(total))
+    _raster_pass(*args, offsets, True, *out)
+    return Hits(*out)
+
+
+@njit(cache=True, parallel=True)
+def _raster_pass(tri, k0, span, n, reach, strict, row, counts, fill, out_tri, out_sample, out_bary, out_dist):
+    """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle."""
+    eps = 1e-9 if strict else 0.0
+    for t in prange(len(tri)):
+        ax, ay = tri[t, 0, 0], tri[t, 0, 1]
+        e0x, e0y = tri[t, 1, 0] - ax, tri[t, 1, 1] - ay
+        e1x, e1y = tri[t, 2, 0] - ax, tri[t, 2, 1] - ay
+        den = e0x * e1y - e0y * e1x
+        if not (abs(den) > MIN_UV_AREA):
+            continue
+        at = counts[t] if fill else 0
+        kept = 0
+        for j in range(span[t, 1]):
+            ky = k0[t, 1] + j
+            py = (ky + 0.5) / n - ay
+            for i in range(span[t, 0]):
+                kx = k0[t, 0] + i
+                px = (kx + 0.5) / n - ax
+                l1 = (px * e1y - py * e1x) / den
+                l2 = (e0x * py - e0y * px) / den
+                l0 = 1.0 - l1 - l2
+                dist = 0.0
+                if l0 > eps and l1 > eps and l2 > eps or (not strict and l0 >= 0 and l1 >= 0 and l2 >= 0):
+                    pass
+                elif reach > 0:
+                    dist, l0, l1, l2 = _nearest_edge(px, py, e0x, e0y, e1x, e1y)
+                    if dist > reach:
+                        continue
+                else:
+                    continue
+                if fill:
+                    out_tri[at + kept] = t
+                    out_sample[at + kept] = ky * row + kx
+                    out_bary[at + kept, 0] = l0
+                    out_bary[at + kept, 1] = l1
+                    out_bary[at + kept, 2] = l2
+                    out_dist[at + kept] = dist
+                kept += 1
+        if not fill:
+            counts[t] = kept
+
+
+@njit(cache=True, inline="always")
+def _nearest_edge(px, py, e0x, e0y, e1x, e1y):
+    """(distance, barycentrics) of the point of triangle (0, e0, e1) nearest to (px, py)."""
+    best, b0, b1, b2 = np.inf, 0.0, 0.0, 0.0
+    for edge in range(3):
+        if edge == 0:
+            sx, sy, dx, dy = 0.0, 0.0, e0x, e0y
+        elif edge == 1:
+            sx, sy, dx, dy = e0x, e0y, e1x - e0x, e1y - e0y
+        else:
+            sx, sy, dx, dy = e1x, e1y, -e1x, -e1y
+        rx, ry = px - sx, py - sy
+        length2 = max(dx * dx + dy * dy, 1e-300)
+        u = min(max((rx * dx + ry * dy) / length2, 0.0), 1.0)
+        gx, gy = rx - u * dx, ry - u * dy
+        gap = np.sqrt(gx * gx + gy * gy)
+        if gap < best:
+            best = gap
+            if edge == 0:
+                b0, b1, b2 = 1.0 - u, u, 0.0
+            elif edge == 1:
+                b0, b1, b2 = 0.0, 1.0 - u, u
+            else:
+                b0, b1, b2 = u, 0.0, 1.0 - u
+    return best, b0, b1, b2
+
+
+def coverage_counts(tri: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(height, width) int: how many triangles contain each texel centre (strictly inside)."""
+    hits = rasterize(tri, width, height, strict=True)
+    return np.bincount(hits.sample, minlength=width * height).reshape(height, width)

@@ -1,0 +1,142 @@
+"""Stage 2b of a texture bake, texels: surface samples at texel centres, and AO images back from them.
+
+Every texel (or each of its N x N sub-samples with ``supersample``) within
+half a texel diagonal of a UV triangle gets a sample: world position and
+shading normal by barycentric interpolation at the sample, or at the nearest
+point of the triangle when the sample lies just outside it (conservative
+coverage: thin and tiny triangles still get texels, and chart edges read
+the surface at the edge itself, so both sides of a seam read the same
+points).  A sample near several triangles takes the nearest; triangles that
+all contain it (overlapping UVs, instances of one mesh) are averaged.
+
+Back from AO: a texel is the mean of its sub-samples.  Covered texels are then
+dilated ``padding`` texels outward (each uncovered texel within that distance
+copies its nearest covered texel), so bilinear filtering and the first mip
+levels never read uncovered texels; texels farther out hold the image's mean
+AO, so deeper mip levels average to the right brightness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .load import Scene
+from .raster import CONSERVATIVE_REACH, rasterize
+from .samples import Samples
+from .uv import UvPlan
+
+
+@dataclass(frozen=True)
+class TexelSamples:
+    """Samples of every AO image.
+
+    samples: the surface points and probe normals (calcAO's input).
+    image:   (N,) int64 index into ``UvPlan.groups``.
+    texel:   (N,) int64 flat texel index (row * width + column) in that image.
+    weight:  (N,) float64 share of the texel; weights of one covered texel sum to 1.
+    """
+
+    samples: Samples
+    image: np.ndarray
+    texel: np.ndarray
+    weight: np.ndarray
+
+    def __post_init__(self) -> None:
+        for arr in (self.image, self.texel, self.weight):
+            arr.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class AoImage:
+    """One baked AO image: values (H, W) float32 in [0, 1] after padding, and which texels were baked."""
+
+    values: np.ndarray
+    covered: np.ndarray
+
+
+def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1) -> TexelSamples:
+    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3)."""
+    face_normals = scene.face_cross()
+    length = np.linalg.norm(face_normals, axis=1, keepdims=True)
+    face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
+    points, normals, images, texels, weights = [], [], [], [], []
+    for g, group in enumerate(plan.groups):
+        n = supersample
+        picks = []
+        for i in group.parts:
+            part, layout = scene.parts[i], plan.layouts[i]
+            hits = rasterize(layout.tri_uv * (group.width, group.height), group.width, group.height, n,
+                             CONSERVATIVE_REACH)
+            corner = part.vertex_offset + layout.vertex_map[layout.faces[hits.tri]]  # (M, 3) world vertex
+            p = np.einsum("mk,mkd->md", hits.bary, scene.vertices[corner])
+            nrm = np.einsum("mk,mkd->md", hits.bary, vertex_normals[corner])
+            flat = face_normals[part.face_offset + hits.tri]
+            picks.append((hits.sample, hits.dist, p, nrm, flat))
+        sample, dist, p, nrm, flat = (np.concatenate(x) for x in zip(*picks))
+        keep, share = _nearest(sample, dist)
+        sample, p, nrm, flat = sample[keep], p[keep], nrm[keep], flat[keep]
+        row = group.width * n
+        texel = (sample // row // n) * group.width + (sample % row) // n
+        # Each kept sub-sample is 1/share of its sample; each texel averages its sub-samples.
+        subs_per_texel = np.bincount(texel, weights=1.0 / share[keep], minlength=group.width * group.height)
+        points.append(p)
+        normals.append(_unit_or(nrm, flat))
+        images.append(np.full(len(p), g, np.int64))
+        texels.append(texel)
+        weights.append(1.0 / share[keep] / subs_per_texel[texel])
+    if not points:
+        empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
+        return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
+    points, normals = np.concatenate(points), np.concatenate(normals)
+    active = np.linalg.norm(normals, axis=1) > 0.5
+    return TexelSamples(Samples(points, normals, active), np.concatenate(images), np.concatenate(texels),
+                        np.concatenate(weights))
+
+
+def _nearest(sample: np.ndarray, dist: np.ndarray):
+    """(keep mask, count of kept rows for the same sample): rows at their sample's minimum distance."""
+    order = np.lexsort((dist, sample))
+    s, d = sample[order], dist[order]
+    first = np.ones(len(s), bool)
+    first[1:] = s[1:] != s[:-1]
+    group = np.cumsum(first) - 1
+    best = d[first][group]
+    keep_sorted = d <= best + 1e-9
+    counts = np.bincount(group, weights=keep_sorted)[group]
+    keep = np.zeros(len(s), bool)
+    keep[order] = keep_sorted
+    share = np.zeros(len(s))
+    share[order] = counts
+    return keep, share
+
+
+def _unit_or(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Normalise rows; rows that cancel (opposed vertex normals) take ``fallback`` (unit or zero)."""
+    length = np.linalg.norm(vectors, axis=1, keepdims=True)
+    good = length[:, 0] > 1e-6
+    out = fallback.copy()
+    out[good] = vectors[good] / length[good]
+    return out
+
+
+def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
+    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels."""
+    from scipy.ndimage import distance_transform_edt
+
+    out = []
+    for g, group in enumerate(plan.groups):
+        mine = texels.image == g
+        size = group.width * group.height
+        total = np.bincount(texels.texel[mine], weights=texels.weight[mine] * ao[mine], minlength=size)
+        weight = np.bincount(texels.texel[mine], weights=texels.weight[mine], minlength=size)
+        covered = (weight > 0.5).reshape(group.height, group.width)
+        values = np.divide(total, weight, out=np.ones(size), where=weight > 0.5).reshape(group.height, group.width)
+        if covered.any() and not covered.all():
+            distance, (iy, ix) = distance_transform_edt(~covered, return_indices=True)
+            near = (distance > 0) & (distance <= padding)
+            mean = float(values[covered].mean())
+            values = np.where(near, values[iy, ix], np.where(covered, values, mean))
+        out.append(AoImage(np.clip(values, 0, 1).astype(np.float32), covered))
+    return tuple(out)
