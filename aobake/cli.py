@@ -186,6 +186,7 @@ def info(input, as_json):
       aobake info scene.glb
     """
     from .info import describe
+    from .uv import CHECK_RESOLUTION
 
     try:
         data = describe(input)
@@ -209,6 +210,13 @@ def info(input, as_json):
                f"(diagonal {data['bbox_diagonal']:.4g})")
     click.echo(f"  watertight:  {'yes' if data['watertight'] else 'no'}; winding consistent: "
                f"{'yes' if data['winding_consistent'] else 'no'}; bodies: {data['bodies']}")
+    click.echo(f"  texture bake (--uv auto, checked at {CHECK_RESOLUTION}^2):")
+    for group in data["texture_uv"]:
+        for m in group["materials"]:
+            label = "no material" if m["material"] is None else f"material {m['material']}"
+            click.echo(f"    {label}: {group['uv']}: {m['reason']}")
+    for note in data["texture_notes"]:
+        click.echo(f"    {note}")
     click.echo("  problems:    " + ("none" if not data["problems"] else ""))
     for problem in data["problems"]:
         click.echo(f"    - {problem}")

@@ -174,9 +174,12 @@ def read_accessor(doc: Document, index: int, raw: bool = False) -> np.ndarray:
         if not 0 <= acc.bufferView < len(gltf.bufferViews):
             raise LoadError(f"{where} points at missing bufferView {acc.bufferView}")
         view = gltf.bufferViews[acc.bufferView]
-        if not 0 <= view.buffer < len(doc.buffers):
+        if view.buffer == -1:  # data this session added, not yet placed in a buffer
+            buf = bytes(doc.new_data)
+        elif not 0 <= view.buffer < len(doc.buffers):
             raise LoadError(f"{where}: bufferView {acc.bufferView} points at missing buffer {view.buffer}")
-        buf = doc.buffers[view.buffer]
+        else:
+            buf = doc.buffers[view.buffer]
         elem = dtype.itemsize * n
         stride = view.byteStride or elem
         start = (view.byteOffset or 0) + (acc.byteOffset or 0)

@@ -1,4 +1,5 @@
-"""What the baker sees in a file: parts, counts, bounds, UV sets, topology, problems."""
+"""What the baker sees in a file: parts, counts, bounds, UV sets, topology, problems,
+and which UV layout a texture bake (``--uv auto``) would use for each material, and why."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from .load import load_scene
+from .settings import DEFAULTS
+from .uv import CHECK_RESOLUTION, plan_uvs
 
 
 def describe(path: str | Path) -> dict:
@@ -35,6 +38,7 @@ def describe(path: str | Path) -> dict:
         problems.append("inconsistent winding between neighbouring faces")
     doc = scene.document
     nodes = len(doc.gltf.nodes) if doc else None
+    plan = plan_uvs(scene, DEFAULTS.replace(texture=CHECK_RESOLUTION), generate=False)
     return {
         "file": str(scene.source),
         "format": scene.format,
@@ -51,4 +55,6 @@ def describe(path: str | Path) -> dict:
         "winding_consistent": bool(merged.is_winding_consistent),
         "bodies": int(merged.body_count),
         "problems": problems,
+        "texture_uv": [group.describe() for group in plan.groups],
+        "texture_notes": list(plan.notes),
     }

@@ -69,10 +69,11 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
             part, layout = scene.parts[i], plan.layouts[i]
             hits = rasterize(layout.tri_uv * (group.width, group.height), group.width, group.height, n,
                              CONSERVATIVE_REACH)
-            corner = part.vertex_offset + layout.vertex_map[layout.faces[hits.tri]]  # (M, 3) world vertex
+            face = layout.tri_face[hits.tri]
+            corner = part.vertex_offset + layout.vertex_map[layout.faces[face]]  # (M, 3) world vertex
             p = np.einsum("mk,mkd->md", hits.bary, scene.vertices[corner])
             nrm = np.einsum("mk,mkd->md", hits.bary, vertex_normals[corner])
-            flat = face_normals[part.face_offset + hits.tri]
+            flat = face_normals[part.face_offset + face]
             picks.append((hits.sample, hits.dist, p, nrm, flat))
         sample, dist, p, nrm, flat = (np.concatenate(x) for x in zip(*picks))
         keep, share = _nearest(sample, dist)

@@ -13,8 +13,10 @@ carry a bake on all of that material's primitives, else generates one with
 xatlas.  A set can carry a bake when, at the check resolution:
 
 - every coordinate is finite;
-- no triangle crosses a unit-tile border (tiling).  A triangle lying wholly in
-  another tile is wrapped into [0, 1], as a repeating sampler shows it;
+- UVs are read modulo the unit tile, as the repeating sampler the AO texture
+  gets reads them: a triangle in another tile is moved into [0, 1], and one
+  that crosses a tile border is baked in pieces where the sampler reads each
+  part.  A triangle wider than one tile (a tiling floor) can't be held;
 - at most ``COLLAPSED_TOLERANCE`` of the surface area sits on UV triangles of
   zero area (palette-style UVs), which no texel can hold;
 - at most ``OVERLAP_TOLERANCE`` of covered texels are claimed by two or more
@@ -55,13 +57,16 @@ class PartLayout:
                 in the same order as the part's triangles in the scene.
     vertex_map: (n,) int64 the part's own vertex each UV vertex came from
                 (identity for an existing set; xatlas splits vertices at seams).
-    tri_uv:     (F, 3, 2) float64 triangle UVs wrapped into the unit tile, for baking.
+    tri_uv:     (T, 3, 2) float64 triangle UVs in the unit tile, for baking (a
+                triangle across a tile border appears once per tile it reaches).
+    tri_face:   (T,) int64 the face of ``faces`` each row of ``tri_uv`` belongs to.
     """
 
     uv: np.ndarray
     faces: np.ndarray
     vertex_map: np.ndarray
     tri_uv: np.ndarray
+    tri_face: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,9 @@ def plan_uvs(scene: Scene, settings: BakeSettings, generate: bool = True) -> UvP
                                tuple(atlas_reasons), size, size))
         if generate:
             made = generate_layout(scene, atlas_parts, size, settings.texture_padding)
+            if made["gap"] < settings.texture_padding - 0.5:
+                notes.append(f"generated atlas: xatlas packed into more than {size}^2; scaled to fit, charts are "
+                             f"{made['gap']:.1f} texels apart (padding {settings.texture_padding})")
             for i in atlas_parts:
                 layouts[i] = made[_source_key(scene.parts[i])]
     return UvPlan(tuple(groups), tuple(layouts), tuple(notes))
@@ -185,17 +193,17 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
         if not np.isfinite(uv[np.unique(faces)]).all():
             return found, "has NaN or infinite coordinates"
         tri = uv[faces]
-        shift = np.floor(tri.min(axis=1) + TILE_SLACK)
-        tri_uv = tri - shift[:, None, :]
-        crossing += int((tri_uv.max(axis=(1, 2)) > 1 + TILE_SLACK).sum())
-        found[key] = PartLayout(uv, faces, np.arange(len(uv)), tri_uv)
+        wide = int((np.ptp(tri, axis=1) > 1 + TILE_SLACK).any(axis=1).sum())
+        crossing += wide
+        tri_uv, tri_face = wrap_into_tile(tri)
+        found[key] = PartLayout(uv, faces, np.arange(len(uv)), tri_uv, tri_face)
         world = scene.vertices[part.vertex_offset + faces]
         areas.append(np.linalg.norm(np.cross(world[:, 1] - world[:, 0], world[:, 2] - world[:, 0]), axis=1))
         e0, e1 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         uv_areas.append(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]))
         tris.append(tri_uv)
     if crossing:
-        return found, f"{crossing} triangle(s) cross a tile border (tiling UVs)"
+        return found, f"{crossing} triangle(s) span more than one UV tile (tiling UVs)"
     area, uv_area = np.concatenate(areas), np.concatenate(uv_areas)
     collapsed = area[uv_area * size * size < 1e-6].sum() / max(area.sum(), 1e-300)
     if collapsed > COLLAPSED_TOLERANCE:
@@ -211,11 +219,19 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
 
 
 def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dict:
-    """{source key: PartLayout}: one xatlas atlas over these parts (one chart set per source primitive)."""
+    """{source key: PartLayout}: one xatlas atlas over these parts (one chart set per source primitive).
+
+    Also "gap": the texels between charts once scaled to ``resolution`` (xatlas
+    may pack into a slightly larger square than asked, which is scaled to fit).
+    """
     import xatlas
 
     atlas = xatlas.Atlas()
     keys = []
+    # xatlas tests edge lengths and areas against absolute epsilons: at scan scale
+    # (igea is 7 cm across, its triangles ~1e-8 m^2) it drops most faces as
+    # degenerate.  One common scale for every part keeps relative chart sizes.
+    scale = 1000.0 / scene.diagonal
     for i in members:
         part = scene.parts[i]
         key = _source_key(part)
@@ -224,20 +240,33 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
         keys.append(key)
         faces = source_faces(scene, part)
         world = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
-        atlas.add_mesh(world.astype(np.float32), faces.astype(np.uint32))
+        atlas.add_mesh(((world - scene.bounds[0]) * scale).astype(np.float32), faces.astype(np.uint32))
     chart_options = xatlas.ChartOptions()
     pack_options = xatlas.PackOptions()
     pack_options.resolution = int(resolution)
     pack_options.padding = int(padding)
     pack_options.bilinear = True
     atlas.generate(chart_options, pack_options)
-    made = {}
+    made = {"gap": padding * resolution / max(atlas.width, atlas.height, resolution)}
     for m, key in enumerate(keys):
         vmap, faces, uv = atlas[m]
         uv = np.asarray(uv, np.float64)
         faces = np.asarray(faces, np.int64)
-        made[key] = PartLayout(uv, faces, np.asarray(vmap, np.int64), uv[faces])
+        made[key] = PartLayout(uv, faces, np.asarray(vmap, np.int64), uv[faces], np.arange(len(faces)))
     return made
+
+
+def wrap_into_tile(tri: np.ndarray):
+    """(tri_uv, tri_face): triangles moved into the unit tile; one copy per tile border they cross."""
+    tri = tri - np.floor(tri.min(axis=1) + TILE_SLACK)[:, None, :]
+    faces = np.arange(len(tri))
+    over = tri.max(axis=1) > 1 + TILE_SLACK  # (F, 2): reaches into the next tile in u / v
+    pieces, owners = [tri], [faces]
+    for du, dv, need in ((1, 0, over[:, 0]), (0, 1, over[:, 1]), (1, 1, over[:, 0] & over[:, 1])):
+        if need.any():
+            pieces.append(tri[need] - np.array([du, dv], np.float64))
+            owners.append(faces[need])
+    return np.concatenate(pieces), np.concatenate(owners)
 
 
 def source_faces(scene: Scene, part: Part) -> np.ndarray:

@@ -36,8 +36,9 @@ from .texels import AoImage
 from .uv import PartLayout, UvPlan
 from .write import Written, commit_files, document_from_scene, external_files, gltf_files, occlusion_material
 
-# Linear filtering with mipmaps, clamped: a baked atlas is not meant to repeat.
-LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE = 9729, 9987, 33071
+# Linear filtering with mipmaps.  A generated atlas is clamped (it never repeats);
+# an image on the asset's own UVs repeats, as its UVs were read modulo the tile.
+LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
 
 
 def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path,
@@ -55,7 +56,7 @@ def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...]
     variants: dict = {}
     rebuilt: dict = {}   # source primitive -> the TEXCOORD set its generated layout went to
     names = image_names(output, plan)
-    sampler = None
+    samplers: dict[int, int] = {}
     for group, image, name in zip(plan.groups, images, names):
         if settings.image_format == "exr":
             new_files[output.parent / f"{name}.exr"] = encode_exr(image.values)
@@ -64,11 +65,13 @@ def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...]
         if group.pack_orm:
             orm = doc.gltf.materials[group.material].pbrMetallicRoughness.metallicRoughnessTexture
             pixels = _packed(doc, orm.index, image.values)
-        if sampler is None:
+        wrap = CLAMP_TO_EDGE if group.texcoord is None else REPEAT
+        if wrap not in samplers:
             doc.gltf.samplers.append(pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR,
-                                                       wrapS=CLAMP_TO_EDGE, wrapT=CLAMP_TO_EDGE))
-            sampler = len(doc.gltf.samplers) - 1
-        texture = _add_image(doc, encode_png(pixels, bits), f"{name}.png", is_glb, output, new_files, sampler)
+                                                       wrapS=wrap, wrapT=wrap))
+            samplers[wrap] = len(doc.gltf.samplers) - 1
+        texture = _add_image(doc, encode_png(pixels, bits), f"{name}.png", is_glb, output, new_files,
+                             samplers[wrap])
         done = set()
         for i in group.parts:
             part = parts[i]

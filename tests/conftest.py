@@ -65,3 +65,71 @@ def box_mesh(lo, hi):
     m = trimesh.creation.box(extents=hi - lo)
     m.apply_translation((lo + hi) / 2)
     return m
+
+
+def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
+    """A small .glb from plain arrays.
+
+    primitives: one dict per primitive (each its own mesh): vertices (n, 3), faces (f, 3),
+                optional normals, uv (n, 2) as TEXCOORD_0, uv1 as TEXCOORD_1, material index.
+    materials:  pygltflib.Material objects.
+    nodes:      (mesh index, translation) pairs; default one node per mesh at the origin.
+    """
+    import pygltflib
+
+    gltf = pygltflib.GLTF2(asset=pygltflib.Asset(version="2.0"))
+    blob = bytearray()
+
+    def add(data, target):
+        data = np.ascontiguousarray(data)
+        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3"}[1 if data.ndim == 1 else data.shape[1]]
+        comp = pygltflib.UNSIGNED_INT if data.dtype.kind == "u" else pygltflib.FLOAT
+        while len(blob) % 4:
+            blob.append(0)
+        gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes,
+                                                     target=target))
+        blob.extend(data.tobytes())
+        acc = pygltflib.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=comp,
+                                 count=len(data), type=kind)
+        if kind == "VEC3" and target == pygltflib.ARRAY_BUFFER and comp == pygltflib.FLOAT:
+            acc.min = data.min(axis=0).tolist()
+            acc.max = data.max(axis=0).tolist()
+        gltf.accessors.append(acc)
+        return len(gltf.accessors) - 1
+
+    for prim in primitives:
+        v = np.asarray(prim["vertices"], np.float32)
+        attrs = pygltflib.Attributes(POSITION=add(v, pygltflib.ARRAY_BUFFER))
+        if prim.get("normals") is not None:
+            attrs.NORMAL = add(np.asarray(prim["normals"], np.float32), pygltflib.ARRAY_BUFFER)
+        if prim.get("uv") is not None:
+            attrs.TEXCOORD_0 = add(np.asarray(prim["uv"], np.float32), pygltflib.ARRAY_BUFFER)
+        if prim.get("uv1") is not None:
+            attrs.TEXCOORD_1 = add(np.asarray(prim["uv1"], np.float32), pygltflib.ARRAY_BUFFER)
+        indices = add(np.asarray(prim["faces"], np.uint32).ravel(), pygltflib.ELEMENT_ARRAY_BUFFER)
+        gltf.meshes.append(pygltflib.Mesh(primitives=[pygltflib.Primitive(
+            attributes=attrs, indices=indices, material=prim.get("material"))]))
+    gltf.materials = list(materials)
+    placed = nodes if nodes is not None else [(i, (0.0, 0.0, 0.0)) for i in range(len(primitives))]
+    for mesh, translation in placed:
+        gltf.nodes.append(pygltflib.Node(mesh=mesh, translation=list(translation)))
+    gltf.scenes = [pygltflib.Scene(nodes=list(range(len(placed))))]
+    gltf.scene = 0
+    gltf.extensionsUsed = list(extensions_used)
+    gltf.buffers = [pygltflib.Buffer(byteLength=len(blob))]
+    gltf.set_binary_blob(bytes(blob))
+    gltf.save_binary(str(path))
+    return path
+
+
+def read_image(path) -> np.ndarray:
+    """(H, W, C) float64 pixels of an image file through OpenImageIO (integers scaled to [0, 1])."""
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(path))
+    assert image is not None, oiio.geterror()
+    try:
+        pixels = np.asarray(image.read_image(oiio.FLOAT), np.float64)
+    finally:
+        image.close()
+    return pixels if pixels.ndim == 3 else pixels[:, :, None]

@@ -1,15 +1,16 @@
-"""Every mesh of the corpus bakes: finite AO in [0, 1]; the grid converges to the exact SDF."""
+"""Every mesh of the corpus bakes, per vertex and to a texture; the grid converges to the exact SDF."""
 
 from __future__ import annotations
 
 import pytest
 
 from aobake.accuracy import grid_errors
+from aobake.gltf import open_document
 from aobake.load import load_scene
 from aobake.pipeline import bake
 from aobake.settings import DEFAULTS
 
-from conftest import MESH_FILES, asset
+from conftest import MESH_FILES, asset, errors_of, validate
 
 
 @pytest.mark.parametrize("name", MESH_FILES)
@@ -32,3 +33,17 @@ def test_grid_converges_to_exact(name):
     assert all(b < a for a, b in zip(means, means[1:])), means
     # at 1/16 of R the mean error is far under one 8-bit step on these assets
     assert means[-1] < 1 / 255, means
+
+
+@pytest.mark.parametrize("name", MESH_FILES)
+def test_every_asset_bakes_to_a_texture(name, tmp_path):
+    out = tmp_path / "out.glb"
+    report = bake(asset(name), out, DEFAULTS.replace(texture=256))
+    assert 0.0 <= report.ao["min"] <= report.ao["mean"] <= report.ao["max"] <= 1.0
+    assert report.counts["images"] == len(report.uv) > 0
+    assert report.counts["samples"] > 0
+    doc = open_document(out)
+    occluded = [m for m in doc.gltf.materials if m.occlusionTexture is not None]
+    assert occluded, "no material names the AO texture"
+    errors = {e for e in errors_of(validate(out)[0])}
+    assert errors <= errors_of(validate(asset(name))[0]) if name.endswith((".gltf", ".glb")) else not errors

@@ -122,3 +122,37 @@ def test_installed_command_end_to_end(tmp_path):
     assert out.exists() and proc.stdout.startswith("wrote")
     shim = subprocess.run([sys.executable, str(ROOT / "cli.py"), "--version"], capture_output=True, text=True)
     assert shim.returncode == 0 and "aobake" in shim.stdout
+
+
+def test_texture_bake_from_the_command_line(tmp_path):
+    out, report = tmp_path / "b.gltf", tmp_path / "r.json"
+    result = run("bake", SAMPLE, out, "--texture", 64, "--supersample", 2, "--bit-depth", 16, "--padding", 3,
+                 "--report", report, "-v")
+    assert result.exit_code == 0, result.output
+    assert "texel samples" in result.stdout and "generated (xatlas)" in result.stderr
+    data = json.loads(report.read_text())
+    assert data["settings"]["texture"] == 64 and data["settings"]["bit_depth"] == 16
+    assert data["uv"][0]["uv"] == "generated (xatlas)" and "uv" in data["timings"]
+    assert (tmp_path / "b_ao.png").exists()
+
+
+@pytest.mark.parametrize("args,code,message", [
+    (["--texture", "64", "OUT.ply"], 1, "glb or .gltf"),
+    (["--texture", "64", "--uv", "5", "OUT.glb"], 2, "TEXCOORD_5"),
+    (["--texture", "4", "OUT.glb"], 2, "--texture"),
+    (["--texture", "64", "--format", "tiff", "OUT.glb"], 2, "--format"),
+])
+def test_texture_flag_errors(tmp_path, args, code, message):
+    args = [str(tmp_path / a) if a.startswith("OUT") else a for a in args]
+    result = run("bake", SAMPLE, *args[-1:], *args[:-1])
+    assert result.exit_code == code, result.output
+    assert message in result.output
+    assert not any(tmp_path.iterdir())
+
+
+def test_info_says_which_uvs_a_texture_bake_takes():
+    result = run("info", asset("Duck.glb"))
+    assert result.exit_code == 0, result.output
+    assert "texture bake" in result.stdout and "overlap" in result.stdout
+    data = json.loads(run("info", asset("WaterBottle/PF_WaterBottle_MR.gltf"), "--json").stdout)
+    assert data["texture_uv"][0]["uv"] == "TEXCOORD_0"

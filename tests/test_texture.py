@@ -1,0 +1,407 @@
+"""Texture bakes: texel-space oracle, padding, seams, texture vs vertex, UV paths, attribute rebuild, images."""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib
+import pytest
+import trimesh
+
+from aobake.ao import calc_ao
+from aobake.errors import OutputError, SettingsError
+from aobake.gltf import open_document
+from aobake.load import load_scene
+from aobake.pipeline import bake, resolve_radius
+from aobake.samples import Samples, vertex_samples
+from aobake.sdf import ExactSdf
+from aobake.settings import DEFAULTS
+from aobake.texels import TexelSamples, ao_images, texel_samples
+from aobake.uv import MapGroup, UvPlan, plan_uvs
+from aobake.write_texture import write_texture_output
+
+from conftest import ROOT, asset, box_mesh, errors_of, read_image, validate, write_gltf
+
+H = np.array([0.01, 0.04, 0.07, 0.10, 0.13])
+A = 0.95 ** np.arange(5)
+SAMPLE = ROOT / "samples" / "blocks.glb"
+
+
+def floor_and_wall_scene(path, floor_width=0.25):
+    """A floor top (material 0, UVs exactly its x/z extent) beside a wall at x = 0 (material 1, no UVs).
+
+    Floor top: x in [-w, 0], z in [-0.5, 0.5], y = 0; u = (x + w) / w, v = z + 0.5.
+    """
+    w = floor_width
+    top_v = np.array([[-w, 0, -0.5], [0, 0, -0.5], [0, 0, 0.5], [-w, 0, 0.5]], float)
+    top_f = np.array([[0, 2, 1], [0, 3, 2]])  # wound to face +y
+    uv = np.column_stack([(top_v[:, 0] + w) / w, top_v[:, 2] + 0.5])
+    floor = box_mesh((-w, -0.1, -0.5), (0, 0, 0.5))
+    keep = ~((floor.face_normals[:, 1] > 0.9))
+    rest = trimesh.util.concatenate([trimesh.Trimesh(floor.vertices, floor.faces[keep], process=False),
+                                     box_mesh((0, -0.1, -2), (1, 1, 2))])
+    materials = [pygltflib.Material(name="floor"), pygltflib.Material(name="rest")]
+    return write_gltf(path, [
+        dict(vertices=top_v, faces=top_f, normals=np.tile([0, 1, 0], (4, 1)), uv=uv, material=0),
+        dict(vertices=rest.vertices, faces=rest.faces, material=1)], materials)
+
+
+def expected_floor_ao(width, floor_width=0.25):
+    u = (np.arange(width) + 0.5) / width
+    gap = floor_width * (1 - u)  # horizontal distance to the wall
+    occ = (np.maximum(H[None, :] - gap[:, None], 0) * A).sum(axis=1)
+    return np.clip(1 - 3 * occ, 0, 1)
+
+
+def test_texel_oracle_floor_beside_wall(tmp_path):
+    src = floor_and_wall_scene(tmp_path / "fw.glb")
+    out = tmp_path / "fw_ao.gltf"
+    report = bake(src, out, DEFAULTS.replace(texture=64, radius=0.13, method="exact", bit_depth=16))
+    floor = [g for g in report.uv if g["materials"][0]["material"] == 0][0]
+    assert floor["uv"] == "TEXCOORD_0"
+    pixels = read_image(tmp_path / "fw_ao_ao_floor.png")[:, :, 0]
+    expected = np.broadcast_to(expected_floor_ao(64), (64, 64))
+    # exact SDF, texel centres inside the quad: only 16-bit quantisation remains
+    assert np.abs(pixels - expected).max() <= 0.5 / 65535 + 1e-6
+
+
+def test_texel_oracle_through_the_grid(tmp_path):
+    src = floor_and_wall_scene(tmp_path / "fw.glb")
+    bake(src, tmp_path / "o.gltf", DEFAULTS.replace(texture=64, radius=0.13, bit_depth=16))
+    pixels = read_image(tmp_path / "o_ao_floor.png")[:, :, 0]
+    # the grid's stated bound (test_ao_oracles): 3 * sum(0.95^i) * cell / 2 / s, cell = R / 12
+    bound = 3 * A.sum() * (0.13 / 12 / 2)
+    assert np.abs(pixels - expected_floor_ao(64)[None, :]).max() <= bound
+
+
+def test_padding_fills_every_texel_within_reach():
+    size, padding = 64, 5
+    yy, xx = np.mgrid[0:size, 0:size]
+    disc = ((xx - 20) ** 2 + (yy - 30) ** 2 < 8 ** 2).ravel()
+    texel = np.flatnonzero(disc)
+    ao = np.linspace(0.2, 0.9, len(texel))
+    n = len(texel)
+    samples = Samples(np.zeros((n, 3)), np.tile([0.0, 1.0, 0.0], (n, 1)), np.ones(n, bool))
+    texels = TexelSamples(samples, np.zeros(n, np.int64), texel, np.ones(n))
+    plan = UvPlan((MapGroup("g", (None,), (0,), None, ("test",), size, size),), (None,))
+    (image,) = ao_images(texels, ao, plan, padding)
+    from scipy.ndimage import distance_transform_edt
+
+    covered = disc.reshape(size, size)
+    assert (image.covered == covered).all()
+    distance, (iy, ix) = distance_transform_edt(~covered, return_indices=True)
+    values = np.full(size * size, np.nan)
+    values[texel] = ao
+    values = values.reshape(size, size)
+    near = (distance > 0) & (distance <= padding)
+    assert np.allclose(image.values[near], values[iy, ix][near], atol=1e-6)  # nearest covered texel
+    assert np.allclose(image.values[covered], values[covered], atol=1e-6)
+    assert np.allclose(image.values[distance > padding], ao.mean(), atol=1e-6)  # mip levels average right
+
+
+def _bilinear(image, uv):
+    """Sample (H, W) ``image`` at glTF UVs like a GPU: texel centres at (i + 0.5) / W, clamped."""
+    h, w = image.shape
+    x = np.clip(uv[:, 0] * w - 0.5, 0, w - 1)
+    y = np.clip(uv[:, 1] * h - 0.5, 0, h - 1)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx, fy = x - x0, y - y0
+    top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
+    bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def _primitive_arrays(doc, prim, texcoord):
+    pos = doc.accessor(prim.attributes.POSITION)
+    uv = doc.accessor(getattr(prim.attributes, f"TEXCOORD_{texcoord}"))
+    faces = doc.accessor(prim.indices).reshape(-1, 3).astype(np.int64)
+    return pos, uv, faces
+
+
+def seam_pairs(pos, uv, faces):
+    """For every 3D edge shared by two triangles whose UVs differ there: the UVs of both sides, (E, 2, 2, 2)."""
+    key = {tuple(p): i for i, p in enumerate(np.round(pos, 6).tolist())}
+    vid = np.array([key[tuple(p)] for p in np.round(pos, 6).tolist()])
+    sides = {}
+    for f in faces:
+        for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+            pa, pb = vid[a], vid[b]
+            k = (min(pa, pb), max(pa, pb))
+            ends = (uv[a], uv[b]) if pa < pb else (uv[b], uv[a])
+            sides.setdefault(k, []).append(np.array(ends))
+    return np.array([np.stack(s) for s in sides.values() if len(s) == 2 and not np.allclose(s[0], s[1])])
+
+
+def test_seams_match_when_rendered_from_both_sides(tmp_path):
+    out = tmp_path / "capsule_ao.glb"
+    bake(asset("capsule.obj"), out, DEFAULTS.replace(texture=512, uv="generate"))
+    doc = open_document(out)
+    prim = doc.gltf.meshes[0].primitives[0]
+    k = doc.gltf.materials[prim.material].occlusionTexture.texCoord
+    pos, uv, faces = _primitive_arrays(doc, prim, k)
+    pairs = seam_pairs(pos, uv, faces)
+    assert len(pairs) > 20  # xatlas cut the capsule into charts
+    from aobake.image import image_bytes, decode
+
+    blob, _ = image_bytes(doc, doc.gltf.materials[prim.material].occlusionTexture.index)
+    image = decode(blob)[:, :, 0]
+    t = np.array([0.25, 0.5, 0.75])[:, None]
+    a = [_bilinear(image, e[0, 0] * (1 - t) + e[0, 1] * t) for e in pairs]
+    b = [_bilinear(image, e[1, 0] * (1 - t) + e[1, 1] * t) for e in pairs]
+    diff = np.abs(np.concatenate(a) - np.concatenate(b))
+    assert diff.mean() < 2 / 255 and np.percentile(diff, 99) < 12 / 255, (diff.mean(), diff.max())
+
+
+def test_texture_agrees_with_vertex_bake_on_a_fine_mesh(tmp_path):
+    # spot: 5.9k triangles on a clean UV atlas; the texture at each vertex's UV against the vertex AO
+    src = asset("spot/spot_triangulated.obj")
+    settings = DEFAULTS.replace(texture=1024, bit_depth=16, method="exact")
+    out = tmp_path / "spot_ao.gltf"
+    bake(src, out, settings)
+    image = read_image(tmp_path / "spot_ao_ao.png")[:, :, 0]
+    scene = load_scene(src)
+    s = vertex_samples(scene)
+    vertex_ao = calc_ao(ExactSdf(scene.vertices, scene.faces), s.points, s.normals,
+                        resolve_radius(settings, scene), active=s.active).ao
+    uv = scene.part_texcoords(scene.parts[0], 0)
+    uv = uv - np.floor(uv)  # the sampler repeats
+    texture_ao = _bilinear(image, uv)
+    diff = np.abs(texture_ao - vertex_ao)[s.active]
+    # stated tolerance: mean under 1/255, 99% within 8/255
+    assert diff.mean() < 1 / 255 and np.percentile(diff, 99) < 8 / 255, (diff.mean(), np.percentile(diff, 99))
+
+
+UV_PATHS = {  # asset: {material: expected set (None = generated)}
+    "Duck.glb": {0: None},                                   # mirrored halves overlap
+    "CesiumMilkTruck.glb": {0: None, 1: None, 2: None, 3: None},  # overlaps, no UVs
+    "kenney-city/building-small-c.glb": {0: None},           # palette: zero-area UVs
+    "quadknot.obj": {None: None},                            # zero-area UVs
+    "stanford-bunny.obj": {None: None},                      # no UVs
+    "deccer-cubes/SM_Deccer_Cubes_Textured_Complex.gltf": {m: None for m in range(5)},  # 100% overlap
+    "spot/spot_triangulated.obj": {None: 0},                 # clean atlas (one chart pokes past u = 0)
+    "WaterBottle/PF_WaterBottle_MR.gltf": {0: 0},            # clean atlas
+    "capsule.obj": {None: 0},
+    "TestScene.gltf": {0: None, 1: 0, 2: 1, 3: None, 4: 1},  # tiling TEXCOORD_0, clean TEXCOORD_1 on some
+}
+
+
+@pytest.mark.parametrize("name", sorted(UV_PATHS))
+def test_uv_auto_takes_the_right_path(name):
+    scene = load_scene(asset(name))
+    plan = plan_uvs(scene, DEFAULTS.replace(texture=1024), generate=False)
+    got = {m: g.texcoord for g in plan.groups for m in g.materials}
+    assert got == UV_PATHS[name], [g.describe() for g in plan.groups]
+
+
+def test_forced_uv_sets(tmp_path):
+    scene = load_scene(asset("Duck.glb"))
+    plan = plan_uvs(scene, DEFAULTS.replace(texture=256, uv="existing"), generate=False)
+    assert plan.groups[0].texcoord == 0 and "overlap" in plan.groups[0].reasons[0]
+    with pytest.raises(SettingsError, match="TEXCOORD_1"):
+        plan_uvs(scene, DEFAULTS.replace(texture=256, uv="1"), generate=False)
+    plan = plan_uvs(load_scene(asset("capsule.obj")), DEFAULTS.replace(texture=256, uv="generate"))
+    assert plan.groups[0].texcoord is None and plan.layouts[0] is not None
+
+
+def _corner_values(doc, prim, name, k=None):
+    index = getattr(prim.attributes, name) if k is None else prim.targets[k][name]
+    faces = doc.accessor(prim.indices).reshape(-1, 3) if prim.indices is not None else None
+    return doc.accessor(index, raw=True)[faces.ravel()] if faces is not None else doc.accessor(index, raw=True)
+
+
+@pytest.mark.parametrize("name", ["CesiumMilkTruck.glb", "TestScene.gltf", "Duck.glb",
+                                  "deccer-cubes/SM_Deccer_Cubes_Textured_Complex.gltf",
+                                  "kenney-city/building-small-c.glb", "mode5.gltf"])
+def test_generated_layout_keeps_every_attribute(tmp_path, name):
+    """Corner by corner, every attribute of every rebuilt primitive equals the original's."""
+    src = asset(name)
+    out = tmp_path / "o.glb"
+    bake(src, out, DEFAULTS.replace(texture=128, uv="generate"))
+    before, after = open_document(src), open_document(out)
+    from aobake.load import triangulate_mode
+
+    checked = 0
+    for m, (old_mesh, new_mesh) in enumerate(zip(before.gltf.meshes, after.gltf.meshes)):
+        for old, new in zip(old_mesh.primitives, new_mesh.primitives):
+            if (old.mode or 4) not in (4, 5, 6):
+                continue
+            n_old = len(before.accessor(old.attributes.POSITION))
+            idx = before.accessor(old.indices).ravel() if old.indices is not None else np.arange(n_old)
+            old_faces = triangulate_mode(idx.astype(np.int64), old.mode or 4)
+            new_faces = after.accessor(new.indices).reshape(-1, 3).astype(np.int64)
+            assert new.mode in (None, 4) and len(new_faces) == len(old_faces)
+            for attr, index in vars(old.attributes).items():
+                if not isinstance(index, int):
+                    continue
+                a = before.accessor(index, raw=True)[old_faces.ravel()]
+                b = after.accessor(getattr(new.attributes, attr), raw=True)[new_faces.ravel()]
+                assert a.dtype == b.dtype and np.array_equal(a, b), (m, attr)
+                checked += 1
+            k = sum(1 for a in vars(old.attributes) if a.startswith("TEXCOORD_") and
+                    getattr(old.attributes, a) is not None)
+            assert getattr(new.attributes, f"TEXCOORD_{k}") is not None
+            material = after.gltf.materials[new.material]
+            assert material.occlusionTexture.texCoord == k
+    assert checked
+    report = validate(out)[0]
+    assert report["issues"]["numErrors"] == 0 or errors_of(report) <= errors_of(validate(src)[0])
+
+
+def test_morph_targets_skins_and_colours_survive_a_new_layout(tmp_path):
+    """A primitive with COLOR_0 (normalized u8), JOINTS_0/WEIGHTS_0 and a morph target, rebuilt by xatlas."""
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    src = write_gltf(tmp_path / "s.glb", [dict(vertices=sphere.vertices, faces=sphere.faces,
+                                              normals=sphere.vertex_normals)])
+    gltf = pygltflib.GLTF2().load(str(src))
+    doc = open_document(src)
+    n = len(sphere.vertices)
+    rng = np.random.default_rng(1)
+    prim = gltf.meshes[0].primitives[0]
+    doc.gltf = gltf
+    prim.attributes.COLOR_0 = doc.add_accessor(rng.integers(0, 255, (n, 3)).astype(np.uint8), normalized=True)
+    prim.attributes.JOINTS_0 = doc.add_accessor(rng.integers(0, 4, (n, 4)).astype(np.uint8))
+    w = rng.random((n, 4)).astype(np.float32)
+    prim.attributes.WEIGHTS_0 = doc.add_accessor(w / w.sum(axis=1, keepdims=True))
+    prim.targets = [{"POSITION": doc.add_accessor((sphere.vertex_normals * 0.1).astype(np.float32), minmax=True)}]
+    gltf.meshes[0].weights = [0.5]
+    from aobake.write import gltf_files
+
+    files, _ = gltf_files(doc, src, tmp_path / "rich.glb")
+    (tmp_path / "rich.glb").write_bytes(files[tmp_path / "rich.glb"])
+    out = tmp_path / "rich_ao.glb"
+    bake(tmp_path / "rich.glb", out, DEFAULTS.replace(texture=128, uv="generate"))
+    before, after = open_document(tmp_path / "rich.glb"), open_document(out)
+    old, new = before.gltf.meshes[0].primitives[0], after.gltf.meshes[0].primitives[0]
+    for name in ("POSITION", "NORMAL", "COLOR_0", "JOINTS_0", "WEIGHTS_0"):
+        assert np.array_equal(_corner_values(before, old, name), _corner_values(after, new, name)), name
+    assert after.gltf.accessors[new.attributes.COLOR_0].normalized
+    assert np.array_equal(_corner_values(before, old, "POSITION", 0), _corner_values(after, new, "POSITION", 0))
+    assert validate(out)[0]["issues"]["numErrors"] == 0
+
+
+def _stage_images(src, settings):
+    scene = load_scene(src)
+    plan = plan_uvs(scene, settings)
+    s = vertex_samples(scene)
+    texels = texel_samples(scene, plan, s.normals, settings.supersample)
+    ao = calc_ao(ExactSdf(scene.vertices, scene.faces), texels.samples.points, texels.samples.normals,
+                 resolve_radius(settings, scene), active=texels.samples.active).ao
+    return scene, plan, ao_images(texels, ao, plan, settings.texture_padding)
+
+
+@pytest.mark.parametrize("bits,fmt,tolerance", [(8, "png", 0.5 / 255), (16, "png", 0.5 / 65535), (8, "exr", 0.0)])
+def test_images_read_back_as_baked(tmp_path, bits, fmt, tolerance):
+    settings = DEFAULTS.replace(texture=128, bit_depth=bits, image_format=fmt)
+    scene, plan, images = _stage_images(SAMPLE, settings)
+    out = tmp_path / "blocks_ao.gltf"
+    written = write_texture_output(scene, plan, images, out, settings)
+    suffix = "exr" if fmt == "exr" else "png"
+    pixels = read_image(tmp_path / f"blocks_ao_ao.{suffix}")[:, :, 0]
+    assert np.abs(pixels - images[0].values).max() <= tolerance + 1e-7
+    if fmt == "exr":  # the glTF names a 16-bit PNG copy
+        png = read_image(tmp_path / "blocks_ao_ao.png")[:, :, 0]
+        assert np.abs(png - images[0].values).max() <= 0.5 / 65535 + 1e-7
+    assert validate(out)[0]["issues"]["numErrors"] == 0
+    assert out in written.files
+
+
+def test_glb_embeds_the_image_and_gltf_points_at_a_file(tmp_path):
+    bake(SAMPLE, tmp_path / "a.glb", DEFAULTS.replace(texture=64))
+    bake(SAMPLE, tmp_path / "b.gltf", DEFAULTS.replace(texture=64))
+    a, b = open_document(tmp_path / "a.glb"), open_document(tmp_path / "b.gltf")
+    assert a.gltf.images[-1].bufferView is not None and a.gltf.images[-1].mimeType == "image/png"
+    assert b.gltf.images[-1].uri == "b_ao.png" and (tmp_path / "b_ao.png").exists()
+    for doc in (a, b):
+        for material in doc.gltf.materials:
+            info = material.occlusionTexture
+            assert info is not None and (info.strength in (None, 1.0))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.glb", "b.aobake.bin", "b.bin", "b.gltf", "b_ao.png"]
+
+
+def test_pack_orm_keeps_roughness_and_metallic(tmp_path):
+    src = asset("WaterBottle/PF_WaterBottle_MR.gltf")
+    out = tmp_path / "bottle.gltf"
+    report = bake(src, out, DEFAULTS.replace(texture=256, pack_orm=True))
+    assert any("replaced" in w for w in report.warnings)  # it had an occlusion map
+    doc = open_document(out)
+    material = doc.gltf.materials[0]
+    mr = material.pbrMetallicRoughness.metallicRoughnessTexture.index
+    assert material.occlusionTexture.index == mr
+    packed = read_image(tmp_path / doc.gltf.images[doc.gltf.textures[mr].source].uri)
+    original = read_image(src.parent / "PF_WaterBottle_MR_occlusionRoughnessMetallic.png")
+    assert packed.shape[:2] == original.shape[:2]  # baked at the ORM image's size
+    assert np.abs(packed[:, :, 1:3] - original[:, :, 1:3]).max() <= 0.5 / 255 + 1e-7
+    assert not np.allclose(packed[:, :, 0], original[:, :, 0])
+    assert validate(out)[0]["issues"]["numErrors"] == 0
+
+
+def test_unlit_materials_get_no_map_unless_asked(tmp_path):
+    src = floor_and_wall_scene(tmp_path / "fw.glb")
+    gltf = pygltflib.GLTF2().load(str(src))
+    gltf.materials[1].extensions = {"KHR_materials_unlit": {}}
+    gltf.extensionsUsed = ["KHR_materials_unlit"]
+    gltf.save(str(tmp_path / "unlit.glb"))
+    report = bake(tmp_path / "unlit.glb", tmp_path / "o.glb", DEFAULTS.replace(texture=32))
+    assert [m["material"] for g in report.uv for m in g["materials"]] == [0]
+    assert any("unlit" in w for w in report.warnings)
+    report = bake(tmp_path / "unlit.glb", tmp_path / "o2.glb", DEFAULTS.replace(texture=32, include_unlit=True))
+    assert sorted(m["material"] for g in report.uv for m in g["materials"]) == [0, 1]
+
+
+def test_blended_primitives_receive_but_do_not_cast(tmp_path):
+    top_v = np.array([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]], float)
+    floor = box_mesh((-1, -0.1, -1), (1, 0, 1))
+    base = trimesh.Trimesh(floor.vertices, floor.faces[floor.face_normals[:, 1] < 0.9], process=False)
+    glass = box_mesh((-2, 0.02, -2), (2, 0.03, 2))  # a pane just above the floor, wider than it
+    materials = [pygltflib.Material(name="floor"), pygltflib.Material(name="glass", alphaMode="BLEND")]
+    src = write_gltf(tmp_path / "g.glb", [
+        dict(vertices=top_v, faces=[[0, 2, 1], [0, 3, 2]], normals=np.tile([0, 1, 0], (4, 1)), material=0),
+        dict(vertices=base.vertices, faces=base.faces, material=0),
+        dict(vertices=glass.vertices, faces=glass.faces, material=1)], materials)
+    settings = DEFAULTS.replace(radius=0.13, encoding="attribute", method="exact")
+    bake(src, tmp_path / "a.glb", settings)
+    bake(src, tmp_path / "b.glb", settings.replace(blend_occludes=True))
+    ao = [open_document(tmp_path / f).accessor(
+        open_document(tmp_path / f).gltf.meshes[0].primitives[0].attributes._OCCLUSION).ravel()
+        for f in ("a.glb", "b.glb")]
+    # calcao.md with the pane 0.02..0.03 above: taps at 0.04..0.13 are 0.03 closer to it than to the floor
+    occ = 0.03 * A[1:].sum()
+    assert np.allclose(ao[0], 1.0, atol=1e-6)
+    assert np.allclose(ao[1], 1 - 3 * occ, atol=1e-5)
+
+
+def test_texture_bake_refuses_ply_output_before_baking(tmp_path):
+    with pytest.raises(OutputError, match="glb or .gltf"):
+        bake(SAMPLE, tmp_path / "o.ply", DEFAULTS.replace(texture=64))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_vertex_bake_never_unwraps(monkeypatch, tmp_path):
+    import xatlas
+
+    def boom(*a, **k):
+        raise AssertionError("xatlas called by a vertex bake")
+
+    monkeypatch.setattr(xatlas, "Atlas", boom)
+    bake(SAMPLE, tmp_path / "o.glb")
+
+
+def test_texture_bake_samples_only_texels(tmp_path):
+    report = bake(SAMPLE, tmp_path / "o.glb", DEFAULTS.replace(texture=64))
+    # one calcAO sample per covered (sub-)texel, never the vertices as well
+    assert report.counts["samples"] <= 64 * 64
+    assert report.counts["grid_nodes_computed"] < report.counts["grid_nodes_dense"]
+
+
+def test_supersampling_averages_sub_samples(tmp_path):
+    src = floor_and_wall_scene(tmp_path / "fw.glb")
+    one = bake(src, tmp_path / "a.gltf", DEFAULTS.replace(texture=32, radius=0.13, method="exact", bit_depth=16))
+    four = bake(src, tmp_path / "b.gltf", DEFAULTS.replace(texture=32, radius=0.13, method="exact", bit_depth=16,
+                                                           supersample=2))
+    assert four.counts["samples"] > 3.5 * one.counts["samples"]
+    pixels = read_image(tmp_path / "b_ao_floor.png")[0, :, 0]
+    # each texel is the mean of its 2 x 2 sub-samples' closed-form AO
+    u = (np.arange(64) + 0.5) / 64
+    occ = (np.maximum(H[None, :] - 0.25 * (1 - u)[:, None], 0) * A).sum(axis=1)
+    expected = np.clip(1 - 3 * occ, 0, 1).reshape(32, 2).mean(axis=1)
+    assert np.abs(pixels - expected).max() <= 0.5 / 65535 + 1e-6
