@@ -65,7 +65,7 @@ class Document:
         data = self.accessor(index, raw=True)[rows]
         target = ARRAY_BUFFER if old.type in ("SCALAR", "VEC2", "VEC3", "VEC4") else None
         new = self.add_accessor(data, target=target, normalized=bool(old.normalized),
-                                minmax=minmax or old.min is not None)
+                                minmax=minmax or bool(old.min))
         self.gltf.accessors[new].name = old.name
         return new
 
@@ -93,9 +93,10 @@ class Document:
             self.gltf.bufferViews[view].byteStride = stride
         acc = pygltflib.Accessor(bufferView=view, componentType=component, count=int(data.shape[0]),
                                  type=kind, normalized=True if normalized else None)
-        if minmax:
-            acc.min = [float(v) for v in data.min(axis=0)]
-            acc.max = [float(v) for v in data.max(axis=0)]
+        if minmax and len(data):
+            finite = np.where(np.isfinite(data), data, 0) if data.dtype.kind == "f" else data
+            acc.min = [v.item() for v in finite.min(axis=0)]
+            acc.max = [v.item() for v in finite.max(axis=0)]
         self.gltf.accessors.append(acc)
         return len(self.gltf.accessors) - 1
 

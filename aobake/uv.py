@@ -182,7 +182,7 @@ def _choose_set(scene: Scene, members, settings: BakeSettings, size: int):
 def check_uv_set(scene: Scene, members, k: int, size: int):
     """({source key: PartLayout}, problem or None): can TEXCOORD_k of these parts carry a bake?"""
     found: dict = {}
-    tris, areas, uv_areas, crossing = [], [], [], 0
+    tris, areas, uv_areas, crossing, broken = [], [], [], 0, 0
     for i in members:
         part = scene.parts[i]
         key = _source_key(part)
@@ -190,9 +190,10 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
             continue  # instances share one layout
         uv = scene.part_texcoords(part, k)
         faces = source_faces(scene, part)
-        if not np.isfinite(uv[np.unique(faces)]).all():
-            return found, "has NaN or infinite coordinates"
         tri = uv[faces]
+        bad = ~np.isfinite(tri).all(axis=(1, 2))
+        broken += int(bad.sum())
+        tri = np.where(bad[:, None, None], 0.0, tri)  # such triangles get no texels (zero UV area)
         wide = int((np.ptp(tri, axis=1) > 1 + TILE_SLACK).any(axis=1).sum())
         crossing += wide
         tri_uv, tri_face = wrap_into_tile(tri)
@@ -202,6 +203,8 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
         e0, e1 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         uv_areas.append(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]))
         tris.append(tri_uv)
+    if broken:
+        return found, f"{broken} triangle(s) have NaN or infinite UVs"
     if crossing:
         return found, f"{crossing} triangle(s) span more than one UV tile (tiling UVs)"
     area, uv_area = np.concatenate(areas), np.concatenate(uv_areas)

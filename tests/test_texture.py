@@ -405,3 +405,16 @@ def test_supersampling_averages_sub_samples(tmp_path):
     occ = (np.maximum(H[None, :] - 0.25 * (1 - u)[:, None], 0) * A).sum(axis=1)
     expected = np.clip(1 - 3 * occ, 0, 1).reshape(32, 2).mean(axis=1)
     assert np.abs(pixels - expected).max() <= 0.5 / 65535 + 1e-6
+
+
+def test_nan_uvs_are_refused_by_auto_and_survive_when_forced(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    uv = (sphere.vertices[:, :2] + 1) / 2
+    uv[0] = np.nan
+    src = write_gltf(tmp_path / "nan.glb", [dict(vertices=sphere.vertices, faces=sphere.faces, uv=uv)])
+    report = bake(src, tmp_path / "a.glb", DEFAULTS.replace(texture=32))
+    assert report.uv[0]["uv"] == "generated (xatlas)"
+    assert "NaN" in report.uv[0]["materials"][0]["reason"]
+    report = bake(src, tmp_path / "b.glb", DEFAULTS.replace(texture=32, uv="existing"))
+    assert report.uv[0]["uv"] == "TEXCOORD_0" and "NaN" in report.uv[0]["materials"][0]["reason"]
+    assert 0 <= report.ao["min"] <= report.ao["max"] <= 1
