@@ -54,10 +54,53 @@ def tap_points(points: np.ndarray, normals: np.ndarray, radius: float, taps: int
     return points[None, :, :] + h[:, None, None] * normals[None, :, :]
 
 
+def probe_directions(normals: np.ndarray, probes: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """((P, N, 3) unit probe directions, (P,) weights summing to 1) for ``probes`` probes per point.
+
+    1: the normal alone (the original).  5: the normal and 4 probes tilted 45
+    degrees, 9: the normal, 4 at 30 and 4 at 60 degrees (rotated 45 degrees in
+    azimuth): a few probes over the hemisphere, in the spirit of Unreal's
+    distance-field AO cones.  Each probe weighs cos(tilt), as in cosine-weighted AO.
+    """
+    rings = {1: [], 5: [(45.0, 0.0)], 9: [(30.0, 0.0), (60.0, 45.0)]}[probes]
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    tangent = np.cross(normals, helper)
+    length = np.linalg.norm(tangent, axis=1, keepdims=True)
+    tangent = np.divide(tangent, length, out=np.zeros_like(tangent), where=length > 0)
+    bitangent = np.cross(normals, tangent)
+    dirs, weights = [normals], [1.0]
+    for tilt, turn in rings:  # every probe of a ring shares its tilt, hence its lift cos(tilt)
+        t = np.radians(tilt)
+        for k in range(4):
+            phi = np.radians(turn + 90.0 * k)
+            dirs.append(np.cos(t) * normals + np.sin(t) * (np.cos(phi) * tangent + np.sin(phi) * bitangent))
+            weights.append(np.cos(t))
+    w = np.asarray(weights)
+    return np.stack(dirs), w / w.sum()
+
+
 def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float, *,
             taps: int = 5, falloff: float = 0.95, strength: float = 3.0,
-            sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None) -> AoResult:
-    """calcAO at ``points`` (N, 3) along unit ``normals`` (N, 3) through the distance ``field``."""
+            sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None,
+            probes: int = 1, lift: float = 1.0) -> AoResult:
+    """calcAO at ``points`` (N, 3) along unit ``normals`` (N, 3) through the distance ``field``.
+
+    With ``probes`` > 1, the cosine-weighted mean of calcAO along ``probe_directions``.  A
+    probe tilted by t from the normal compares the distance at its tap with h cos(t), the
+    tap's height above the tangent plane (``lift``), so that a plane stays unoccluded.
+    """
+    if probes > 1:
+        dirs, weights = probe_directions(normals, probes)
+        lifts = (dirs[:, :1] * normals[None, :1]).sum(axis=2)[:, 0] if len(normals) else np.ones(len(dirs))
+        parts = [calc_ao(field, points, d, radius, taps=taps, falloff=falloff, strength=strength, active=active,
+                         lift=float(lift)) for d, lift in zip(dirs, lifts)]
+        ao = sum(w * p.ao for w, p in zip(weights, parts))
+        if sky:
+            ao = ao * (0.5 + 0.5 * (normals @ np.asarray(up, np.float64)))
+        if active is not None:
+            ao[~active] = 1.0
+        return AoResult(ao=ao, evaluations=sum(p.evaluations for p in parts),
+                        stopped=sum(p.stopped for p in parts))
     n = len(points)
     s = radius / 0.13
     heights = tap_heights(radius, taps)
@@ -70,7 +113,7 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
             break
         d = field(points[live] + h * normals[live])
         evaluations += live.size
-        occ[live] += np.maximum(h - d, 0.0) * (weight / s)
+        occ[live] += np.maximum(h * lift - d, 0.0) * (weight / s)
         weight *= falloff
         live = live[strength * occ[live] < 1.0]
     ao = np.clip(1.0 - strength * occ, 0.0, 1.0)

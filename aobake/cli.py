@@ -16,8 +16,8 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (INTEGERS, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, METHODS, RANGES,
-                       UP_CHOICES, UV_MODES, load_toml, settings_from_mapping)
+from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, METHODS, PRESETS,
+                       PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, settings_from_mapping)
 from .write import check_folder, commit_files
 
 
@@ -36,6 +36,7 @@ def main():
       aobake bake scene.glb scene_ao.glb
       aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z --sky
       aobake info scene.glb
+      aobake bench model.glb --texture 1024 --plot curve.png
     """
 
 
@@ -57,8 +58,16 @@ def main():
               help="Multiply by the sky term 0.5 + 0.5 n.up (a lighting choice, off for plain AO).")
 @click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis of the sky term (+y is glTF's; many OBJ/STL files are +z).")
+@click.option("--quality", type=click.Choice(tuple(PRESETS)), default=None,
+              help="A preset from the accuracy study (docs/accuracy.md); explicit flags override it.")
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
-              help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference).")
+              help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference for the "
+                   "grid); raytrace: ray-traced AO with Embree (reference for calcAO; needs aobake[raytrace]).")
+@click.option("--rays", type=_range("rays"), default=DEFAULTS.rays, show_default=True,
+              help="Rays per sample with --method raytrace.")
+@click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
+              show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
+                                      "hemisphere.")
 @click.option("--cell-ratio", type=_range("cell_ratio"), default=DEFAULTS.cell_ratio, show_default=True,
               help="Grid cell size as a fraction of the radius (smaller: more accurate, slower).")
 @click.option("--encoding", type=click.Choice(ENCODINGS), default=DEFAULTS.encoding, show_default=True,
@@ -96,7 +105,7 @@ def main():
 @click.option("-v", "--verbose", is_flag=True, help="Show per-stage timings.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @click.pass_context
-def bake(ctx, input, output, config, report, verbose, quiet, **flags):
+def bake(ctx, input, output, config, report, verbose, quiet, quality, **flags):
     """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
@@ -113,6 +122,8 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
       aobake bake crate.glb crate_ao.glb --texture 1024 --uv generate
       aobake bake statue.obj statue_ao.glb --texture 2048 --format exr --supersample 2
       aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
+      aobake bake model.glb out.glb --quality high
+      aobake bake model.glb out.glb --method raytrace --rays 256
     """
     explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     if {"radius", "radius_fraction"} <= explicit:
@@ -120,10 +131,14 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
     try:
         values = load_toml(config) if config else {}
         where = str(config) if config else "settings"
+        if quality:
+            values = {k: v for k, v in values.items() if k != "quality"}
+            values = {**values, **PRESETS[quality]}
         settings = settings_from_mapping(values, where=where)
         overrides = {name: flags[name] for name in explicit}
-        if "bit_depth" in overrides:
-            overrides["bit_depth"] = int(overrides["bit_depth"])
+        for name in ("bit_depth", "probes"):
+            if name in overrides:
+                overrides[name] = int(overrides[name])
         if "radius_fraction" in overrides:  # a flag beats a config file's radius
             overrides["radius"] = None
         settings = settings.replace(**overrides) if overrides else settings
@@ -169,10 +184,52 @@ def bake(ctx, input, output, config, report, verbose, quiet, **flags):
     if report:
         data = result.to_dict()
         data["timings"]["total"] = total
+        data["peak_mib"] = peak_memory_mib()
         try:
             commit_files({Path(report): json.dumps(data, indent=2).encode()}, protected=[input])
         except OutputError as exc:
             _fail(exc)
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("--texture", type=_range("texture"), default=None, metavar="SIZE",
+              help="Study a texture bake of SIZE^2 (errors per covered texel) instead of a vertex bake.")
+@click.option("--rays", "reference_rays", type=_range("rays"), default=1024, show_default=True,
+              help="Rays per sample of the ray-traced reference.")
+@click.option("--quick", is_flag=True, help="A reduced sweep (4 settings).")
+@click.option("--plot", type=click.Path(path_type=Path), default=None,
+              help="Write the error-versus-time plot (PNG; needs aobake[study]).")
+@click.option("--json", "json_out", type=click.Path(path_type=Path), default=None,
+              help="Write every figure as JSON.")
+def bench(input, texture, reference_rays, quick, plot, json_out):
+    """Measure what accuracy costs on INPUT: time, memory and error of each setting.
+
+    Errors against the exact-SDF evaluation of the same formula (the grid's
+    error) and against ray-traced AO with the same radius (calcAO's own), on
+    the same samples; cost in a fresh process per setting.  Needs aobake[raytrace].
+
+    \b
+    Examples:
+      aobake bench model.glb
+      aobake bench model.glb --texture 1024 --plot curve.png
+    """
+    from .study import study, sweep, table
+
+    try:
+        for path in [p for p in (plot, json_out) if p]:
+            check_folder(path)
+        result = study(input, texture=texture, configs=sweep(bool(texture), quick), reference_rays=reference_rays,
+                       progress=lambda message: click.echo(message, err=True))
+        if plot:
+            from .study import plot as draw
+
+            draw([result], plot)
+        if json_out:
+            commit_files({Path(json_out): json.dumps(result, indent=2).encode()}, protected=[input])
+    except AobakeError as exc:
+        _fail(exc)
+    click.echo(table(result))
 
 
 @main.command()
@@ -222,7 +279,26 @@ def info(input, as_json):
         click.echo(f"    - {problem}")
 
 
+def peak_memory_mib() -> float:
+    """This process's peak resident memory in MiB: VmHWM (Linux; reset by exec, so a child started by a
+    large parent reports its own), else getrusage's ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
+
+
 def _fail(exc: AobakeError):
     click.echo(f"error: {exc}", err=True)
     sys.exit(exc.exit_code)
 
+
+
+if __name__ == "__main__":
+    main()

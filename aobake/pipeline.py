@@ -18,10 +18,11 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .ao import calc_ao, tap_heights
+from .ao import calc_ao
 from .load import Scene, load_scene
 from .samples import vertex_samples
-from .sdf import ExactSdf, build_grid
+from .raytrace import raytrace_ao
+from .sdf import ExactSdf, sample_grid
 from .settings import DEFAULTS, BakeSettings
 from .texels import ao_images, texel_samples
 from .uv import plan_uvs
@@ -71,15 +72,20 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
             texels = texel_samples(scene, plan, vertices.normals, settings.supersample)
             samples = texels.samples
     with clock("sdf"):
-        exact = field = ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes))
+        occluders = scene.occluder_faces(settings.blend_occludes)
+        exact = field = None if settings.method == "raytrace" else ExactSdf(scene.vertices, occluders)
         if settings.method == "grid" and samples.active.any():
             on = samples.active
-            field = build_grid(exact, samples.points[on], samples.normals[on], tap_heights(radius, settings.taps),
-                               settings.cell_ratio * radius)
+            field = sample_grid(exact, samples.points[on], samples.normals[on], radius, settings.taps,
+                                settings.probes, settings.cell_ratio)
     with clock("ao"):
-        result = calc_ao(field, samples.points, samples.normals, radius, taps=settings.taps,
-                         falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
-                         up=settings.up_vector, active=samples.active)
+        if settings.method == "raytrace":  # the reference: ray-traced AO instead of calcAO
+            result = raytrace_ao(scene.vertices, occluders, samples.points, samples.normals, radius,
+                                 settings.rays, samples.active)
+        else:
+            result = calc_ao(field, samples.points, samples.normals, radius, taps=settings.taps,
+                             falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
+                             up=settings.up_vector, active=samples.active, probes=settings.probes)
     with clock("write"):
         if plan:
             images = ao_images(texels, result.ao, plan, settings.texture_padding)
@@ -99,7 +105,9 @@ def _report(scene, samples, exact, field, result, written, settings, radius, tim
     values = result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
               "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
-              "early_stops": int(result.stopped), "exact_sdf_queries": int(exact.queries)}
+              "early_stops": int(result.stopped)}
+    if exact is not None:
+        counts["exact_sdf_queries"] = int(exact.queries)
     if field is not exact:
         counts.update(grid_nodes_computed=field.computed, grid_nodes_dense=field.dense,
                       grid_cell=field.cell, grid_shape=list(field.shape))

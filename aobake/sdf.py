@@ -171,6 +171,16 @@ def _tap_keys(points, normals, heights, shift, cell, shape, keys):
             keys[p * m + k] = i + nx * (j + ny * q)
 
 
+def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
+                probes: int = 1, cell_ratio: float = 1 / 12) -> SdfGrid:
+    """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell."""
+    from .ao import probe_directions, tap_heights
+
+    dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
+    return build_grid(exact, np.tile(points, (len(dirs), 1)), dirs.reshape(-1, 3), tap_heights(radius, taps),
+                      cell_ratio * radius)
+
+
 def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
     nx, ny, _ = shape
     return ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])

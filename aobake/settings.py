@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 from .errors import SettingsError
 
-METHODS = ("grid", "exact")
+METHODS = ("grid", "exact", "raytrace")
 ENCODINGS = ("color", "uv", "attribute")
 EXISTING_COLOR = ("multiply", "replace", "error")
 UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
@@ -36,8 +36,10 @@ RANGES: dict[str, tuple[float, float]] = {
     "texture": (8, 16384),
     "supersample": (1, 8),
     "padding": (0, 512),
+    "rays": (1, 1 << 16),
 }
-INTEGERS = ("taps", "texture", "supersample", "padding")
+INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes")
+PROBE_COUNTS = (1, 5, 9)
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,13 @@ class BakeSettings:
     sky:             multiply by the sky term 0.5 + 0.5 n.up (a lighting choice).
     up:              the up axis of the sky term; glTF is +y, many OBJ/STL are +z.
     method:          "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
-                     at every tap (the reference; fine for small vertex bakes).
+                     at every tap (the reference for the grid; fine for small
+                     vertex bakes); "raytrace": not calcAO but ray-traced AO
+                     (cosine-weighted hemisphere within R, Embree), the
+                     reference for calcAO itself.
+    rays:            rays per sample with method "raytrace".
+    probes:          calcAO probes per sample: 1 (along the normal, the
+                     original), 5 or 9 (spread over the hemisphere, cosine-weighted).
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
                      largest cell whose mean error against the exact SDF stays
                      under one 8-bit step on the five assets measured (README).
@@ -91,6 +99,8 @@ class BakeSettings:
     up: str = "+y"
     method: str = "grid"
     cell_ratio: float = 1 / 12
+    rays: int = 256
+    probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"
     texture: int | None = None
@@ -132,6 +142,9 @@ class BakeSettings:
             raise SettingsError(f"setting 'uv' = {self.uv!r} is not valid: pick one of {', '.join(UV_MODES)} "
                                 f"or a UV set index 0..7")
         _choice("image_format", self.image_format, IMAGE_FORMATS)
+        if self.probes not in PROBE_COUNTS:
+            raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
+                                f"{', '.join(map(str, PROBE_COUNTS))}")
         if self.bit_depth not in BIT_DEPTHS:
             raise SettingsError(f"setting 'bit_depth' = {self.bit_depth!r} is not valid: pick 8 or 16")
         for name in INTEGERS:
@@ -168,9 +181,27 @@ def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
 DEFAULTS = BakeSettings()
 FIELDS = tuple(f.name for f in dataclasses.fields(BakeSettings))
 
+# Quality presets, chosen from the accuracy study (docs/accuracy.md): each is
+# a set of settings applied over the defaults; explicit settings override them.
+PRESETS: dict[str, dict[str, Any]] = {
+    "draft": {"cell_ratio": 1 / 6},
+    "default": {},
+    "high": {"cell_ratio": 1 / 24},
+    "exact": {"method": "exact"},
+}
+
 
 def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAULTS, where: str = "settings") -> BakeSettings:
-    """Apply ``values`` (field name -> value) over ``base``; unknown keys are errors."""
+    """Apply ``values`` (field name -> value) over ``base``; unknown keys are errors.
+
+    ``quality`` names a preset (``PRESETS``), applied first; the other keys override it.
+    """
+    values = dict(values)
+    if "quality" in values:
+        quality = values.pop("quality")
+        if quality not in PRESETS:
+            raise SettingsError(f"{where}: quality {quality!r} is not valid: pick one of {', '.join(PRESETS)}")
+        values = {**PRESETS[quality], **values}
     unknown = sorted(set(values) - set(FIELDS))
     if unknown:
         raise SettingsError(

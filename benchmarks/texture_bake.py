@@ -6,7 +6,7 @@ For each workload and texture size, in a fresh process each:
 
 - ``aobake bake IN OUT.glb --texture N``: the whole tool (load, UV choice or
   xatlas, texel sampling, sparse SDF grid, calcAO, padding, PNG, glTF).
-- the peer: Embree (embreex) with ``--rays`` cosine-weighted occlusion rays of
+- the peer: Embree (embreex, ``aobake.raytrace``) with ``--rays`` cosine-weighted occlusion rays of
   length R per texel sample, on the very same texels (aobake's load, UV and
   texel stages, then rays instead of the SDF; padding and PNG encoding as
   aobake), as design-notes.md measured it.  It prints its mean |AO| gap to
@@ -22,7 +22,6 @@ import json
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,18 +30,19 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from aobake.study import run_process  # noqa: E402
 WORKLOADS = ["CesiumMilkTruck.glb", "stanford-bunny.obj"]
 
 
 def peer(path: Path, size: int, rays: int) -> dict:
     """Embree AO on aobake's texels of ``path`` at ``size``; returns timings and agreement."""
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
-
     from aobake.ao import calc_ao, tap_heights
     from aobake.image import encode_png
     from aobake.load import load_scene
     from aobake.pipeline import resolve_radius
+    from aobake.raytrace import raytrace_ao
     from aobake.samples import vertex_samples
     from aobake.sdf import ExactSdf, build_grid
     from aobake.settings import DEFAULTS
@@ -57,15 +57,7 @@ def peer(path: Path, size: int, rays: int) -> dict:
     t_texels = time.perf_counter() - t0
     radius = resolve_radius(settings, scene)
     s = texels.samples
-    embree = rtcore_scene.EmbreeScene()
-    TriangleMesh(embree, scene.vertices.astype(np.float32), scene.faces.astype(np.int32))
-    rng = np.random.default_rng(0)
-    ao = np.ones(len(s.points))
-    chunk = max(1, (1 << 23) // rays)
-    for start in range(0, len(s.points), chunk):
-        p, n = s.points[start:start + chunk], s.normals[start:start + chunk]
-        ao[start:start + chunk] = _embree_ao(embree, p, n, radius, rays, rng)
-    ao[~s.active] = 1.0
+    ao = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, active=s.active).ao
     images = ao_images(texels, ao, plan, settings.texture_padding)
     for image in images:
         encode_png(image.values)
@@ -77,24 +69,6 @@ def peer(path: Path, size: int, rays: int) -> dict:
     ours = calc_ao(grid, s.points, s.normals, radius, active=on).ao
     return {"wall": wall, "texels_stage": t_texels, "samples": int(len(s.points)), "rays": rays,
             "mean_gap": float(np.abs(ours - ao)[on].mean())}
-
-
-def _embree_ao(embree, points, normals, radius, rays, rng):
-    """1 - fraction of ``rays`` cosine-distributed rays of length ``radius`` that hit anything."""
-    m = len(points)
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    tangent = np.cross(normals, helper)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(normals, tangent)
-    u1, u2 = rng.random((m, rays)), rng.random((m, rays))
-    r, phi = np.sqrt(u1), 2 * np.pi * u2
-    local = np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1 - u1)], axis=-1)  # (m, rays, 3)
-    dirs = (local[..., :1] * tangent[:, None] + local[..., 1:2] * bitangent[:, None] + local[..., 2:] * normals[:, None])
-    origins = points + normals * (1e-4 * radius)
-    origins = np.repeat(origins, rays, axis=0).astype(np.float32)
-    hit = embree.run(origins, dirs.reshape(-1, 3).astype(np.float32),
-                     dists=np.full(len(origins), radius, np.float32), query="OCCLUDED")
-    return 1.0 - (hit.reshape(m, rays) != -1).mean(axis=1)
 
 
 def main() -> None:
@@ -130,15 +104,9 @@ def main() -> None:
 
 
 def measure(cmd: list[str], capture: bool = False):
-    """(wall seconds, peak MiB[, stdout]) of one fresh process."""
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if capture else subprocess.DEVNULL, stderr=subprocess.PIPE)
-    out = proc.stdout.read().decode() if capture else ""
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"failed: {' '.join(cmd)}\n{proc.stderr.read().decode()}")
-    return (wall, usage.ru_maxrss / 1024, out) if capture else (wall, usage.ru_maxrss / 1024)
+    """(wall seconds, peak MiB[, stdout]) of one fresh process started from this small one."""
+    wall, peak, out = run_process(cmd, capture)
+    return (wall, peak, out) if capture else (wall, peak)
 
 
 if __name__ == "__main__":

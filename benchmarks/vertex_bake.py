@@ -15,25 +15,21 @@ import os
 import platform
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from aobake.study import run_process  # noqa: E402
 WORKLOADS = ["stanford-bunny.obj", "derived/stanford-bunny_subdiv2_1.1M.ply"]
 METHODS = [[], ["--method", "exact"]]
 
 
 def run_once(cmd: list[str]) -> tuple[float, float]:
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"failed: {' '.join(cmd)}\n{proc.stderr.read().decode()}")
-    return wall, usage.ru_maxrss / 1024  # KiB -> MiB on Linux
+    wall, peak, _ = run_process(cmd)
+    return wall, peak
 
 
 def main() -> None:

@@ -8,7 +8,6 @@ import trimesh
 
 from aobake.ao import calc_ao, tap_heights
 from aobake.sdf import ExactSdf, build_grid
-from aobake.ao import tap_heights
 
 from conftest import box_mesh
 
