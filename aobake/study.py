@@ -66,7 +66,7 @@ def sweep(texture: bool = False, quick: bool = False) -> list[Config]:
     configs += [Config(f"probes {k}", {"probes": k}) for k in (5, 9)]
     if texture:
         configs += [Config("supersample 2", {"supersample": 2})]
-    configs += [Config("exact", {"method": "exact"}), Config("exact, probes 5", {"method": "exact", "probes": 5})]
+    configs += [Config("exact", {"method": "exact"})]
     configs += [Config(f"raytrace {k}", {"method": "raytrace", "rays": k}) for k in (64, 256)]
     return configs
 
@@ -266,9 +266,9 @@ def table(result: dict) -> str:
     lines = [f"{Path(result['asset']).name}: {result['samples']:,} "
              f"{'texels' if result['texture'] else 'vertices'}, R = {result['radius']:.4g}; reference "
              f"{ref['rays']} rays (noise {ref['noise']:.4f}); {result['machine']}", "",
-             "| setting | wall s | peak MiB | sdf s | ao s | grid error mean / p99 / max (8-bit steps) "
-             "| vs ray-traced: MAE / bias / corr |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| setting | wall s | peak MiB | load / uv / samples / sdf / ao / write s "
+             "| grid error mean / p99 / max (8-bit steps) | vs ray-traced: MAE / bias / corr |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for row in result["rows"]:
         d = row["discretisation"]
         grid = f"{d['mean'] / STEP:.2f} / {d['p99'] / STEP:.1f} / {d['max'] / STEP:.1f}" if d else "-"
@@ -276,8 +276,9 @@ def table(result: dict) -> str:
         stages = row.get("stages", {})
         wall = f"{row['wall']:.2f}" if "wall" in row else "-"
         peak = f"{row['peak_mib']:.0f}" if "peak_mib" in row else "-"
-        lines.append(f"| {row['label']} | {wall} | {peak} | {stages.get('sdf', float('nan')):.2f} | "
-                     f"{stages.get('ao', row['ao_seconds']):.2f} | {grid} | "
+        parts = " / ".join(f"{stages[k]:.2f}" if k in stages else "-"
+                           for k in ("load", "uv", "samples", "sdf", "ao", "write"))
+        lines.append(f"| {row['label']} | {wall} | {peak} | {parts} | {grid} | "
                      f"{m['mae']:.3f} / {m['bias']:+.3f} / {m['corr']:.3f} |")
     return "\n".join(lines)
 

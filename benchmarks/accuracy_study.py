@@ -12,6 +12,7 @@ the grid and the model differ most from their references.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -87,8 +88,9 @@ def main() -> None:
                        progress=lambda m: print(m, file=sys.stderr, flush=True))
         result["kind"] = kind
         results.append(result)
+    (DOCS / "accuracy.json").write_text(json.dumps(results, indent=1))
     plot(results, DOCS / "accuracy_curve.png")
-    pictures = crops(args.assets / "CesiumMilkTruck.glb", 1024, args.rays)
+    pictures = crops(args.assets / "CesiumMilkTruck.glb", 1024, 256)
     write_doc(results, pictures, args.rays, time.perf_counter() - started)
 
 
@@ -98,7 +100,7 @@ def write_doc(results, pictures, rays, seconds) -> None:
     for result in results:
         parts.append(f"\n### {Path(result['asset']).name} ({result['kind']})\n\n{table(result)}\n")
     parts.append("\n## Where the error is largest\n\nCrops of CesiumMilkTruck.glb's 1024^2 AO atlas, 4x "
-                 "enlarged: default | exact SDF | ray-traced (1024 rays).\n")
+                 "enlarged: default | exact SDF | ray-traced (256 rays).\n")
     for file, caption in pictures:
         parts.append(f"\n![{caption}]({file})\n\n{caption}.\n")
     (DOCS / "accuracy.md").write_text("".join(parts))
