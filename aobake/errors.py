@@ -35,6 +35,12 @@ class OutputError(AobakeError):
     exit_code = 1
 
 
+class ResourceError(AobakeError):
+    """The bake would need more memory than the machine has: refused before allocating."""
+
+    exit_code = 1
+
+
 # Exit codes, stated once (the CLI and README use these).
 EXIT_OK = 0
 EXIT_FAILED = 1

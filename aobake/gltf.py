@@ -124,6 +124,8 @@ def open_document(path: Path) -> Document:
     except Exception as exc:  # pygltflib raises many kinds on bad input
         kind = "GLB" if is_glb else "glTF JSON"
         raise LoadError(f"{path}: not a valid {kind} file ({type(exc).__name__}: {exc})") from None
+    if not isinstance(gltf, pygltflib.GLTF2):
+        raise LoadError(f"{path}: not a valid {'GLB' if is_glb else 'glTF JSON'} file (no glTF document in it)")
     if gltf.asset is None or not str(getattr(gltf.asset, "version", "")).startswith("2"):
         raise LoadError(f"{path}: not a glTF 2.0 asset (asset.version is missing or not 2.x)")
     for ext in gltf.extensionsRequired or []:
@@ -153,6 +155,14 @@ def open_document(path: Path) -> Document:
             raise LoadError(f"{path}: buffer {i} holds {len(data)} bytes but declares byteLength {buf.byteLength} "
                             f"(truncated file?)")
         buffers.append(data)
+    for i, view in enumerate(gltf.bufferViews):
+        if not isinstance(view.buffer, int) or not 0 <= view.buffer < len(buffers):
+            raise LoadError(f"{path}: bufferView {i} points at missing buffer {view.buffer!r}")
+        length, offset = view.byteLength, view.byteOffset or 0
+        if not isinstance(length, int) or not isinstance(offset, int) or length < 0 or offset < 0 or \
+                offset + length > len(buffers[view.buffer]):
+            raise LoadError(f"{path}: bufferView {i} (offset {offset!r}, length {length!r}) lies outside buffer "
+                            f"{view.buffer} ({len(buffers[view.buffer])} bytes)")
     return Document(gltf=gltf, buffers=buffers, path=path)
 
 
@@ -181,6 +191,13 @@ def read_accessor(doc: Document, index: int, raw: bool = False) -> np.ndarray:
             raise LoadError(f"{where}: bufferView {acc.bufferView} points at missing buffer {view.buffer}")
         else:
             buf = doc.buffers[view.buffer]
+        for name in ("byteLength", "byteOffset", "byteStride"):
+            value = getattr(view, name)
+            if (value is None and name == "byteLength") or (value is not None and (
+                    not isinstance(value, int) or isinstance(value, bool) or value < 0)):
+                raise LoadError(f"{where}: bufferView {acc.bufferView} has an invalid {name} ({value!r})")
+        if acc.byteOffset is not None and (not isinstance(acc.byteOffset, int) or acc.byteOffset < 0):
+            raise LoadError(f"{where} has an invalid byteOffset ({acc.byteOffset!r})")
         elem = dtype.itemsize * n
         stride = view.byteStride or elem
         start = (view.byteOffset or 0) + (acc.byteOffset or 0)

@@ -195,6 +195,14 @@ def _load_gltf(path: Path) -> Scene:
             if pos.shape[1] != 3:
                 raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} POSITION is not VEC3")
             count = len(pos)
+            for name, index in vars(attrs).items():
+                if isinstance(index, int) and 0 <= index < len(gltf.accessors) and \
+                        gltf.accessors[index].count != count:
+                    raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} attribute {name} has "
+                                    f"{gltf.accessors[index].count} elements but POSITION has {count}")
+                if isinstance(index, int) and not 0 <= index < len(gltf.accessors):
+                    raise LoadError(f"{path}: mesh {node.mesh} primitive {prim_index} attribute {name} "
+                                    f"points at missing accessor {index}")
             idx = (doc.accessor(prim.indices).ravel().astype(np.int64) if prim.indices is not None
                    else np.arange(count, dtype=np.int64))
             if idx.size and (idx.min() < 0 or idx.max() >= count):

@@ -103,11 +103,12 @@ class SdfGrid:
         local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
         out = np.empty(len(local))
         lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
-        status = _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners,
-                            self.values, out)
-        if status == 1:
-            raise ValueError("SdfGrid queried outside its box")
-        if status == 2:
+        _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
+        missed = np.isnan(out)  # the kernel marks points it has no cell for (values are never NaN)
+        if missed.any():
+            ijk = np.floor(local[missed])
+            if (ijk < 0).any() or (ijk >= np.asarray(self.shape) - 1).any():
+                raise ValueError("SdfGrid queried outside its box")
             raise ValueError("SdfGrid queried outside the cells it was built for")
         return out
 
@@ -130,7 +131,7 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
     origin = np.floor(lo / cell) * cell - cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
     keys = np.empty(len(points) * len(heights), np.int64)
-    _tap_keys(points, normals, heights, exact.center + origin, float(cell), np.asarray(shape, np.int64), keys)
+    _tap_keys(points, normals, heights, exact.center, origin, float(cell), np.asarray(shape, np.int64), keys)
     dense = int(np.prod(np.asarray(shape, np.int64)))
     offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
     lookup = None
@@ -159,16 +160,22 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
 
 
 @njit(cache=True, parallel=True)
-def _tap_keys(points, normals, heights, shift, cell, shape, keys):
-    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major)."""
+def _tap_keys(points, normals, heights, center, origin, cell, shape, keys):
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major).
+
+    The arithmetic is the query's, operation for operation (``SdfGrid.__call__``:
+    tap, minus centre, minus origin, over cell), so a tap on a cell boundary is
+    marked in the very cell its query will read.
+    """
     nx, ny = shape[0], shape[1]
     m = len(heights)
     for p in prange(len(points)):
         for k in range(m):
-            i = int(np.floor((points[p, 0] + heights[k] * normals[p, 0] - shift[0]) / cell))
-            j = int(np.floor((points[p, 1] + heights[k] * normals[p, 1] - shift[1]) / cell))
-            q = int(np.floor((points[p, 2] + heights[k] * normals[p, 2] - shift[2]) / cell))
-            keys[p * m + k] = i + nx * (j + ny * q)
+            c = np.empty(3, np.int64)
+            for a in range(3):
+                tap = points[p, a] + heights[k] * normals[p, a]
+                c[a] = int(np.floor(((tap - center[a]) - origin[a]) / cell))
+            keys[p * m + k] = c[0] + nx * (c[1] + ny * c[2])
 
 
 def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
@@ -177,8 +184,23 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
     from .ao import probe_directions, tap_heights
 
     dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
+    _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
     return build_grid(exact, np.tile(points, (len(dirs), 1)), dirs.reshape(-1, 3), tap_heights(radius, taps),
                       cell_ratio * radius)
+
+
+def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, cell_ratio: float) -> None:
+    """Refuse (``ResourceError``) a grid whose tap keys and dense index would not fit in memory."""
+    from . import budget
+
+    cell = cell_ratio * radius
+    extent = (points.max(axis=0) - points.min(axis=0)) + 2 * radius if len(points) else np.zeros(3)
+    dense = float(np.prod(np.floor(extent / cell) + 4))
+    taps = float(len(points)) * taps_per_point
+    needed = taps * budget.BYTES_PER_TAP + (dense * budget.BYTES_PER_DENSE_NODE if dense <= DENSE_LIMIT else 0)
+    factor = budget.fits_factor(needed)
+    budget.require(needed, f"the SDF grid ({taps:,.0f} taps, cell {cell:.3g})",
+                   f"use fewer samples (a smaller --texture) or --cell-ratio {min(1.0, cell_ratio * factor):.3g}")
 
 
 def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
@@ -188,14 +210,15 @@ def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
 
 @njit(cache=True, parallel=True)
 def _trilinear(local, shape, cells, lookup, corners, values, out):
-    """Trilinear SDF at grid-unit points; returns 0, or 1 (outside the box), 2 (outside built cells)."""
+    """Trilinear SDF at grid-unit points into ``out``; NaN where a point has no built cell.
+
+    (A flag set inside prange would not be seen after it: the NaN is the report.)
+    """
     nx, ny, nz = shape[0], shape[1], shape[2]
-    status = 0
     for p in prange(len(local)):
         fx, fy, fz = np.floor(local[p, 0]), np.floor(local[p, 1]), np.floor(local[p, 2])
         i, j, k = int(fx), int(fy), int(fz)
         if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
-            status = 1
             out[p] = np.nan
             continue
         key = i + nx * (j + ny * k)
@@ -206,7 +229,6 @@ def _trilinear(local, shape, cells, lookup, corners, values, out):
             if row >= len(cells) or cells[row] != key:
                 row = -1
         if row < 0:
-            status = 2
             out[p] = np.nan
             continue
         tx, ty, tz = local[p, 0] - fx, local[p, 1] - fy, local[p, 2] - fz
@@ -216,4 +238,3 @@ def _trilinear(local, shape, cells, lookup, corners, values, out):
         x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
         x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
         out[p] = (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz
-    return status

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import budget
 from .load import Scene
 from .raster import CONSERVATIVE_REACH, rasterize
 from .samples import Samples
@@ -57,7 +58,11 @@ class AoImage:
 
 
 def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1) -> TexelSamples:
-    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3)."""
+    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3).
+
+    Refused (``ResourceError``) before rasterising when the samples would not fit in memory.
+    """
+    check_texture_memory(plan, supersample)
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
@@ -94,6 +99,27 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     active = np.linalg.norm(normals, axis=1) > 0.5
     return TexelSamples(Samples(points, normals, active), np.concatenate(images), np.concatenate(texels),
                         np.concatenate(weights))
+
+
+def check_texture_memory(plan: UvPlan, supersample: int) -> None:
+    """Estimate the texture stage's memory from the UV area each image's triangles cover; refuse if too much."""
+    texels = samples = 0.0
+    for group in plan.groups:
+        area = 0.0
+        for i in group.parts:
+            t = plan.layouts[i].tri_uv
+            e0, e1 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            area += 0.5 * float(np.nansum(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])))
+        size = group.width * group.height
+        texels += size
+        samples += min(1.0, 1.2 * area) * size * supersample ** 2  # +20%: conservative edges, overlaps
+    needed = samples * budget.BYTES_PER_TEXEL_SAMPLE + texels * budget.BYTES_PER_TEXEL
+    factor = budget.fits_factor(needed)
+    size = max(g.width for g in plan.groups) if plan.groups else 0
+    smaller = 1 << max(3, int(np.floor(np.log2(max(size / np.sqrt(factor), 1)))))
+    advice = (f"use --supersample {max(1, int(supersample / np.sqrt(factor)))}" if supersample > 1 else
+              f"use --texture {smaller} or smaller")
+    budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)
 
 
 def _nearest(sample: np.ndarray, dist: np.ndarray):

@@ -1,0 +1,131 @@
+"""Properties of calcAO on random scenes of boxes, with hypothesis.
+
+Values stay in [0, 1] and finite; scaling mesh and radius together and
+translating leave AO unchanged; 90-degree rotations give the same AO (exactly
+with the exact SDF, up to the grid's error with the grid); adding disjoint
+geometry never raises AO (exact SDF); the same bake twice gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from aobake.ao import calc_ao
+from aobake.load import Scene
+from aobake.pipeline import bake
+from aobake.samples import vertex_samples
+from aobake.sdf import ExactSdf, sample_grid
+from aobake.settings import DEFAULTS
+
+from conftest import ROOT
+
+SAMPLE = ROOT / "samples" / "blocks.glb"
+PROPS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+box = st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-2, 2),
+                st.floats(0.1, 1.5), st.floats(0.1, 1.5), st.floats(0.1, 1.5))
+
+
+def scene_of(boxes) -> Scene:
+    meshes = []
+    for x, y, z, a, b, c in boxes:
+        m = trimesh.creation.box(extents=(a, b, c))
+        m.apply_translation((x, y, z))
+        meshes.append(m)
+    mesh = trimesh.util.concatenate(meshes)
+    v = np.asarray(mesh.vertices, np.float64)
+    return Scene(v, np.full_like(v, np.nan), np.asarray(mesh.faces, np.int64), (), ROOT, "obj")
+
+
+def disjoint(boxes) -> bool:
+    for i, p in enumerate(boxes):
+        for q in boxes[:i]:
+            if all(abs(p[k] - q[k]) < (p[k + 3] + q[k + 3]) / 2 for k in range(3)):
+                return False
+    return True
+
+
+def ao_of(scene: Scene, radius: float, grid: bool = False, **kw) -> np.ndarray:
+    s = vertex_samples(scene)
+    exact = ExactSdf(scene.vertices, scene.faces)
+    field = sample_grid(exact, s.points, s.normals, radius, kw.get("taps", 5), kw.get("probes", 1)) if grid else exact
+    return calc_ao(field, s.points, s.normals, radius, active=s.active, **kw).ao
+
+
+@PROPS
+@given(st.lists(box, min_size=1, max_size=4), st.floats(0.05, 3.0), st.integers(2, 12), st.floats(0.5, 1.0),
+       st.floats(0.5, 10.0), st.booleans(), st.sampled_from([1, 5]))
+def test_values_are_finite_and_in_range(boxes, radius, taps, falloff, strength, grid, probes):
+    ao = ao_of(scene_of(boxes), radius, grid, taps=taps, falloff=falloff, strength=strength, probes=probes)
+    assert np.isfinite(ao).all() and (ao >= 0).all() and (ao <= 1).all()
+
+
+@PROPS
+@given(st.lists(box, min_size=1, max_size=3), st.floats(-4, 5), st.floats(-1e6, 1e6))
+def test_scale_and_translation_leave_ao_unchanged(boxes, log_scale, offset):
+    scene = scene_of(boxes)
+    k = 10.0 ** log_scale
+    moved = Scene(scene.vertices * k + offset, scene.normals, scene.faces, (), ROOT, "obj")
+    a, b = ao_of(scene, 0.5), ao_of(moved, 0.5 * k)
+    # exact SDF in float64 on centred coordinates: only rounding remains
+    assert np.abs(a - b).max() <= 1e-6
+
+
+@PROPS
+@given(st.lists(box, min_size=1, max_size=3), st.integers(0, 2), st.integers(1, 3))
+def test_quarter_turns_give_the_same_ao(boxes, axis, turns):
+    scene = scene_of(boxes)
+    rotation = trimesh.transformations.rotation_matrix(turns * np.pi / 2, np.eye(3)[axis])[:3, :3]
+    turned = Scene(scene.vertices @ rotation.T, scene.normals, scene.faces, (), ROOT, "obj")
+    assert np.abs(ao_of(scene, 0.5) - ao_of(turned, 0.5)).max() <= 1e-9
+    # the grid is axis-aligned, so a quarter turn changes only its discretisation: within its stated
+    # bound, 3 * sum(0.95^i) * (cell / 2) / s with cell = R / 12 and s = R / 0.13 (twice: both bakes)
+    bound = 2 * 3 * (0.95 ** np.arange(5)).sum() * (0.13 / 12 / 2)
+    assert np.abs(ao_of(scene, 0.5, grid=True) - ao_of(turned, 0.5, grid=True)).max() <= bound
+
+
+@PROPS
+@given(st.lists(box, min_size=2, max_size=4))
+def test_adding_disjoint_geometry_never_raises_ao(boxes):
+    if not disjoint(boxes):
+        return  # overlapping shells: a tap inside both is nearer an inner face, not the union's boundary
+    before = ao_of(scene_of(boxes[:1]), 0.5)
+    after = ao_of(scene_of(boxes), 0.5)[: len(before)]
+    assert (after <= before + 1e-12).all()
+
+
+def test_a_grid_read_outside_its_cells_is_an_error_not_nan():
+    scene = scene_of([(0, 0, 0, 1, 1, 1)])
+    s = vertex_samples(scene)
+    grid = sample_grid(ExactSdf(scene.vertices, scene.faces), s.points, s.normals, 0.5)
+    import pytest
+
+    with pytest.raises(ValueError, match="outside"):
+        grid(s.points + 0.4 * np.array([1.0, 0.3, 0.2]))  # not where any tap was
+
+
+def test_same_texture_bake_gives_the_same_bytes(tmp_path):
+    for name in ("a", "b"):  # same file name: the image is named after the output
+        (tmp_path / name).mkdir()
+        bake(SAMPLE, tmp_path / name / "o.glb", DEFAULTS.replace(texture=64, uv="generate"))
+    assert (tmp_path / "a" / "o.glb").read_bytes() == (tmp_path / "b" / "o.glb").read_bytes()
+
+
+def test_a_texture_too_big_for_memory_is_refused_first(tmp_path, monkeypatch):
+    from aobake import budget
+    from aobake.errors import ResourceError
+
+    monkeypatch.setattr(budget, "available_bytes", lambda: 64 << 20)  # a 64 MiB machine
+    out = tmp_path / "o.glb"
+    try:
+        bake(SAMPLE, out, DEFAULTS.replace(texture=4096))
+    except ResourceError as exc:
+        message = str(exc)
+    else:
+        raise AssertionError("not refused")
+    assert "GiB" in message and "--texture" in message
+    assert not out.exists() and not list(tmp_path.iterdir())
+    bake(SAMPLE, out, DEFAULTS.replace(texture=128))  # the advice's order of size fits
