@@ -16,7 +16,8 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, METHODS, PRESETS,
+from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, INVERTED, METHODS,
+                       PRESETS,
                        PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, settings_from_mapping)
 from .write import check_folder, commit_files
 
@@ -97,6 +98,9 @@ def main():
               help="Bake maps for unlit (KHR_materials_unlit) materials too.")
 @click.option("--blend-occludes", is_flag=True, default=DEFAULTS.blend_occludes,
               help="Alpha-blended primitives (glass, decals) cast occlusion too (by default they only receive it).")
+@click.option("--inverted", type=click.Choice(INVERTED), default=DEFAULTS.inverted, show_default=True,
+              help="A closed shell wound inside-out around other geometry (a room, a sky box): room = empty "
+                   "inside; solid = solid, as its winding says.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
               help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
                    "flags override it.")

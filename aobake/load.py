@@ -102,14 +102,17 @@ class Scene:
         used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
-    def occluder_faces(self, blend_occludes: bool = False) -> np.ndarray:
-        """The triangles that occlude: all but those of alpha-blended parts (unless ``blend_occludes``)."""
-        if blend_occludes or all(p.alpha_mode != "BLEND" for p in self.parts):
+    def occluder_faces(self, blend_occludes: bool = False, exclude: tuple[int, ...] = ()) -> np.ndarray:
+        """The triangles that occlude: all but those of alpha-blended parts (unless ``blend_occludes``)
+        and of the parts listed in ``exclude``."""
+        drop = [i for i, p in enumerate(self.parts) if (p.alpha_mode == "BLEND" and not blend_occludes)
+                or i in exclude]
+        if not drop:
             return self.faces
         keep = np.ones(len(self.faces), bool)
-        for p in self.parts:
-            if p.alpha_mode == "BLEND":
-                keep[p.face_offset: p.face_offset + p.face_count] = False
+        for i in drop:
+            p = self.parts[i]
+            keep[p.face_offset: p.face_offset + p.face_count] = False
         return self.faces[keep]
 
     def part_faces(self, part: Part) -> np.ndarray:

@@ -18,11 +18,11 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .ao import calc_ao
+from .ao import calc_ao, tap_heights
 from .load import Scene, load_scene
 from .samples import vertex_samples
 from .raytrace import raytrace_ao
-from .sdf import ExactSdf, sample_grid
+from .sdf import ExactSdf, inverted_shells, sample_grid, thin_wall_share
 from .settings import DEFAULTS, BakeSettings
 from .texels import ao_images, texel_samples
 from .uv import plan_uvs
@@ -30,6 +30,7 @@ from .write import check_output, write_output
 from .write_texture import write_texture_output
 
 Progress = Callable[[str, str], None]  # (stage, message)
+THIN_WALL_WARNING = 0.01  # share of checked taps on the wrong side of a thin wall that earns a warning
 
 
 @dataclass(frozen=True)
@@ -73,11 +74,16 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
             samples = texels.samples
     with clock("sdf"):
         occluders = scene.occluder_faces(settings.blend_occludes)
-        exact = field = None if settings.method == "raytrace" else ExactSdf(scene.vertices, occluders)
+        rooms = inverted_shells(scene) if settings.inverted == "room" else ()
+        solid = scene.occluder_faces(settings.blend_occludes, exclude=rooms)
+        exact = field = None if settings.method == "raytrace" else ExactSdf(scene.vertices, occluders, solid)
+        thin = 0.0
         if settings.method == "grid" and samples.active.any():
             on = samples.active
             field = sample_grid(exact, samples.points[on], samples.normals[on], radius, settings.taps,
                                 settings.probes, settings.cell_ratio)
+            thin = thin_wall_share(exact, field, samples.points[on], samples.normals[on],
+                                   tap_heights(radius, settings.taps))
     with clock("ao"):
         if settings.method == "raytrace":  # the reference: ray-traced AO instead of calcAO
             result = raytrace_ao(scene.vertices, occluders, samples.points, samples.normals, radius,
@@ -92,7 +98,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
             written = write_texture_output(scene, plan, images, output_path, settings, vertices.normals)
         else:
             written = write_output(scene, result.ao, output_path, settings, samples.normals)
-    return _report(scene, samples, exact, field, result, written, settings, radius, clock.times, plan)
+    return _report(scene, samples, exact, field, result, written, settings, radius, clock.times, plan, rooms, thin)
 
 
 def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
@@ -100,7 +106,8 @@ def resolve_radius(settings: BakeSettings, scene: Scene) -> float:
     return float(settings.radius) if settings.radius is not None else settings.radius_fraction * scene.diagonal
 
 
-def _report(scene, samples, exact, field, result, written, settings, radius, times, plan) -> BakeReport:
+def _report(scene, samples, exact, field, result, written, settings, radius, times, plan, rooms,
+            thin) -> BakeReport:
     active = samples.active
     values = result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
@@ -114,6 +121,14 @@ def _report(scene, samples, exact, field, result, written, settings, radius, tim
     if plan is not None:
         counts["images"] = len(plan.groups)
     warnings = list(scene.warnings) + (list(plan.notes) if plan else []) + list(written.warnings)
+    for i in rooms:
+        warnings.append(f"{scene.parts[i].name}: a closed shell wound inside-out (its normals point into it): "
+                        f"taken as a room, empty inside (--inverted solid keeps it solid)")
+    if thin > THIN_WALL_WARNING:
+        warnings.append(f"{100 * thin:.1f}% of sampled taps read the wrong side of walls thinner than a grid cell "
+                        f"(or of open sheets) "
+                        f"({field.cell:.3g}): --cell-ratio {settings.cell_ratio / 2:.3g}, --quality high or "
+                        f"--method exact resolves them")
     if samples.repaired:
         warnings.append(f"{samples.repaired} vertex normals were zero or not finite: recomputed from faces")
     if samples.unusable:

@@ -31,10 +31,12 @@ FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 
 class ExactSdf:
     """The exact signed distance to a triangle mesh, callable on (N, 3) world points."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None):
+        """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``)."""
         self.center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
+        self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
         self.queries = 0
         # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
         self.tree = None
@@ -54,7 +56,7 @@ class ExactSdf:
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
             d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
-            w = igl.fast_winding_number(self.vertices, self.faces, q)
+            w = igl.fast_winding_number(self.vertices, self.solid, q) if len(self.solid) else np.zeros(len(q))
             out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * np.where(np.abs(w) > 0.5, -1.0, 1.0)
         self.queries += len(points)
         return out
@@ -178,6 +180,49 @@ def _tap_keys(points, normals, heights, center, origin, cell, shape, keys):
             keys[p * m + k] = c[0] + nx * (c[1] + ny * c[2])
 
 
+def inverted_shells(scene) -> tuple[int, ...]:
+    """Rooms: parts that are shells wound inside-out around other geometry.
+
+    Inside-out: just in front of their faces, their own winding number is near -1.
+
+    In front of a correctly wound closed part's faces (outside it) w = 0, and
+    +1 behind them; an open sheet gives about +-1/2 or less; in front of an
+    inverted shell's faces (inside it: backfacePicking.glb's cube, a room or
+    sky box modelled from inside) w = -1.  Up to 512 faces per part are probed.
+    Such a shell is a room only if other geometry lies inside it; an empty one
+    is a solid wound backwards, and stays solid.
+    """
+    out = []
+    cross = scene.face_cross()
+    for i, part in enumerate(scene.parts):
+        if part.face_count < 4:
+            continue
+        faces = scene.part_faces(part)
+        pick = np.linspace(0, len(faces) - 1, min(len(faces), 512)).astype(np.int64)
+        c = cross[part.face_offset + pick]
+        length = np.linalg.norm(c, axis=1)
+        good = length > 0
+        if not good.any():
+            continue
+        verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
+        size = float(np.linalg.norm(np.ptp(verts[np.unique(faces)], axis=0)))
+        centroid = verts[faces[pick[good]]].mean(axis=1)
+        front = centroid + (c[good] / length[good, None]) * (1e-4 * size)
+        w = igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces), front)
+        if np.median(w) >= -0.8:  # an open sheet gives about -1/2 right in front of itself
+            continue
+        # A room holds something; an empty inside-out shell is a solid wound backwards (mode5's bolts).
+        others = np.ones(len(scene.vertices), bool)
+        others[part.vertex_offset: part.vertex_offset + part.vertex_count] = False
+        others[np.setdiff1d(np.arange(len(scene.vertices)), np.unique(scene.faces))] = False
+        probe = scene.vertices[others]
+        probe = probe[np.linspace(0, len(probe) - 1, min(len(probe), 4096)).astype(np.int64)] if len(probe) else probe
+        if len(probe) and (np.abs(igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces),
+                                                          np.ascontiguousarray(probe))) > 0.5).any():
+            out.append(i)
+    return tuple(out)
+
+
 def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
                 probes: int = 1, cell_ratio: float = 1 / 12) -> SdfGrid:
     """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell."""
@@ -187,6 +232,20 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
     _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
     return build_grid(exact, np.tile(points, (len(dirs), 1)), dirs.reshape(-1, 3), tap_heights(radius, taps),
                       cell_ratio * radius)
+
+
+def thin_wall_share(exact: ExactSdf, grid: SdfGrid, points: np.ndarray, normals: np.ndarray,
+                    heights: np.ndarray, limit: int = 4096) -> float:
+    """The share of (up to ``limit`` samples') taps where the grid reads the wrong side of a surface by
+    more than a quarter cell: walls thinner than a cell, whose inside the grid can't hold (near a
+    crease the grid may also flip a sign, but only by a hair)."""
+    if not len(points):
+        return 0.0
+    pick = np.linspace(0, len(points) - 1, min(len(points), limit)).astype(np.int64)
+    taps = (points[pick][None] + heights[:, None, None] * normals[pick][None]).reshape(-1, 3)
+    g, e = grid(taps), exact(taps)
+    wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4)
+    return float(wrong.mean())
 
 
 def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, cell_ratio: float) -> None:

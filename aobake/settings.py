@@ -23,6 +23,7 @@ UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
 UP_CHOICES = UP_AXES + ("x", "y", "z")  # a bare axis means its + direction
 UV_MODES = ("auto", "existing", "generate")  # or a set index, "0", "1", ...
 IMAGE_FORMATS = ("png", "exr")
+INVERTED = ("room", "solid")
 BIT_DEPTHS = (8, 16)
 
 # Ranges, stated once: (low, high), both inclusive.
@@ -88,6 +89,9 @@ class BakeSettings:
                      ignore occlusion, so they get none by default).
     blend_occludes:  alpha-blended (BLEND) primitives occlude too; by default
                      they receive AO but cast none (glass, decals).
+    inverted:        a closed part wound inside-out (normals into it: a room,
+                     a sky box): "room" bounds empty space (it occludes but is
+                     not solid); "solid" keeps it solid, as the winding number says.
     """
 
     radius: float | None = None
@@ -112,6 +116,7 @@ class BakeSettings:
     pack_orm: bool = False
     include_unlit: bool = False
     blend_occludes: bool = False
+    inverted: str = "room"
 
     def __post_init__(self) -> None:
         for name, (low, high) in RANGES.items():
@@ -142,6 +147,7 @@ class BakeSettings:
             raise SettingsError(f"setting 'uv' = {self.uv!r} is not valid: pick one of {', '.join(UV_MODES)} "
                                 f"or a UV set index 0..7")
         _choice("image_format", self.image_format, IMAGE_FORMATS)
+        _choice("inverted", self.inverted, INVERTED)
         if self.probes not in PROBE_COUNTS:
             raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
                                 f"{', '.join(map(str, PROBE_COUNTS))}")

@@ -39,7 +39,7 @@ from .load import load_scene
 from .pipeline import resolve_radius
 from .raytrace import raytrace_ao
 from .samples import vertex_samples
-from .sdf import ExactSdf, sample_grid
+from .sdf import ExactSdf, inverted_shells, sample_grid
 from .settings import DEFAULTS, BakeSettings
 
 STEP = 1 / 255  # one 8-bit step
@@ -133,7 +133,10 @@ def evaluate(scene, samples, settings: BakeSettings, radius: float, exact: Exact
     if settings.method == "raytrace":
         faces = scene.occluder_faces(settings.blend_occludes)
         return raytrace_ao(scene.vertices, faces, s.points, s.normals, radius, settings.rays, s.active).ao
-    exact = exact or ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes))
+    if exact is None:
+        rooms = inverted_shells(scene) if settings.inverted == "room" else ()
+        exact = ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes),
+                         scene.occluder_faces(settings.blend_occludes, exclude=rooms))
     field = exact
     if settings.method == "grid" and s.active.any():
         on = s.active
@@ -162,7 +165,8 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
                          reference_rays, s1.active, seed=1).ao  # not the configurations' seed
     keys, ref_rt_values = located[1].values(ref_rt)
     say(f"ray-traced reference ({reference_rays} rays): {time.perf_counter() - t0:.1f} s")
-    exact = ExactSdf(scene.vertices, scene.occluder_faces(False))
+    rooms = inverted_shells(scene)
+    exact = ExactSdf(scene.vertices, scene.occluder_faces(False), scene.occluder_faces(False, exclude=rooms))
     exact_refs: dict = {}
     rows = []
     for config in configs:

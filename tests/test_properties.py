@@ -129,3 +129,58 @@ def test_a_texture_too_big_for_memory_is_refused_first(tmp_path, monkeypatch):
     assert "GiB" in message and "--texture" in message
     assert not out.exists() and not list(tmp_path.iterdir())
     bake(SAMPLE, out, DEFAULTS.replace(texture=128))  # the advice's order of size fits
+
+
+def _room_scene(tmp_path, with_content=True):
+    from conftest import box_mesh, write_gltf
+
+    room = box_mesh((-2, -2, -2), (2, 2, 2))
+    room.invert()  # faces point inward: a room modelled from inside
+    prims = [dict(vertices=room.vertices, faces=room.faces)]
+    if with_content:
+        crate = box_mesh((-0.5, -2, -0.5), (0.5, -1, 0.5))
+        prims.append(dict(vertices=crate.vertices, faces=crate.faces))
+    return write_gltf(tmp_path / "room.glb", prims)
+
+
+def test_an_inside_out_shell_around_geometry_is_a_room(tmp_path):
+    from aobake.gltf import open_document
+
+    src = _room_scene(tmp_path)
+    settings = DEFAULTS.replace(radius=0.3, encoding="attribute", method="exact")
+    room = bake(src, tmp_path / "a.glb", settings)
+    solid = bake(src, tmp_path / "b.glb", settings.replace(inverted="solid"))
+    assert any("inside-out" in w for w in room.warnings)
+    assert not any("inside-out" in w for w in solid.warnings)
+
+    def crate_top(name):
+        doc = open_document(tmp_path / name)
+        prim = doc.gltf.meshes[1].primitives[0]
+        pos = doc.accessor(prim.attributes.POSITION)
+        return doc.accessor(prim.attributes._OCCLUSION).ravel()[pos[:, 1] > -1.01]
+
+    # the crate's top in the middle of a room sees open space; inside a "solid" room it is black
+    assert crate_top("a.glb").min() > 0.9
+    assert crate_top("b.glb").max() == 0.0
+
+
+def test_an_empty_inside_out_shell_stays_solid(tmp_path):
+    report = bake(_room_scene(tmp_path, with_content=False), tmp_path / "o.glb")
+    assert not any("inside-out" in w for w in report.warnings)
+
+
+def test_walls_thinner_than_a_cell_are_reported(tmp_path):
+    from conftest import box_mesh, write_gltf
+
+    floor = box_mesh((-1, -0.2, -1), (1, 0, 1))
+
+    def baked(lo, hi, name):
+        pane = box_mesh((-1.5, lo, -1.5), (1.5, hi, 1.5))  # a pane over the floor; the tap at h = 0.07 is in it
+        src = write_gltf(tmp_path / f"{name}.glb", [dict(vertices=floor.vertices, faces=floor.faces),
+                                                    dict(vertices=pane.vertices, faces=pane.faces)])
+        return bake(src, tmp_path / f"{name}_ao.glb", DEFAULTS.replace(radius=0.13, texture=64))
+
+    thin = baked(0.069, 0.071, "thin")  # 2 mm against a cell of 10.8 mm, between two grid nodes
+    assert any("thinner than a grid cell" in w for w in thin.warnings), thin.warnings
+    thick = baked(0.05, 0.09, "thick")
+    assert not any("thinner than a grid cell" in w for w in thick.warnings), thick.warnings
