@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import struct
 
-import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
@@ -22,7 +21,7 @@ from hypothesis import strategies as st
 
 from aobake.cli import main
 
-from conftest import ROOT, write_gltf
+from conftest import write_gltf
 
 FUZZ_EXAMPLES = int(os.environ.get("AOBAKE_FUZZ_EXAMPLES", "40"))
 FUZZ = settings(max_examples=FUZZ_EXAMPLES, deadline=None, derandomize=True,
