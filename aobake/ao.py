@@ -123,3 +123,15 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
         ao[~active] = 1.0
     stopped = int(((strength * occ) >= 1.0).sum())
     return AoResult(ao=ao, evaluations=evaluations, stopped=stopped)
+
+
+def evaluate_ao(occlusion, scene, samples, radius: float, settings) -> AoResult:
+    """Stage 4 for ``settings``: calcAO through ``occlusion.field``, or the ray-traced reference."""
+    if settings.method == "raytrace":
+        from .raytrace import raytrace_ao
+
+        return raytrace_ao(scene.vertices, occlusion.occluders, samples.points, samples.normals, radius,
+                           settings.rays, samples.active)
+    return calc_ao(occlusion.field, samples.points, samples.normals, radius, taps=settings.taps,
+                   falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
+                   up=settings.up_vector, active=samples.active, probes=settings.probes)

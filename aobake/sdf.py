@@ -180,6 +180,66 @@ def _tap_keys(points, normals, heights, center, origin, cell, shape, keys):
             keys[p * m + k] = c[0] + nx * (c[1] + ny * c[2])
 
 
+THIN_WALL_WARNING = 0.01  # share of checked taps on the wrong side of a thin wall that earns a warning
+
+
+@dataclass(frozen=True)
+class Occlusion:
+    """What occludes, and the field calcAO reads (stage 3's output).
+
+    occluders: (F, 3) faces that cast occlusion (alpha-blended ones dropped unless asked for).
+    exact:     the exact SDF (None for method "raytrace").
+    field:     what calcAO reads: ``exact``, or a sparse ``SdfGrid`` over it.
+    rooms:     parts taken as rooms (inside-out shells around geometry).
+    thin:      share of checked taps the grid reads on the wrong side of a thin wall.
+    """
+
+    occluders: np.ndarray
+    exact: "ExactSdf | None"
+    field: object
+    rooms: tuple[int, ...] = ()
+    thin: float = 0.0
+
+    def counts(self) -> dict:
+        out = {} if self.exact is None else {"exact_sdf_queries": int(self.exact.queries)}
+        if isinstance(self.field, SdfGrid):
+            g = self.field
+            out.update(grid_nodes_computed=g.computed, grid_nodes_dense=g.dense, grid_cell=g.cell,
+                       grid_shape=list(g.shape))
+        return out
+
+    def warnings(self, scene, settings) -> list[str]:
+        out = [f"{scene.parts[i].name}: a closed shell wound inside-out (its normals point into it): taken as a "
+               f"room, empty inside (--inverted solid keeps it solid)" for i in self.rooms]
+        if self.thin > THIN_WALL_WARNING:
+            out.append(f"{100 * self.thin:.1f}% of sampled taps read the wrong side of walls thinner than a grid "
+                       f"cell (or of open sheets) ({self.field.cell:.3g}): --cell-ratio "
+                       f"{settings.cell_ratio / 2:.3g}, --quality high or --method exact resolves them")
+        return out
+
+
+def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None" = None) -> Occlusion:
+    """The occluders of ``scene`` and the field for ``samples``: exact, or a sparse grid over the taps.
+
+    ``exact``: reuse an exact SDF already built for the same scene and settings.
+    """
+    from .ao import tap_heights
+
+    occluders = scene.occluder_faces(settings.blend_occludes)
+    if settings.method == "raytrace":
+        return Occlusion(occluders, None, None)
+    rooms = inverted_shells(scene) if settings.inverted == "room" else ()
+    if exact is None:
+        exact = ExactSdf(scene.vertices, occluders, scene.occluder_faces(settings.blend_occludes, exclude=rooms))
+    if settings.method != "grid" or not samples.active.any():
+        return Occlusion(occluders, exact, exact, rooms)
+    on = samples.active
+    grid = sample_grid(exact, samples.points[on], samples.normals[on], radius, settings.taps, settings.probes,
+                       settings.cell_ratio)
+    thin = thin_wall_share(exact, grid, samples.points[on], samples.normals[on], tap_heights(radius, settings.taps))
+    return Occlusion(occluders, exact, grid, rooms, thin)
+
+
 def inverted_shells(scene) -> tuple[int, ...]:
     """Rooms: parts that are shells wound inside-out around other geometry.
 

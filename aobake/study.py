@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .ao import calc_ao
+from .ao import evaluate_ao
 from .load import load_scene
 from .pipeline import resolve_radius
 from .raytrace import raytrace_ao
 from .samples import vertex_samples
-from .sdf import ExactSdf, inverted_shells, sample_grid
+from .sdf import ExactSdf, build_field, inverted_shells
 from .settings import DEFAULTS, BakeSettings
 
 STEP = 1 / 255  # one 8-bit step
@@ -128,23 +128,8 @@ class _Samples:
 
 
 def evaluate(scene, samples, settings: BakeSettings, radius: float, exact: ExactSdf | None = None) -> np.ndarray:
-    """AO on ``samples`` with ``settings`` (the pipeline's sdf + ao stages)."""
-    s = samples
-    if settings.method == "raytrace":
-        faces = scene.occluder_faces(settings.blend_occludes)
-        return raytrace_ao(scene.vertices, faces, s.points, s.normals, radius, settings.rays, s.active).ao
-    if exact is None:
-        rooms = inverted_shells(scene) if settings.inverted == "room" else ()
-        exact = ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes),
-                         scene.occluder_faces(settings.blend_occludes, exclude=rooms))
-    field = exact
-    if settings.method == "grid" and s.active.any():
-        on = s.active
-        field = sample_grid(exact, s.points[on], s.normals[on], radius, settings.taps, settings.probes,
-                            settings.cell_ratio)
-    return calc_ao(field, s.points, s.normals, radius, taps=settings.taps, falloff=settings.falloff,
-                   strength=settings.strength, sky=settings.sky, up=settings.up_vector, active=s.active,
-                   probes=settings.probes).ao
+    """AO on ``samples`` with ``settings``: the pipeline's sdf and ao stages (``exact`` reused if given)."""
+    return evaluate_ao(build_field(scene, samples, radius, settings, exact), scene, samples, radius, settings).ao
 
 
 def study(path: str | Path, texture: int | None = None, configs: list[Config] | None = None,

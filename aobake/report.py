@@ -1,0 +1,77 @@
+"""What a bake did (``BakeReport``), and the clock that times its stages."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+
+Progress = Callable[[str, str], None]  # (stage, message)
+
+
+@dataclass(frozen=True)
+class BakeReport:
+    """What a bake did: settings, counts, per-stage seconds, AO statistics, warnings, files,
+    and for a texture bake which UV layout each image used and why."""
+
+    input: str
+    outputs: tuple[str, ...]
+    settings: dict
+    radius: float
+    counts: dict
+    timings: dict
+    ao: dict
+    warnings: tuple[str, ...]
+    changes: tuple[str, ...]
+    uv: tuple[dict, ...] = ()
+    version: str = __version__
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def make_report(scene, samples, occlusion, result, written, settings, radius, times, plan) -> BakeReport:
+    active = samples.active
+    values = result.ao[active] if active.any() else np.ones(1)
+    counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
+              "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
+              "early_stops": int(result.stopped), **occlusion.counts()}
+    if plan is not None:
+        counts["images"] = len(plan.groups)
+    warnings = list(scene.warnings) + (list(plan.notes) if plan else []) + list(written.warnings)
+    warnings += occlusion.warnings(scene, settings)
+    if samples.repaired:
+        warnings.append(f"{samples.repaired} vertex normals were zero or not finite: recomputed from faces")
+    if samples.unusable:
+        warnings.append(f"{samples.unusable} vertices touch only zero-area faces: no normal, AO left at 1")
+    return BakeReport(
+        input=str(scene.source), outputs=tuple(str(p) for p in written.files), settings=settings.to_dict(),
+        radius=radius, counts=counts, timings=dict(times),
+        ao={"min": float(values.min()), "mean": float(values.mean()), "max": float(values.max())},
+        warnings=tuple(warnings), changes=written.changes,
+        uv=tuple(g.describe() for g in plan.groups) if plan else ())
+
+
+class Clock:
+    """Times named stages (``with clock("sdf"): ...``) and reports each start through ``progress``."""
+
+    def __init__(self, say: Progress):
+        self.say = say
+        self.times: dict[str, float] = {}
+
+    def __call__(self, stage: str):
+        clock = self
+
+        class _Stage:
+            def __enter__(self):
+                clock.say(stage, "start")
+                self.t0 = time.perf_counter()
+
+            def __exit__(self, *exc):
+                clock.times[stage] = time.perf_counter() - self.t0
+
+        return _Stage()
