@@ -38,13 +38,11 @@ WORKLOADS = ["CesiumMilkTruck.glb", "stanford-bunny.obj"]
 
 def peer(path: Path, size: int, rays: int) -> dict:
     """Embree AO on aobake's texels of ``path`` at ``size``; returns timings and agreement."""
-    from aobake.ao import calc_ao, tap_heights
     from aobake.image import encode_png
     from aobake.load import load_scene
     from aobake.pipeline import resolve_radius
     from aobake.raytrace import raytrace_ao
     from aobake.samples import vertex_samples
-    from aobake.sdf import ExactSdf, build_grid
     from aobake.settings import DEFAULTS
     from aobake.texels import ao_images, texel_samples
     from aobake.uv import plan_uvs
@@ -63,10 +61,10 @@ def peer(path: Path, size: int, rays: int) -> dict:
         encode_png(image.values)
     wall = time.perf_counter() - t0
     # Agreement with calcAO on the same samples (not timed).
-    exact = ExactSdf(scene.vertices, scene.faces)
+    from aobake.study import evaluate
+
     on = s.active
-    grid = build_grid(exact, s.points[on], s.normals[on], tap_heights(radius, 5), radius / 12)
-    ours = calc_ao(grid, s.points, s.normals, radius, active=on).ao
+    ours = evaluate(scene, s, settings, radius)  # the default bake's own sdf and ao stages
     return {"wall": wall, "texels_stage": t_texels, "samples": int(len(s.points)), "rays": rays,
             "mean_gap": float(np.abs(ours - ao)[on].mean())}
 
