@@ -18,7 +18,8 @@ from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
 from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, INVERTED, METHODS,
                        PRESETS,
-                       PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, settings_from_mapping)
+                       PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, resolve_settings)
+from .batch import OUTPUT_TYPES as BATCH_OUTPUT_TYPES
 from .write import check_folder, commit_files
 
 
@@ -43,7 +44,9 @@ def main():
 
 @main.command()
 @click.argument("input", type=click.Path(path_type=Path))
-@click.argument("output", type=click.Path(path_type=Path))
+@click.argument("output", type=click.Path(path_type=Path), required=False)
+@click.option("-o", "--output", "output_option", type=click.Path(path_type=Path), default=None,
+              help="Output file, or the output folder of a folder batch (the same as OUTPUT).")
 @click.option("--radius", type=_range("radius"), default=None,
               help="AO radius in world units (distance of the last tap). [default: --radius-fraction of the "
                    "bbox diagonal]")
@@ -106,10 +109,23 @@ def main():
                    "flags override it.")
 @click.option("--report", type=click.Path(path_type=Path), default=None,
               help="Write a JSON report (settings, counts, timings, AO min/mean/max, warnings).")
+@click.option("--include", multiple=True, metavar="GLOB",
+              help="Batch: bake only files matching GLOB (repeatable; '*.glb' matches at any depth, 'a/**' "
+                   "under a/).")
+@click.option("--exclude", multiple=True, metavar="GLOB", help="Batch: skip files matching GLOB (repeatable).")
+@click.option("-j", "--jobs", type=click.IntRange(1, 256), default=None,
+              help="Batch: worker processes. [default: the cores]")
+@click.option("--force", is_flag=True, help="Batch: rebake files the manifest says are unchanged.")
+@click.option("--fail-fast", is_flag=True, help="Batch: stop at the first failed file.")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Batch: run the files as tasks on this Dask scheduler (tcp://host:8786; needs aobake[cluster]).")
+@click.option("--out-type", type=click.Choice(BATCH_OUTPUT_TYPES), default="glb", show_default=True,
+              help="Batch: the output file type of each baked file.")
 @click.option("-v", "--verbose", is_flag=True, help="Show per-stage timings.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @click.pass_context
-def bake(ctx, input, output, config, report, verbose, quiet, quality, **flags):
+def bake(ctx, input, output, output_option, config, report, verbose, quiet, quality, include, exclude, jobs, force,
+         fail_fast, scheduler, out_type, **flags):
     """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
@@ -128,24 +144,44 @@ def bake(ctx, input, output, config, report, verbose, quiet, quality, **flags):
       aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
       aobake bake model.glb out.glb --quality high
       aobake bake model.glb out.glb --method raytrace --rays 256
+
+    INPUT may be a folder: every supported file under it is baked into the
+    OUTPUT folder, mirroring the tree, skipping what is unchanged since its
+    last bake (see README, "Batches").
+
+    \b
+      aobake bake assets/ -o baked/
+      aobake bake assets/ -o baked/ --include '*.glb' --exclude 'wip/**' -j 2 --texture 1024
+      aobake bake assets/ -o baked/ --config aobake.toml
+      aobake bake assets/ -o baked/ --scheduler tcp://head:8786
     """
+    if output is not None and output_option is not None and output != output_option:
+        raise click.UsageError("OUTPUT and -o/--output name different paths: give one")
+    output = output if output is not None else output_option
+    if output is None:
+        raise click.UsageError("missing the output: give OUTPUT or -o/--output")
+    batch_only = [name for name in ("include", "exclude", "jobs", "force", "fail_fast", "scheduler", "out_type")
+                  if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
+    if not input.is_dir() and batch_only:
+        raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")
+    if scheduler and jobs:
+        raise click.UsageError("--scheduler and -j/--jobs can not be used together: the cluster's workers do the work")
     explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
     if {"radius", "radius_fraction"} <= explicit:
         raise click.UsageError("--radius and --radius-fraction can not be used together: pick one")
     try:
-        values = load_toml(config) if config else {}
-        where = str(config) if config else "settings"
-        if quality:
-            values = {k: v for k, v in values.items() if k != "quality"}
-            values = {**values, **PRESETS[quality]}
-        settings = settings_from_mapping(values, where=where)
         overrides = {name: flags[name] for name in explicit}
         for name in ("bit_depth", "probes"):
             if name in overrides:
                 overrides[name] = int(overrides[name])
-        if "radius_fraction" in overrides:  # a flag beats a config file's radius
-            overrides["radius"] = None
-        settings = settings.replace(**overrides) if overrides else settings
+        if input.is_dir():
+            from .batch_cli import run_folder
+
+            sys.exit(run_folder(input, output, config=config, quality=quality, flags=overrides, include=include,
+                                exclude=exclude, workers=jobs, scheduler=scheduler, force=force,
+                                fail_fast=fail_fast, out_type=out_type, report=report, verbose=verbose,
+                                quiet=quiet))
+        settings = resolve_settings([(str(config), load_toml(config))] if config else [], quality, overrides)
         if report:
             check_folder(report)  # before the bake: a bad --report must not leave a lone output
     except AobakeError as exc:

@@ -12,7 +12,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from .errors import SettingsError
 
@@ -222,6 +222,21 @@ def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAUL
         return dataclasses.replace(base, **changes)
     except SettingsError as exc:
         raise SettingsError(f"{where}: {exc}") from None
+
+
+def resolve_settings(layers: Sequence[tuple[str, Mapping[str, Any]]] = (), quality: str | None = None,
+                     flags: Mapping[str, Any] | None = None) -> BakeSettings:
+    """Settings from config ``layers`` ((where, values), general first, each overriding the last), then the
+    ``quality`` preset named on the command line, then explicit ``flags`` (a flag always wins)."""
+    settings = DEFAULTS
+    for where, values in layers:
+        settings = settings_from_mapping(values, base=settings, where=where)
+    if quality:
+        settings = settings_from_mapping({"quality": quality}, base=settings)
+    flags = dict(flags or {})
+    if "radius_fraction" in flags:  # a flag beats a config file's radius
+        flags["radius"] = None
+    return settings.replace(**flags) if flags else settings
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

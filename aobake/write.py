@@ -340,6 +340,12 @@ def external_files(doc: Document | None, source: Path) -> list[Path]:
     return [source.parent / unquote(u) for u in uris if u and not u.startswith("data:")]
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def commit_files(files: dict[Path, bytes], changes=(), warnings=(), protected=()) -> Written:
     """Write every file to a temporary beside it, then rename all; on failure leave nothing.
 
@@ -357,6 +363,7 @@ def commit_files(files: dict[Path, bytes], changes=(), warnings=(), protected=()
             final.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
             temps.append((Path(tmp), final))
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an output gets the usual permissions
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()

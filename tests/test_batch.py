@@ -1,0 +1,211 @@
+"""Folder batches: discovery, per-folder config, failures isolated, manifest (skip / rebake), resume after a
+kill, -j 1 = -j 2 = a Dask LocalCluster, byte for byte."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from aobake.batch import (MANIFEST_NAME, Job, companions, discover, glob_regex, payload_of, plan,
+                          remove_stale_temporaries, run_batch)
+from aobake.pipeline import bake
+from aobake.settings import DEFAULTS, resolve_settings
+
+from conftest import asset
+
+GOOD = ["Duck.glb", "TestScene.gltf", "capsule.obj", "teapot.obj", "sub/spot/spot_triangulated.obj"]
+
+
+def aobake(*args, check_rc=None, **kw):
+    run = subprocess.run([sys.executable, "-m", "aobake.cli", "bake", *map(str, args)], capture_output=True,
+                         text=True, **kw)
+    if check_rc is not None:
+        assert run.returncode == check_rc, run.stderr + run.stdout
+    return run
+
+
+@pytest.fixture
+def folder(tmp_path) -> Path:
+    """Good assets (with companions: .bin, .mtl, .jpg) and broken files made here; a folder config."""
+    src = tmp_path / "in"
+    (src / "sub").mkdir(parents=True)
+    (src / "wip").mkdir()
+    for name in ["Duck.glb", "TestScene.gltf", "TestScene.bin", "capsule.obj", "capsule.mtl", "capsule0.jpg",
+                 "teapot.obj"]:
+        shutil.copy(asset(name), src / name)
+    shutil.copytree(asset("spot"), src / "sub" / "spot")
+    (src / "sub" / "aobake.toml").write_text("radius_fraction = 0.05\n")
+    (src / "wip" / "garbage.glb").write_bytes(b"glTF\x02\x00\x00\x00" + os.urandom(64))
+    (src / "wip" / "truncated.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 3\n")
+    (src / "wip" / "nan.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                                         "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                                         "end_header\nnan 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    (src / "notes.txt").write_text("not a mesh")
+    return src
+
+
+def outputs_of(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != MANIFEST_NAME and not p.name.endswith(".json")}
+
+
+def test_globs():
+    assert glob_regex("*.glb").match("a/b/c.glb") and glob_regex("*.glb").match("c.glb")
+    assert not glob_regex("*.glb").match("c.gltf")
+    assert glob_regex("wip/**").match("wip/x/y.obj") and not glob_regex("wip/**").match("a/wip/y.obj")
+    assert glob_regex("**/wip/*").match("a/wip/y.obj") and not glob_regex("a/*.obj").match("a/b/y.obj")
+
+
+def test_discover_filters_and_never_enters_the_output(folder):
+    (folder / "baked").mkdir()
+    (folder / "baked" / "old.glb").write_bytes(b"")
+    found = [p.relative_to(folder).as_posix() for p in discover(folder, folder / "baked")]
+    assert found == ["Duck.glb", "TestScene.gltf", "capsule.obj", "sub/spot/spot_triangulated.obj", "teapot.obj",
+                     "wip/garbage.glb", "wip/nan.ply", "wip/truncated.obj"]
+    found = [p.relative_to(folder).as_posix() for p in
+             discover(folder, folder / "baked", include=["*.glb", "*.obj"], exclude=["wip/**"])]
+    assert found == ["Duck.glb", "capsule.obj", "sub/spot/spot_triangulated.obj", "teapot.obj"]
+
+
+def test_companions_and_payload(folder, tmp_path):
+    assert {p.name for p in companions(folder / "TestScene.gltf")} == {"TestScene.bin"}
+    assert {p.name for p in companions(folder / "capsule.obj")} == {"capsule.mtl", "capsule0.jpg"}
+    # a buffer one folder up keeps its relative place in the payload
+    (tmp_path / "up" / "scenes").mkdir(parents=True)
+    gltf = json.loads((folder / "TestScene.gltf").read_text())
+    gltf["buffers"][0]["uri"] = "../TestScene.bin"
+    (tmp_path / "up" / "scenes" / "s.gltf").write_text(json.dumps(gltf))
+    shutil.copy(folder / "TestScene.bin", tmp_path / "up" / "TestScene.bin")
+    source = tmp_path / "up" / "scenes" / "s.gltf"
+    job = Job(source, "s.gltf", tmp_path / "o.glb", companions(source), DEFAULTS, "k", 0)
+    assert sorted(payload_of(job)) == ["TestScene.bin", "_/s.gltf"]
+
+
+def test_output_on_input_is_refused(folder):
+    from aobake.errors import OutputError
+
+    with pytest.raises(OutputError, match="output folder is the input folder"):
+        plan(folder, folder)
+    # a .glb named like its input's output beside an .obj of the same name: distinct names, no clash
+    shutil.copy(folder / "teapot.obj", folder / "Duck.obj")
+    jobs, refused = plan(folder, folder / "out")
+    names = sorted(j.output.relative_to(folder / "out").as_posix() for j in jobs)
+    assert "Duck.glb.glb" in names and "Duck.obj.glb" in names and not refused
+
+
+def test_batch_end_to_end(folder, tmp_path):
+    out = tmp_path / "out"
+    report = tmp_path / "batch.json"
+    run = aobake(folder, "-o", out, "-j", "2", "--report", report, check_rc=1)
+    data = json.loads(report.read_text())
+    status = {f["rel"]: f["status"] for f in data["files"]}
+    assert status == {**{g: "baked" for g in GOOD}, "wip/garbage.glb": "failed", "wip/nan.ply": "failed",
+                      "wip/truncated.obj": "failed"}
+    errors = {f["rel"]: f["error"] for f in data["files"] if f["error"]}
+    assert all(str(folder / rel) in message for rel, message in errors.items())  # each error names its file
+    assert "internal error" not in run.stderr + run.stdout
+    assert "3 failed" in run.stdout and "5 baked" in run.stdout
+    for g in GOOD:
+        assert (out / g).with_suffix(".glb").stat().st_size > 0
+    assert not (out / "wip").exists()  # failures leave nothing, not even a folder
+    # the folder config applied to its subtree: the same bytes as a single bake with that setting
+    single = tmp_path / "spot.glb"
+    bake(folder / "sub/spot/spot_triangulated.obj", single, resolve_settings([("t", {"radius_fraction": 0.05})]))
+    assert single.read_bytes() == (out / "sub/spot/spot_triangulated.glb").read_bytes()
+    assert oct((out / "Duck.glb").stat().st_mode & 0o777) != oct(0o600)
+
+    # a second run skips everything that succeeded; failures are retried (and fail again)
+    started = time.perf_counter()
+    again = aobake(folder, "-o", out, "--exclude", "wip/**", check_rc=0)
+    print(f"second run (all skipped): {time.perf_counter() - started:.2f} s")
+    assert "0 baked, 5 skipped" in again.stdout
+    # touch without change: still skipped (content hashes, not mtimes); a changed companion rebakes only its asset
+    os.utime(folder / "Duck.glb")
+    with open(folder / "capsule.mtl", "a") as fh:
+        fh.write("\n# edited\n")
+    third = aobake(folder, "-o", out, "--exclude", "wip/**", "--report", report, check_rc=0)
+    status = {f["rel"]: f["status"] for f in json.loads(report.read_text())["files"]}
+    assert status == {**{g: "skipped" for g in GOOD}, "capsule.obj": "baked"}, third.stdout
+    # settings are part of the key; --force rebakes all
+    aobake(folder, "-o", out, "--exclude", "wip/**", "--report", report, "--force", check_rc=0)
+    assert all(f["status"] == "baked" for f in json.loads(report.read_text())["files"])
+    # a damaged output is noticed and rebaked
+    (out / "teapot.glb").write_bytes(b"oops")
+    aobake(folder, "-o", out, "--exclude", "wip/**", "--report", report, check_rc=0)
+    status = {f["rel"]: f["status"] for f in json.loads(report.read_text())["files"]}
+    assert status["teapot.obj"] == "baked" and status["Duck.glb"] == "skipped"
+
+
+def test_fail_fast_and_exit_code(folder, tmp_path):
+    out = tmp_path / "out"
+    shutil.copy(folder / "teapot.obj", folder / "zz.obj")  # sorted after wip/
+    run = aobake(folder, "-o", out, "-j", "1", "--include", "wip/*", "--include", "zz.obj", "--fail-fast",
+                 check_rc=1)
+    assert "1 failed" in run.stdout and not (out / "zz.glb").exists(), run.stdout
+
+
+def test_any_worker_count_gives_the_same_bytes(folder, tmp_path):
+    jobs, refused = plan(folder, tmp_path / "a", exclude=["wip/**"])
+    run_batch(jobs, refused, tmp_path / "a", workers=1)
+    jobs, refused = plan(folder, tmp_path / "b", exclude=["wip/**"])
+    result = run_batch(jobs, refused, tmp_path / "b", workers=2, memory_budget=1)  # memory-bound: one at a time
+    assert result.counts() == {"baked": 5, "skipped": 0, "failed": 0}
+    assert outputs_of(tmp_path / "a") == outputs_of(tmp_path / "b")
+
+
+def test_killed_batch_resumes_to_the_same_outputs(folder, tmp_path):
+    for k in range(3):  # more files, so the kill lands mid-batch
+        shutil.copy(folder / "teapot.obj", folder / f"teapot{k}.obj")
+    clean = tmp_path / "clean"
+    aobake(folder, "-o", clean, "--exclude", "wip/**", "-j", "1", check_rc=0)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", str(folder), "-o", str(out), "--exclude",
+                             "wip/**", "-j", "1", "-q"], start_new_session=True)
+    manifest = out / MANIFEST_NAME
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if manifest.is_file() and len(json.loads(manifest.read_text() or "{}").get("files", {})) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(json.loads(manifest.read_text())["files"])
+    assert 0 < done < 8, "the kill should land mid-batch"
+    resumed = aobake(folder, "-o", out, "--exclude", "wip/**", "-j", "1", check_rc=0)
+    assert f"{done} skipped" in resumed.stdout
+    assert outputs_of(out) == outputs_of(clean)
+    assert not [p for p in out.rglob("*.tmp")]
+
+
+def test_stale_temporaries_are_removed(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / ".model.glb.k2j3h4g5.tmp").write_bytes(b"half")
+    (tmp_path / "a" / "model.glb").write_bytes(b"whole")
+    assert remove_stale_temporaries(tmp_path) == 1
+    assert [p.name for p in (tmp_path / "a").iterdir()] == ["model.glb"]
+
+
+def test_dask_local_cluster_gives_the_same_bytes(folder, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    jobs, refused = plan(folder, tmp_path / "local", exclude=["wip/**"])
+    run_batch(jobs, refused, tmp_path / "local", workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        run = aobake(folder, "-o", tmp_path / "dask", "--scheduler", cl.scheduler_address, check_rc=1)
+    assert "5 baked" in run.stdout and "3 failed" in run.stdout
+    assert str(folder / "wip" / "garbage.glb") in run.stdout  # errors name the client's file
+    assert outputs_of(tmp_path / "local") == outputs_of(tmp_path / "dask")
+
+
+def test_batch_flags_need_a_folder(tmp_path):
+    run = aobake(asset("Duck.glb"), tmp_path / "d.glb", "-j", "2", check_rc=2)
+    assert "--jobs is for folder batches" in run.stderr
+    run = aobake(asset("Duck.glb"), check_rc=2)
+    assert "missing the output" in run.stderr
