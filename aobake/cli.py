@@ -20,6 +20,7 @@ from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FO
                        PRESETS,
                        PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, resolve_settings)
 from .batch import OUTPUT_TYPES as BATCH_OUTPUT_TYPES
+from .preview import VIEWS
 from .write import check_folder, commit_files
 
 
@@ -66,7 +67,7 @@ def main():
               help="A preset from the accuracy study (docs/accuracy.md); explicit flags override it.")
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
               help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference for the "
-                   "grid); raytrace: ray-traced AO with Embree (reference for calcAO; needs aobake[raytrace]).")
+                   "grid); raytrace: ray-traced AO with Embree (reference for calcAO).")
 @click.option("--rays", type=_range("rays"), default=DEFAULTS.rays, show_default=True,
               help="Rays per sample with --method raytrace.")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
@@ -121,11 +122,13 @@ def main():
               help="Batch: run the files as tasks on this Dask scheduler (tcp://host:8786; needs aobake[cluster]).")
 @click.option("--out-type", type=click.Choice(BATCH_OUTPUT_TYPES), default="glb", show_default=True,
               help="Batch: the output file type of each baked file.")
+@click.option("--preview", "preview_png", type=click.Path(path_type=Path), default=None, metavar="PNG",
+              help="After the bake, render the output's preview contact sheet (see 'aobake preview').")
 @click.option("-v", "--verbose", is_flag=True, help="Show per-stage timings.")
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @click.pass_context
 def bake(ctx, input, output, output_option, config, report, verbose, quiet, quality, include, exclude, jobs, force,
-         fail_fast, scheduler, out_type, **flags):
+         fail_fast, scheduler, out_type, preview_png, **flags):
     """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
@@ -162,6 +165,9 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         raise click.UsageError("missing the output: give OUTPUT or -o/--output")
     batch_only = [name for name in ("include", "exclude", "jobs", "force", "fail_fast", "scheduler", "out_type")
                   if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
+    if input.is_dir() and preview_png:
+        batch_only.append("preview")
+        raise click.UsageError("--preview renders one file; for a batch, run 'aobake preview' on the outputs")
     if not input.is_dir() and batch_only:
         raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")
     if scheduler and jobs:
@@ -182,8 +188,8 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
                                 fail_fast=fail_fast, out_type=out_type, report=report, verbose=verbose,
                                 quiet=quiet))
         settings = resolve_settings([(str(config), load_toml(config))] if config else [], quality, overrides)
-        if report:
-            check_folder(report)  # before the bake: a bad --report must not leave a lone output
+        for path in [p for p in (report, preview_png) if p]:
+            check_folder(path)  # before the bake: a bad --report must not leave a lone output
     except AobakeError as exc:
         _fail(exc)
 
@@ -221,6 +227,15 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         what = "texel samples" if settings.texture else "vertices"
         click.echo(f"wrote {output}: {result.counts['samples']:,} {what}, radius {result.radius:.4g}, "
                    f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+    if preview_png:
+        from .preview import preview
+
+        try:
+            preview(output, preview_png, up=settings.up_vector)
+        except AobakeError as exc:
+            _fail(exc)
+        if not quiet:
+            click.echo(f"wrote {preview_png}", err=True)
     if report:
         data = result.to_dict()
         data["timings"]["total"] = total
@@ -247,7 +262,7 @@ def bench(input, texture, reference_rays, quick, plot, json_out):
 
     Errors against the exact-SDF evaluation of the same formula (the grid's
     error) and against ray-traced AO with the same radius (calcAO's own), on
-    the same samples; cost in a fresh process per setting.  Needs aobake[raytrace].
+    the same samples; cost in a fresh process per setting.
 
     \b
     Examples:
@@ -270,6 +285,50 @@ def bench(input, texture, reference_rays, quick, plot, json_out):
     except AobakeError as exc:
         _fail(exc)
     click.echo(table(result))
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The contact sheet (PNG).")
+@click.option("--compare", type=click.Path(path_type=Path), default=None,
+              help="A reference file of the same model: AO side by side, with a difference panel.")
+@click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Pixels per panel side.")
+@click.option("--views", default="front,back,top", show_default=True,
+              help=f"Comma-separated views, from: {', '.join(VIEWS)}.")
+@click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
+              help="Up axis for the sky light and the framing.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was rendered as JSON.")
+def preview(input, output, compare, size, views, up, as_json):
+    """Render what a viewer shows of INPUT: AO alone, sky light and back light without and with AO.
+
+    AO is read as a viewer reads it: the material's occlusionTexture through its
+    UV set, or COLOR_0; the asset's base colour is applied.  Headless (Embree).
+
+    \b
+    Examples:
+      aobake preview baked.glb -o baked.png
+      aobake preview model.glb -o compare.png --compare reference.glb
+      aobake preview baked.glb -o big.png --size 1024 --views front,side
+    """
+    from .preview import preview as render_preview
+
+    names = [v.strip() for v in views.split(",") if v.strip()]
+    bad = [v for v in names if v not in VIEWS]
+    if bad or not 1 <= len(names) <= len(VIEWS):
+        raise click.UsageError(f"--views {views!r}: give 1 to {len(VIEWS)} of {', '.join(VIEWS)}")
+    try:
+        settings = DEFAULTS.replace(up=up)
+        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare)
+    except AobakeError as exc:
+        _fail(exc)
+    if as_json:
+        click.echo(json.dumps(stats, indent=2))
+    else:
+        line = f"wrote {output}: {len(names)} view(s) of {input}, AO from {', '.join(stats['ao_sources'])}"
+        if compare:
+            line += (f"; vs {compare}: mean |dAO| {stats['mean_abs_difference']:.4f}, "
+                     f"p99 {stats['p99_abs_difference']:.4f}")
+        click.echo(line)
 
 
 @main.command()

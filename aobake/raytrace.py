@@ -9,7 +9,7 @@ Substance or Embree-based bakers compute (with a distance limit R), up to
 their sampling; the Monte Carlo standard error of one sample is
 sqrt(ao (1 - ao) / rays) (lower with stratification).
 
-Embree comes through embreex, the ``raytrace`` extra: ``pip install "aobake[raytrace]"``.
+Embree comes through embreex (a dependency; it also renders ``aobake preview``).
 Deterministic: the directions come from a fixed seed.
 """
 
@@ -30,7 +30,8 @@ def embree_scene(vertices: np.ndarray, faces: np.ndarray):
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
     except ImportError:
-        raise SettingsError("method 'raytrace' needs Embree through embreex: pip install \"aobake[raytrace]\"") \
+        raise SettingsError("ray tracing (--method raytrace, bench, preview) needs Embree through embreex, "
+                            "which aobake depends on: pip install embreex") \
             from None
     center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2 if len(vertices) else np.zeros(3)
     scene = rtcore_scene.EmbreeScene()

@@ -88,3 +88,17 @@ def test_commit_refuses_to_overwrite_protected_inputs(tmp_path):
         commit_files({tmp_path / "new.glb": b"x", tmp_path / "." / "in.bin": b"y"}, protected=[src])
     assert src.read_bytes() == b"input"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.bin"]
+
+
+def test_outputs_get_the_usual_permissions(tmp_path):
+    """mkstemp makes 0600 files; an output must get 0666 less the umask like any file a tool writes."""
+    import os
+
+    from aobake.write import commit_files
+
+    old = os.umask(0o022)
+    try:
+        commit_files({tmp_path / "a.glb": b"x"})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.glb").stat().st_mode & 0o777 == 0o644
