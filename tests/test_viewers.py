@@ -103,3 +103,20 @@ def test_blender_imports_the_attribute_encoding(tmp_path):
     bake(asset("Duck.glb"), out, DEFAULTS.replace(encoding="attribute"))
     found = blender_import(out, tmp_path)
     assert found["meshes"], "the file must import (viewers ignore _OCCLUSION; nothing else may break)"
+
+
+KINDS = [("color", None, ".glb"), ("uv", None, ".glb"), ("attribute", None, ".glb"), ("color", 256, ".glb"),
+         ("color", 256, ".gltf")]
+
+
+@pytest.mark.parametrize("encoding, texture, suffix", KINDS)
+def test_validator_reports_zero_errors_for_every_output_kind(tmp_path, encoding, texture, suffix):
+    """On a clean input (Duck: the validator finds no error in it), every kind of output is error-free."""
+    from conftest import errors_of, validate
+
+    source = asset("Duck.glb")
+    assert not errors_of(validate(source)[0])
+    out = tmp_path / f"duck{suffix}"
+    bake(source, out, DEFAULTS.replace(encoding=encoding, texture=texture))
+    report = validate(out)[0]
+    assert not errors_of(report), report["issues"]["messages"][:5]
