@@ -126,12 +126,25 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
 
 
 def evaluate_ao(occlusion, scene, samples, radius: float, settings) -> AoResult:
-    """Stage 4 for ``settings``: calcAO through ``occlusion.field``, or the ray-traced reference."""
-    if settings.method == "raytrace":
-        from .raytrace import raytrace_ao
+    """Stage 4 for ``settings``: calcAO through ``occlusion.field``, or the ray-traced reference.
 
-        return raytrace_ao(scene.vertices, occlusion.occluders, samples.points, samples.normals, radius,
-                           settings.rays, samples.active)
-    return calc_ao(occlusion.field, samples.points, samples.normals, radius, taps=settings.taps,
-                   falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
-                   up=settings.up_vector, active=samples.active, probes=settings.probes)
+    Samples of two-sided sheets (``occlusion.back``) get the mean of their front and back AO.
+    """
+    def at(points, normals, active):
+        if settings.method == "raytrace":
+            from .raytrace import raytrace_ao
+
+            return raytrace_ao(scene.vertices, occlusion.occluders, points, normals, radius, settings.rays, active)
+        return calc_ao(occlusion.field, points, normals, radius, taps=settings.taps, falloff=settings.falloff,
+                       strength=settings.strength, sky=settings.sky, up=settings.up_vector, active=active,
+                       probes=settings.probes)
+
+    normals = samples.normals if occlusion.normals is None else occlusion.normals
+    front = at(samples.points, normals, samples.active)
+    back = occlusion.back
+    if not len(back):
+        return front
+    behind = at(samples.points[back], -normals[back], np.ones(len(back), bool))
+    ao = front.ao.copy()
+    ao[back] = 0.5 * (ao[back] + behind.ao)
+    return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped)

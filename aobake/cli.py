@@ -18,7 +18,7 @@ from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
 from .settings import (BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, INVERTED, METHODS,
                        PRESETS,
-                       PROBE_COUNTS, RANGES, UP_CHOICES, UV_MODES, load_toml, resolve_settings)
+                       PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES, UV_MODES, load_toml, resolve_settings)
 from .batch import OUTPUT_TYPES as BATCH_OUTPUT_TYPES
 from .preview import VIEWS
 from .write import check_folder, commit_files
@@ -105,6 +105,9 @@ def main():
 @click.option("--inverted", type=click.Choice(INVERTED), default=DEFAULTS.inverted, show_default=True,
               help="A closed shell wound inside-out around other geometry (a room, a sky box): room = empty "
                    "inside; solid = solid, as its winding says.")
+@click.option("--two-sided", type=click.Choice(TWO_SIDED), default=DEFAULTS.two_sided, show_default=True,
+              help="Open sheets (cards, leaves, panes) get the mean AO of both sides: auto = those whose glTF "
+                   "material is doubleSided; on = every sheet; off = along the normal only.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
               help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
                    "flags override it.")
@@ -173,8 +176,9 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
     if scheduler and jobs:
         raise click.UsageError("--scheduler and -j/--jobs can not be used together: the cluster's workers do the work")
     explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
-    if {"radius", "radius_fraction"} <= explicit:
-        raise click.UsageError("--radius and --radius-fraction can not be used together: pick one")
+    conflict = flag_conflict(explicit, flags)
+    if conflict:
+        raise click.UsageError(conflict)
     try:
         overrides = {name: flags[name] for name in explicit}
         for name in ("bit_depth", "probes"):
@@ -376,6 +380,31 @@ def info(input, as_json):
     click.echo("  problems:    " + ("none" if not data["problems"] else ""))
     for problem in data["problems"]:
         click.echo(f"    - {problem}")
+
+
+TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "include_unlit")
+VERTEX_ONLY = ("encoding", "existing_color")
+
+
+def flag_conflict(explicit: set[str], flags: dict) -> str | None:
+    """The first pair of command-line flags that contradict each other, in words naming both."""
+    def name(field):
+        return "--" + {"image_format": "format"}.get(field, field).replace("_", "-")
+
+    if {"radius", "radius_fraction"} <= explicit:
+        return "--radius and --radius-fraction can not be used together: pick one"
+    texture = flags.get("texture") is not None
+    for field in TEXTURE_ONLY:
+        if field in explicit and not texture:
+            return f"{name(field)} applies to texture bakes: add --texture SIZE, or drop {name(field)}"
+    for field in VERTEX_ONLY:
+        if field in explicit and texture:
+            return f"{name(field)} applies to vertex bakes, and --texture makes a texture bake: drop one of them"
+    if "rays" in explicit and flags.get("method") != "raytrace":
+        return "--rays applies to --method raytrace: add it, or drop --rays"
+    if "probes" in explicit and flags.get("method") == "raytrace":
+        return "--probes is calcAO's, and --method raytrace traces rays instead: drop one of them"
+    return None
 
 
 def peak_memory_mib() -> float:

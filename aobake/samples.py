@@ -29,6 +29,7 @@ class Samples:
     active:   (N,) bool, False where there is nothing to evaluate (AO = 1).
     repaired: how many file normals were zero/non-finite and were recomputed.
     unusable: how many used vertices had no usable normal at all.
+    part:     (N,) int64 index into ``Scene.parts`` of each sample's part (None: not known).
     """
 
     points: np.ndarray
@@ -36,6 +37,7 @@ class Samples:
     active: np.ndarray
     repaired: int = 0
     unusable: int = 0
+    part: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.points)
@@ -67,8 +69,9 @@ def vertex_samples(scene: Scene) -> Samples:
     usable = used & (length > 1e-12)
     normals[usable] /= length[usable, None]
     normals[~usable] = 0.0
+    part = np.repeat(np.arange(len(scene.parts)), [p.vertex_count for p in scene.parts])
     return Samples(points=scene.vertices.copy(), normals=normals, active=usable,
-                   repaired=repaired, unusable=int((used & ~usable).sum()))
+                   repaired=repaired, unusable=int((used & ~usable).sum()), part=part)
 
 
 def largest_face_normal(scene: Scene) -> np.ndarray:

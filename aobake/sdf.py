@@ -17,6 +17,7 @@ scene's centre first, so far-from-origin assets keep their precision.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 
 import igl
 import numpy as np
@@ -192,6 +193,11 @@ class Occlusion:
     field:     what calcAO reads: ``exact``, or a sparse ``SdfGrid`` over it.
     rooms:     parts taken as rooms (inside-out shells around geometry).
     thin:      share of checked taps the grid reads on the wrong side of a thin wall.
+    sheets:    parts that are open sheets: unsigned (they bound no inside).
+    back:      (B,) int64 samples also evaluated from their back side (two-sided sheets).
+    normals:   (N, 3) the probe normals calcAO follows (None: the samples' own).
+    inverted:  inside-out solids (closed, empty, wound backwards): their samples probe outward.
+    flipped:   samples whose normal pointed into a solid and was turned.
     """
 
     occluders: np.ndarray
@@ -199,6 +205,11 @@ class Occlusion:
     field: object
     rooms: tuple[int, ...] = ()
     thin: float = 0.0
+    sheets: tuple[int, ...] = ()
+    back: np.ndarray = dataclass_field(default_factory=lambda: np.zeros(0, np.int64))
+    normals: np.ndarray | None = None
+    inverted: tuple[int, ...] = ()
+    flipped: int = 0
 
     def counts(self) -> dict:
         out = {} if self.exact is None else {"exact_sdf_queries": int(self.exact.queries)}
@@ -206,11 +217,17 @@ class Occlusion:
             g = self.field
             out.update(grid_nodes_computed=g.computed, grid_nodes_dense=g.dense, grid_cell=g.cell,
                        grid_shape=list(g.shape))
+        out.update(two_sided_samples=int(len(self.back)), normals_turned=int(self.flipped))
         return out
 
     def warnings(self, scene, settings) -> list[str]:
         out = [f"{scene.parts[i].name}: a closed shell wound inside-out (its normals point into it): taken as a "
                f"room, empty inside (--inverted solid keeps it solid)" for i in self.rooms]
+        out += [f"{scene.parts[i].name}: a closed solid wound inside-out (its normals point into it): probed "
+                f"outward" for i in self.inverted]
+        if self.flipped:
+            out.append(f"{self.flipped} vertex or texel normals pointed into a solid (inconsistent winding or "
+                       f"flipped normals): probed outward")
         if self.thin > THIN_WALL_WARNING:
             out.append(f"{100 * self.thin:.1f}% of sampled taps read the wrong side of walls thinner than a grid "
                        f"cell (or of open sheets) ({self.field.cell:.3g}): --cell-ratio "
@@ -218,30 +235,146 @@ class Occlusion:
         return out
 
 
+@dataclass(frozen=True)
+class Shells:
+    """How parts bound space (``classify_parts``): rooms (empty inside), inside-out solids (probed
+    outward), open sheets (no inside: left out of the sign)."""
+
+    rooms: tuple[int, ...] = ()
+    inverted: tuple[int, ...] = ()
+    sheets: tuple[int, ...] = ()
+
+
+def classify_parts(scene, settings) -> Shells:
+    rooms, solids = inside_out_shells(scene)
+    if settings.inverted == "solid":
+        rooms, solids = (), tuple(sorted(rooms + solids))
+    sheets = sheet_parts(scene, scene.occluder_faces(settings.blend_occludes, exclude=rooms), settings.two_sided)
+    return Shells(rooms, solids, sheets)
+
+
+def exact_sdf(scene, settings, shells: Shells) -> ExactSdf:
+    """The exact SDF of the occluders, signed by the winding number of all but rooms and sheets."""
+    return ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes),
+                    scene.occluder_faces(settings.blend_occludes, exclude=shells.rooms + shells.sheets))
+
+
 def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None" = None) -> Occlusion:
-    """The occluders of ``scene`` and the field for ``samples``: exact, or a sparse grid over the taps.
+    """The occluders of ``scene`` and the field for ``samples``: exact, or a sparse grid over the taps;
+    with the probe normals (inside-out solids and inward vertex normals turned outward).
 
     ``exact``: reuse an exact SDF already built for the same scene and settings.
     """
     from .ao import tap_heights
 
     occluders = scene.occluder_faces(settings.blend_occludes)
+    shells = classify_parts(scene, settings)
+    back = two_sided_samples(scene, samples, shells.sheets, settings.two_sided)
+    normals = samples.normals.copy()
+    if shells.inverted and samples.part is not None:
+        normals[np.isin(samples.part, shells.inverted)] *= -1
+    common = dict(rooms=shells.rooms, sheets=shells.sheets, back=back, normals=normals, inverted=shells.inverted)
     if settings.method == "raytrace":
-        return Occlusion(occluders, None, None)
-    rooms = inverted_shells(scene) if settings.inverted == "room" else ()
-    if exact is None:
-        exact = ExactSdf(scene.vertices, occluders, scene.occluder_faces(settings.blend_occludes, exclude=rooms))
+        return Occlusion(occluders, None, None, **common)
+    exact = exact if exact is not None else exact_sdf(scene, settings, shells)
     if settings.method != "grid" or not samples.active.any():
-        return Occlusion(occluders, exact, exact, rooms)
-    on = samples.active
-    grid = sample_grid(exact, samples.points[on], samples.normals[on], radius, settings.taps, settings.probes,
-                       settings.cell_ratio)
-    thin = thin_wall_share(exact, grid, samples.points[on], samples.normals[on], tap_heights(radius, settings.taps))
-    return Occlusion(occluders, exact, grid, rooms, thin)
+        common["flipped"] = turn_inward_normals(exact, exact, samples, normals, radius, settings.taps)
+        return Occlusion(occluders, exact, exact, **common)
+    heights = tap_heights(radius, settings.taps)
+
+    def grid_for(normals):
+        on = samples.active
+        points = np.concatenate([samples.points[on], samples.points[back]])
+        probe = np.concatenate([normals[on], -normals[back]])
+        return sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio), \
+            points, probe
+
+    grid, points, probe = grid_for(normals)
+    common["flipped"] = turn_inward_normals(grid, exact, samples, normals, radius, settings.taps)
+    if common["flipped"]:
+        grid, points, probe = grid_for(normals)  # the turned samples' taps must land in the grid too
+    thin = thin_wall_share(exact, grid, points, probe, heights)
+    return Occlusion(occluders, exact, grid, thin=thin, **common)
 
 
-def inverted_shells(scene) -> tuple[int, ...]:
-    """Rooms: parts that are shells wound inside-out around other geometry.
+def turn_inward_normals(field, exact: ExactSdf, samples, normals: np.ndarray, radius: float, taps: int) -> int:
+    """Turn (in place) probe normals that point into a solid: inconsistent winding, or a normal flipped in
+    the file.  A sample is turned when its first tap lies inside by more than half the tap's height and
+    the point as far behind it lies outside by as much (a crease, a thin wall or a sheet never does).
+    The first check reads ``field`` (the grid: free); only suspects cost exact queries.  Returns how many."""
+    from .ao import tap_heights
+
+    h = float(tap_heights(radius, taps)[0])
+    on = np.flatnonzero(samples.active)
+    if not len(on):
+        return 0
+    first = np.asarray(field(samples.points[on] + h * normals[on]))
+    suspects = on[np.nan_to_num(first, nan=0.0) < -0.5 * h]
+    if not len(suspects):
+        return 0
+    p, n = samples.points[suspects], normals[suspects]
+    turn = suspects[(exact(p + h * n) < -0.5 * h) & (exact(p - h * n) > 0.5 * h)]
+    normals[turn] *= -1
+    return int(len(turn))
+
+
+def sheet_parts(scene, solid_faces: np.ndarray, two_sided: str = "auto") -> tuple[int, ...]:
+    """Open sheets: parts where the scene's winding numbers just in front of and behind their faces sum to
+    about 0 (-1/2 and +1/2), where a surface that bounds a solid, alone or with other parts (a truck body
+    and its windows), gives 0 and 1.  A sheet bounds no inside, so it is left out of the sign.
+
+    A scene of one part is tested only when it would be baked two-sided: leaving a lone sheet out of the
+    sign changes nothing (its winding number stays under 1/2), and the test costs a winding-number tree
+    of the whole mesh (1.2 s on 1.1M triangles).
+    """
+    if len(scene.parts) == 1 and not (two_sided == "on" or (two_sided == "auto" and scene.parts[0].double_sided)):
+        return ()
+    probes = [(i, _beside_faces(scene, part)) for i, part in enumerate(scene.parts)]
+    probes = [(i, p) for i, p in probes if p is not None]
+    if not probes or not len(solid_faces):
+        return ()
+    points = np.concatenate([np.concatenate(p) for _, p in probes])
+    w = igl.fast_winding_number(np.ascontiguousarray(scene.vertices), np.ascontiguousarray(solid_faces),
+                                np.ascontiguousarray(points))
+    out, at = [], 0
+    for i, (front, behind) in probes:
+        n = len(front)
+        if abs(np.median(w[at:at + n] + w[at + n:at + 2 * n])) < 0.5:
+            out.append(i)
+        at += 2 * n
+    return tuple(out)
+
+
+def two_sided_samples(scene, samples, sheets: tuple[int, ...], mode: str) -> np.ndarray:
+    """The active samples on sheets seen from both sides: doubleSided ones ("auto"), all ("on"), none."""
+    if mode == "off" or not sheets or samples.part is None:
+        return np.zeros(0, np.int64)
+    chosen = [i for i in sheets if mode == "on" or scene.parts[i].double_sided]
+    return np.flatnonzero(np.isin(samples.part, chosen) & samples.active).astype(np.int64)
+
+
+def _beside_faces(scene, part, probes: int = 512):
+    """Points just in front of and just behind up to ``probes`` of the part's faces, 1e-4 of its size
+    away: (front, behind), or None if it has no usable faces."""
+    if part.face_count < 1:
+        return None
+    faces = scene.part_faces(part)
+    pick = np.linspace(0, len(faces) - 1, min(len(faces), probes)).astype(np.int64)
+    c = scene.face_cross()[part.face_offset + pick]
+    length = np.linalg.norm(c, axis=1)
+    good = length > 0
+    if not good.any():
+        return None
+    verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
+    size = float(np.linalg.norm(np.ptp(verts[np.unique(faces)], axis=0)))
+    centroid = verts[faces[pick[good]]].mean(axis=1)
+    step = (c[good] / length[good, None]) * (1e-4 * size)
+    return centroid + step, centroid - step
+
+
+def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(rooms, solids): closed parts wound inside-out, around other geometry (rooms) or holding nothing
+    (solids wound backwards, whose normals point into them).
 
     Inside-out: just in front of their faces, their own winding number is near -1.
 
@@ -252,23 +385,14 @@ def inverted_shells(scene) -> tuple[int, ...]:
     Such a shell is a room only if other geometry lies inside it; an empty one
     is a solid wound backwards, and stays solid.
     """
-    out = []
-    cross = scene.face_cross()
+    out, solids = [], []
     for i, part in enumerate(scene.parts):
-        if part.face_count < 4:
+        beside = _beside_faces(scene, part) if part.face_count >= 4 else None  # a closed shell has 4 or more
+        if beside is None:
             continue
-        faces = scene.part_faces(part)
-        pick = np.linspace(0, len(faces) - 1, min(len(faces), 512)).astype(np.int64)
-        c = cross[part.face_offset + pick]
-        length = np.linalg.norm(c, axis=1)
-        good = length > 0
-        if not good.any():
-            continue
-        verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
-        size = float(np.linalg.norm(np.ptp(verts[np.unique(faces)], axis=0)))
-        centroid = verts[faces[pick[good]]].mean(axis=1)
-        front = centroid + (c[good] / length[good, None]) * (1e-4 * size)
-        w = igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces), front)
+        verts = np.ascontiguousarray(scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count])
+        faces = np.ascontiguousarray(scene.part_faces(part))
+        w = igl.fast_winding_number(verts, faces, np.ascontiguousarray(beside[0]))
         if np.median(w) >= -0.8:  # an open sheet gives about -1/2 right in front of itself
             continue
         # A room holds something; an empty inside-out shell is a solid wound backwards (mode5's bolts).
@@ -280,7 +404,9 @@ def inverted_shells(scene) -> tuple[int, ...]:
         if len(probe) and (np.abs(igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces),
                                                           np.ascontiguousarray(probe))) > 0.5).any():
             out.append(i)
-    return tuple(out)
+        else:
+            solids.append(i)
+    return tuple(out), tuple(solids)
 
 
 def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,

@@ -24,6 +24,7 @@ UP_CHOICES = UP_AXES + ("x", "y", "z")  # a bare axis means its + direction
 UV_MODES = ("auto", "existing", "generate")  # or a set index, "0", "1", ...
 IMAGE_FORMATS = ("png", "exr")
 INVERTED = ("room", "solid")
+TWO_SIDED = ("auto", "on", "off")
 BIT_DEPTHS = (8, 16)
 
 # Ranges, stated once: (low, high), both inclusive.
@@ -92,6 +93,11 @@ class BakeSettings:
     inverted:        a closed part wound inside-out (normals into it: a room,
                      a sky box): "room" bounds empty space (it occludes but is
                      not solid); "solid" keeps it solid, as the winding number says.
+    two_sided:       open sheets (cards, leaves, panes: parts whose winding number
+                     just behind their faces is near 1/2, not 1) seen from both
+                     sides: their AO is the mean of calcAO along +n and -n.
+                     "auto": sheets whose glTF material is doubleSided; "on":
+                     every sheet; "off": none (along +n only).
     """
 
     radius: float | None = None
@@ -117,6 +123,7 @@ class BakeSettings:
     include_unlit: bool = False
     blend_occludes: bool = False
     inverted: str = "room"
+    two_sided: str = "auto"
 
     def __post_init__(self) -> None:
         for name, (low, high) in RANGES.items():
@@ -148,6 +155,7 @@ class BakeSettings:
                                 f"or a UV set index 0..7")
         _choice("image_format", self.image_format, IMAGE_FORMATS)
         _choice("inverted", self.inverted, INVERTED)
+        _choice("two_sided", self.two_sided, TWO_SIDED)
         if self.probes not in PROBE_COUNTS:
             raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
                                 f"{', '.join(map(str, PROBE_COUNTS))}")

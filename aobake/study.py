@@ -39,7 +39,7 @@ from .load import load_scene
 from .pipeline import resolve_radius
 from .raytrace import raytrace_ao
 from .samples import vertex_samples
-from .sdf import ExactSdf, build_field, inverted_shells
+from .sdf import ExactSdf, build_field, classify_parts, exact_sdf
 from .settings import DEFAULTS, BakeSettings
 
 STEP = 1 / 255  # one 8-bit step
@@ -150,8 +150,7 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
                          reference_rays, s1.active, seed=1).ao  # not the configurations' seed
     keys, ref_rt_values = located[1].values(ref_rt)
     say(f"ray-traced reference ({reference_rays} rays): {time.perf_counter() - t0:.1f} s")
-    rooms = inverted_shells(scene)
-    exact = ExactSdf(scene.vertices, scene.occluder_faces(False), scene.occluder_faces(False, exclude=rooms))
+    exact = exact_sdf(scene, base, classify_parts(scene, base))
     exact_refs: dict = {}
     rows = []
     for config in configs:

@@ -66,7 +66,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
-    points, normals, images, texels, weights = [], [], [], [], []
+    points, normals, images, texels, weights, parts = [], [], [], [], [], []
     for g, group in enumerate(plan.groups):
         n = supersample
         picks = []
@@ -79,10 +79,10 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
             p = np.einsum("mk,mkd->md", hits.bary, scene.vertices[corner])
             nrm = np.einsum("mk,mkd->md", hits.bary, vertex_normals[corner])
             flat = face_normals[part.face_offset + face]
-            picks.append((hits.sample, hits.dist, p, nrm, flat))
-        sample, dist, p, nrm, flat = (np.concatenate(x) for x in zip(*picks))
+            picks.append((hits.sample, hits.dist, p, nrm, flat, np.full(len(p), i, np.int64)))
+        sample, dist, p, nrm, flat, owner = (np.concatenate(x) for x in zip(*picks))
         keep, share = _nearest(sample, dist)
-        sample, p, nrm, flat = sample[keep], p[keep], nrm[keep], flat[keep]
+        sample, p, nrm, flat, owner = sample[keep], p[keep], nrm[keep], flat[keep], owner[keep]
         row = group.width * n
         texel = (sample // row // n) * group.width + (sample % row) // n
         # Each kept sub-sample is 1/share of its sample; each texel averages its sub-samples.
@@ -90,6 +90,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         points.append(p)
         normals.append(_unit_or(nrm, flat))
         images.append(np.full(len(p), g, np.int64))
+        parts.append(owner)
         texels.append(texel)
         weights.append(1.0 / share[keep] / subs_per_texel[texel])
     if not points:
@@ -97,7 +98,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
     points, normals = np.concatenate(points), np.concatenate(normals)
     active = np.linalg.norm(normals, axis=1) > 0.5
-    return TexelSamples(Samples(points, normals, active), np.concatenate(images), np.concatenate(texels),
+    return TexelSamples(Samples(points, normals, active, part=np.concatenate(parts)), np.concatenate(images), np.concatenate(texels),
                         np.concatenate(weights))
 
 

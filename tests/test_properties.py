@@ -150,8 +150,8 @@ def test_an_inside_out_shell_around_geometry_is_a_room(tmp_path):
     settings = DEFAULTS.replace(radius=0.3, encoding="attribute", method="exact")
     room = bake(src, tmp_path / "a.glb", settings)
     solid = bake(src, tmp_path / "b.glb", settings.replace(inverted="solid"))
-    assert any("inside-out" in w for w in room.warnings)
-    assert not any("inside-out" in w for w in solid.warnings)
+    assert any("taken as a room" in w for w in room.warnings)
+    assert not any("room" in w for w in solid.warnings) and any("probed outward" in w for w in solid.warnings)
 
     def crate_top(name):
         doc = open_document(tmp_path / name)
@@ -164,9 +164,16 @@ def test_an_inside_out_shell_around_geometry_is_a_room(tmp_path):
     assert crate_top("b.glb").max() == 0.0
 
 
-def test_an_empty_inside_out_shell_stays_solid(tmp_path):
-    report = bake(_room_scene(tmp_path, with_content=False), tmp_path / "o.glb")
-    assert not any("inside-out" in w for w in report.warnings)
+def test_an_empty_inside_out_shell_stays_solid_and_is_probed_outward(tmp_path):
+    """Its normals (from its winding) point into it: probed along them it came out black (AO 0)."""
+    from aobake.gltf import open_document
+
+    out = tmp_path / "o.glb"
+    report = bake(_room_scene(tmp_path, with_content=False), out, DEFAULTS.replace(encoding="attribute"))
+    assert not any("room" in w for w in report.warnings)
+    assert any("solid wound inside-out" in w and "probed outward" in w for w in report.warnings)
+    doc = open_document(out)
+    assert doc.accessor(doc.gltf.meshes[0].primitives[0].attributes._OCCLUSION).min() == 1.0
 
 
 def test_walls_thinner_than_a_cell_are_reported(tmp_path):

@@ -76,7 +76,7 @@ def test_cosine_directions_are_cosine_distributed():
     assert (d[:, 2] ** 2).mean() == pytest.approx(1 / 2, abs=3e-3)
 
 
-def test_raytrace_needs_its_extra(monkeypatch, tmp_path):
+def test_raytrace_without_embreex_is_a_clear_error(monkeypatch, tmp_path):
     import builtins
 
     real = builtins.__import__
@@ -87,7 +87,7 @@ def test_raytrace_needs_its_extra(monkeypatch, tmp_path):
         return real(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_embree)
-    with pytest.raises(SettingsError, match=r"aobake\[raytrace\]"):
+    with pytest.raises(SettingsError, match=r"pip install embreex"):
         bake(SAMPLE, tmp_path / "o.glb", DEFAULTS.replace(method="raytrace"))
     assert not any(tmp_path.iterdir())
 

@@ -1,0 +1,194 @@
+"""Hard cases: two-sided sheets, normals that point into solids, scale and offset, cell boundaries,
+conflicting flags and unwritable folders; on constructed meshes (closed forms) and on the real assets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib
+import pytest
+from click.testing import CliRunner
+
+from aobake.cli import main
+from aobake.errors import OutputError
+from aobake.gltf import open_document
+from aobake.load import load_scene
+from aobake.pipeline import bake
+from aobake.settings import DEFAULTS
+from aobake.write import check_folder
+
+from conftest import ROOT, asset, box_mesh, write_gltf
+
+H = np.array([0.01, 0.04, 0.07, 0.10, 0.13])
+A = 0.95 ** np.arange(5)
+SAMPLE = ROOT / "samples" / "blocks.glb"
+
+
+def occlusion_values(path, mesh=0):
+    doc = open_document(path)
+    return doc.accessor(doc.gltf.meshes[mesh].primitives[0].attributes._OCCLUSION).ravel()
+
+
+def card_over_floor(tmp_path, gap=0.1, double_sided=True):
+    """A 0.4-wide horizontal card ``gap`` above a closed floor slab (its top at y = 0)."""
+    card_v = np.array([[-0.2, gap, -0.2], [0.2, gap, -0.2], [0.2, gap, 0.2], [-0.2, gap, 0.2]])
+    floor = box_mesh((-1, -0.3, -1), (1, 0, 1))
+    materials = [pygltflib.Material(name="card", doubleSided=double_sided), pygltflib.Material(name="floor")]
+    return write_gltf(tmp_path / f"card{int(double_sided)}.glb", [
+        dict(vertices=card_v, faces=np.array([[0, 2, 1], [0, 3, 2]]), normals=np.tile([0, 1, 0], (4, 1)), material=0),
+        dict(vertices=floor.vertices, faces=floor.faces, material=1)], materials)
+
+
+def card_back_ao(gap=0.1):
+    """calcAO probing down from the card: the card itself h away, the floor gap - h (inside it: negative)."""
+    d = np.where(H < gap, np.minimum(H, gap - H), gap - H)
+    return float(np.clip(1 - 3 * ((H - d) * A).sum(), 0, 1))
+
+
+@pytest.mark.parametrize("double_sided, mode, two_sided", [(True, "auto", True), (False, "auto", False),
+                                                           (False, "on", True), (True, "off", False)])
+def test_a_card_is_two_sided_where_its_material_says_so(tmp_path, double_sided, mode, two_sided):
+    src = card_over_floor(tmp_path, double_sided=double_sided)
+    out = tmp_path / "o.glb"
+    report = bake(src, out, DEFAULTS.replace(radius=0.13, method="exact", encoding="attribute", two_sided=mode))
+    ao = occlusion_values(out)
+    expected = 0.5 * (1.0 + card_back_ao()) if two_sided else 1.0  # the top sees nothing within R
+    assert np.abs(ao - expected).max() < 1e-9
+    assert report.counts["two_sided_samples"] == (4 if two_sided else 0)
+
+
+def test_two_sided_through_the_grid(tmp_path):
+    src = card_over_floor(tmp_path)
+    out = tmp_path / "o.glb"
+    bake(src, out, DEFAULTS.replace(radius=0.13, encoding="attribute"))
+    assert np.abs(occlusion_values(out) - 0.5 * (1.0 + card_back_ao())).max() < 0.02
+
+
+def test_normals_pointing_into_a_solid_are_turned(tmp_path):
+    """A subdivided box whose file normals point into it on the 9 inner vertices of its +x face (a flipped
+    normal, the winding intact): probed along them those came out black.  Turned, they see nothing (a
+    lone convex box): AO 1.  (A corner's inward tap lies on the next faces, at distance 0: corners and
+    edges are left alone.  Where the winding itself is wrong the winding number is, too; bunny.ply below.)"""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(1, 1, 1))
+    for _ in range(2):
+        box = box.subdivide()
+    inner = np.flatnonzero((np.abs(box.vertices[:, 0] - 0.5) < 1e-9) & (np.abs(box.vertices[:, 1:]) < 0.5 - 1e-9).all(1))
+    assert len(inner) == 9
+    normals = np.array(box.vertex_normals)
+    normals[inner] *= -1
+    src = write_gltf(tmp_path / "box.glb", [dict(vertices=box.vertices, faces=box.faces, normals=normals)])
+    for method in ("exact", "grid"):
+        out = tmp_path / f"{method}.glb"
+        report = bake(src, out, DEFAULTS.replace(method=method, encoding="attribute"))
+        ao = occlusion_values(out)
+        assert report.counts["normals_turned"] == 9, method
+        assert ao[inner].min() == 1.0 and ao.min() > 0.5, method
+        assert any("pointed into a solid" in w for w in report.warnings)
+
+
+def test_inconsistent_winding_on_a_real_scan():
+    """bunny.ply: 125 non-manifold edges, 87 duplicate faces, inconsistent winding."""
+    from aobake.ao import evaluate_ao
+    from aobake.samples import vertex_samples
+    from aobake.sdf import build_field
+
+    scene = load_scene(asset("bunny.ply"))
+    samples = vertex_samples(scene)
+    radius = 0.1 * scene.diagonal
+    occlusion = build_field(scene, samples, radius, DEFAULTS)
+    ao = evaluate_ao(occlusion, scene, samples, radius, DEFAULTS).ao
+    assert occlusion.flipped > 0
+    assert np.isfinite(ao).all() and ao.min() >= 0 and ao.max() <= 1
+    assert (ao[samples.active] < 0.05).mean() < 0.001  # black vertices: 9 before, 2 after (of 8,171)
+
+
+def test_flat_sheet_has_no_black_side():
+    """alligator.obj: an exactly flat single-sided sheet, 1000 units wide; nothing occludes it."""
+    from aobake.ao import evaluate_ao
+    from aobake.samples import vertex_samples
+    from aobake.sdf import build_field
+
+    scene = load_scene(asset("alligator.obj"))
+    samples = vertex_samples(scene)
+    radius = 0.1 * scene.diagonal
+    for mode in ("off", "on"):
+        settings = DEFAULTS.replace(two_sided=mode)
+        occlusion = build_field(scene, samples, radius, settings)
+        assert occlusion.sheets == ((0,) if mode == "on" else ())  # a lone single-sided part is not tested
+        ao = evaluate_ao(occlusion, scene, samples, radius, settings).ao
+        assert ao[samples.active].min() > 0.99, mode
+
+
+def test_triangle_soup_bakes_in_range(tmp_path):
+    out = tmp_path / "soup.glb"
+    bake(asset("soup.stl"), out, DEFAULTS.replace(encoding="attribute", two_sided="on"))
+    ao = occlusion_values(out)
+    assert np.isfinite(ao).all() and 0 <= ao.min() and ao.max() <= 1 and ao.mean() > 0.3
+
+
+@pytest.mark.parametrize("scale, offset", [(1e-4, 0.0), (1e5, 0.0), (1.0, 1e6)])
+def test_scale_and_offset_through_the_whole_bake(tmp_path, scale, offset):
+    """spot (1.7 units) scaled to 0.17 mm and to 170 km, and moved 1e6 units away: the same AO within
+    1e-4 through the default grid (coordinates are centred before float64 arithmetic)."""
+    import trimesh
+
+    mesh = trimesh.load(asset("spot/spot_triangulated.obj"), process=False, force="mesh")
+
+    def obj(path, vertices):  # OBJ text keeps float64 (a glTF's float32 can't hold 1e6 + 1e-7)
+        lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in vertices] + [f"f {a} {b} {c}" for a, b, c in mesh.faces + 1]
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    base = obj(tmp_path / "base.obj", mesh.vertices)
+    moved = obj(tmp_path / "moved.obj", mesh.vertices * scale + offset)
+    settings = DEFAULTS.replace(encoding="attribute")
+    bake(base, tmp_path / "a.glb", settings)
+    bake(moved, tmp_path / "b.glb", settings)
+    a, b = occlusion_values(tmp_path / "a.glb"), occlusion_values(tmp_path / "b.glb")
+    assert np.abs(a - b).max() < 1e-4, np.abs(a - b).max()
+
+
+def test_samples_exactly_on_cell_boundaries(tmp_path):
+    """A unit box whose vertices and taps fall on grid planes (R = 1.2, cell R/12 = 0.1): finite, in
+    range, and within the grid's error of the exact SDF."""
+    box = box_mesh((0, 0, 0), (1, 1, 1))
+    floor = box_mesh((-1, -1, -1), (2, 0, 2))
+    src = write_gltf(tmp_path / "b.glb", [dict(vertices=box.vertices, faces=box.faces),
+                                          dict(vertices=floor.vertices, faces=floor.faces)])
+    grid, exact = tmp_path / "g.glb", tmp_path / "e.glb"
+    bake(src, grid, DEFAULTS.replace(radius=1.2, encoding="attribute"))
+    bake(src, exact, DEFAULTS.replace(radius=1.2, encoding="attribute", method="exact"))
+    for k in (0, 1):
+        g, e = occlusion_values(grid, k), occlusion_values(exact, k)
+        assert np.isfinite(g).all() and g.min() >= 0 and g.max() <= 1
+        assert np.abs(g - e).max() < 0.03
+
+
+@pytest.mark.parametrize("args, both", [
+    (["--format", "exr"], ("--format", "--texture")),
+    (["--bit-depth", "16"], ("--bit-depth", "--texture")),
+    (["--supersample", "2"], ("--supersample", "--texture")),
+    (["--pack-orm"], ("--pack-orm", "--texture")),
+    (["--texture", "64", "--encoding", "uv"], ("--encoding", "--texture")),
+    (["--rays", "16"], ("--rays", "--method raytrace")),
+    (["--method", "raytrace", "--probes", "5"], ("--probes", "--method raytrace")),
+    (["--radius", "1", "--radius-fraction", "0.1"], ("--radius", "--radius-fraction")),
+])
+def test_conflicting_flags_name_both(tmp_path, args, both):
+    result = CliRunner().invoke(main, ["bake", str(SAMPLE), str(tmp_path / "o.glb"), *args])
+    assert result.exit_code == 2
+    assert all(flag in result.output for flag in both), result.output
+    assert not (tmp_path / "o.glb").exists()
+
+
+def test_read_only_output_folder_is_refused_first(tmp_path, monkeypatch):
+    import os
+
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode: False if mode == os.W_OK else real(path, mode))
+    with pytest.raises(OutputError, match="not writable"):
+        check_folder(tmp_path / "o.glb")
+    with pytest.raises(OutputError, match="not writable"):
+        bake(SAMPLE, tmp_path / "o.glb")
+    assert not any(tmp_path.iterdir())
