@@ -234,6 +234,10 @@ def _load_gltf(path: Path) -> Scene:
                               material=prim.material if material is not None else None,
                               alpha_mode=(material.alphaMode or "OPAQUE") if material else "OPAQUE",
                               unlit=bool(material and "KHR_materials_unlit" in (material.extensions or {}))))
+            if attrs.NORMAL is not None:
+                bad = int((~np.isfinite(nrm_w).all(axis=1)).sum())
+                if bad:
+                    warnings.append(f"{label}: {bad} normal(s) zero or not finite: recomputed from the faces")
             verts.append(pos_w)
             norms.append(nrm_w)
             faces.append(tri + n_verts)
@@ -298,8 +302,8 @@ def _transform_normals(normals: np.ndarray, linear: np.ndarray) -> np.ndarray:
         inv_t = np.linalg.inv(linear).T
     except np.linalg.LinAlgError:
         return np.full_like(normals, np.nan)
-    out = normals @ inv_t.T
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # bad rows become NaN, then recomputed
+        out = normals @ inv_t.T
         out /= np.linalg.norm(out, axis=1, keepdims=True)
     return out
 

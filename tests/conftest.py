@@ -91,7 +91,7 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
         blob.extend(data.tobytes())
         acc = pygltflib.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=comp,
                                  count=len(data), type=kind)
-        if kind == "VEC3" and target == pygltflib.ARRAY_BUFFER and comp == pygltflib.FLOAT:
+        if kind == "VEC3" and target == pygltflib.ARRAY_BUFFER and comp == pygltflib.FLOAT and np.isfinite(data).all():
             acc.min = data.min(axis=0).tolist()
             acc.max = data.max(axis=0).tolist()
         gltf.accessors.append(acc)

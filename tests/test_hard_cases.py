@@ -192,3 +192,27 @@ def test_read_only_output_folder_is_refused_first(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match="not writable"):
         bake(SAMPLE, tmp_path / "o.glb")
     assert not any(tmp_path.iterdir())
+
+
+def test_zero_and_non_finite_normals_are_recomputed(tmp_path):
+    """File normals of zero length, NaN and Inf are recomputed from the faces: the same AO as a file
+    without normals, and the count in the report."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    floor = box_mesh((-2, -1.5, -2), (2, -1, 2))
+    normals = np.array(sphere.vertex_normals)
+    normals[0] = 0.0
+    normals[1] = np.nan
+    normals[2] = [np.inf, 0, 0]
+    broken = write_gltf(tmp_path / "broken.glb", [dict(vertices=sphere.vertices, faces=sphere.faces, normals=normals),
+                                                  dict(vertices=floor.vertices, faces=floor.faces)])
+    plain = write_gltf(tmp_path / "plain.glb", [dict(vertices=sphere.vertices, faces=sphere.faces),
+                                                dict(vertices=floor.vertices, faces=floor.faces)])
+    settings = DEFAULTS.replace(encoding="attribute", radius=0.8)
+    report = bake(broken, tmp_path / "a.glb", settings)
+    bake(plain, tmp_path / "b.glb", settings)
+    a, b = occlusion_values(tmp_path / "a.glb"), occlusion_values(tmp_path / "b.glb")
+    assert np.isfinite(a).all()
+    assert np.abs(a[:3] - b[:3]).max() < 1e-6
+    assert any("3 normal(s) zero or not finite: recomputed" in w for w in report.warnings)
