@@ -40,10 +40,13 @@ class ExactSdf:
         self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
         self.queries = 0
         # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
-        self.tree = None
+        self.tree = self.winding = None
         if len(self.faces):
             self.tree = igl.AABB()
             self.tree.init(self.vertices, self.faces)
+        if len(self.solid):  # the winding number's tree, also built once
+            self.winding = igl.FastWindingNumberBVH()
+            self.winding.init(self.vertices, self.solid)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
@@ -57,7 +60,7 @@ class ExactSdf:
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
             d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
-            w = igl.fast_winding_number(self.vertices, self.solid, q) if len(self.solid) else np.zeros(len(q))
+            w = self.winding.winding_number(q) if self.winding is not None else np.zeros(len(q))
             out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * np.where(np.abs(w) > 0.5, -1.0, 1.0)
         self.queries += len(points)
         return out
@@ -102,17 +105,55 @@ class SdfGrid:
         """How many nodes a dense grid over the same box would hold."""
         return int(np.prod(np.asarray(self.shape, np.int64)))
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
+    def read(self, points: np.ndarray) -> np.ndarray:
+        """Trilinear values at ``points``; NaN where no cell was built (values are never NaN)."""
         local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
         out = np.empty(len(local))
         lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
         _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
-        missed = np.isnan(out)  # the kernel marks points it has no cell for (values are never NaN)
+        return out
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        out = self.read(points)
+        missed = np.isnan(out)
         if missed.any():
-            ijk = np.floor(local[missed])
+            local = (np.asarray(points, np.float64)[missed] - self.center - self.origin) / self.cell
+            ijk = np.floor(local)
             if (ijk < 0).any() or (ijk >= np.asarray(self.shape) - 1).any():
                 raise ValueError("SdfGrid queried outside its box")
             raise ValueError("SdfGrid queried outside the cells it was built for")
+        return out
+
+
+@dataclass(frozen=True)
+class GridPair:
+    """Two grids read as one: ``main``, and ``extra`` for the cells only it holds (the taps of samples whose
+    normals were turned after ``main`` was built)."""
+
+    main: SdfGrid
+    extra: SdfGrid
+
+    @property
+    def cell(self) -> float:
+        return self.main.cell
+
+    @property
+    def computed(self) -> int:
+        return self.main.computed + self.extra.computed
+
+    @property
+    def dense(self) -> int:
+        return self.main.dense
+
+    @property
+    def shape(self):
+        return self.main.shape
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        out = self.main.read(points)
+        missed = np.isnan(out)
+        if missed.any():
+            out[missed] = self.extra(np.asarray(points)[missed])
         return out
 
 
@@ -213,7 +254,7 @@ class Occlusion:
 
     def counts(self) -> dict:
         out = {} if self.exact is None else {"exact_sdf_queries": int(self.exact.queries)}
-        if isinstance(self.field, SdfGrid):
+        if isinstance(self.field, (SdfGrid, GridPair)):
             g = self.field
             out.update(grid_nodes_computed=g.computed, grid_nodes_dense=g.dense, grid_cell=g.cell,
                        grid_shape=list(g.shape))
@@ -278,44 +319,67 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         return Occlusion(occluders, None, None, **common)
     exact = exact if exact is not None else exact_sdf(scene, settings, shells)
     if settings.method != "grid" or not samples.active.any():
-        common["flipped"] = turn_inward_normals(exact, exact, samples, normals, radius, settings.taps)
+        common["flipped"] = len(turn_inward_normals(exact, exact, scene, samples, normals, radius, settings.taps))
         return Occlusion(occluders, exact, exact, **common)
     heights = tap_heights(radius, settings.taps)
 
-    def grid_for(normals):
-        on = samples.active
-        points = np.concatenate([samples.points[on], samples.points[back]])
-        probe = np.concatenate([normals[on], -normals[back]])
-        return sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio), \
-            points, probe
-
-    grid, points, probe = grid_for(normals)
-    common["flipped"] = turn_inward_normals(grid, exact, samples, normals, radius, settings.taps)
-    if common["flipped"]:
-        grid, points, probe = grid_for(normals)  # the turned samples' taps must land in the grid too
+    on = samples.active
+    points = np.concatenate([samples.points[on], samples.points[back]])
+    probe = np.concatenate([normals[on], -normals[back]])
+    grid = sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio)
+    turned = turn_inward_normals(grid, exact, scene, samples, normals, radius, settings.taps)
+    common["flipped"] = len(turned)
+    field = grid
+    if len(turned):  # their taps get cells of their own
+        field = GridPair(grid, sample_grid(exact, samples.points[turned], normals[turned], radius, settings.taps,
+                                           settings.probes, settings.cell_ratio))
     thin = thin_wall_share(exact, grid, points, probe, heights)
-    return Occlusion(occluders, exact, grid, thin=thin, **common)
+    return Occlusion(occluders, exact, field, thin=thin, **common)
 
 
-def turn_inward_normals(field, exact: ExactSdf, samples, normals: np.ndarray, radius: float, taps: int) -> int:
-    """Turn (in place) probe normals that point into a solid: inconsistent winding, or a normal flipped in
-    the file.  A sample is turned when its first tap lies inside by more than half the tap's height and
-    the point as far behind it lies outside by as much (a crease, a thin wall or a sheet never does).
-    The first check reads ``field`` (the grid: free); only suspects cost exact queries.  Returns how many."""
+def turn_inward_normals(field, exact: ExactSdf, scene, samples, normals: np.ndarray, radius: float,
+                        taps: int) -> np.ndarray:
+    """Turn (in place) probe normals that point into a solid; returns the turned samples.
+
+    Only parts that show how it can happen are checked: inconsistent winding, or file normals that
+    disagree with the winding.  There a sample is turned when its first tap lies inside by more than half
+    the tap's height (read from ``field``: free) and the point as far behind it lies outside by as much
+    (one exact query per suspect); a crease, a thin wall, a sheet or a part pushed into another never
+    qualifies.
+    """
     from .ao import tap_heights
 
     h = float(tap_heights(radius, taps)[0])
     on = np.flatnonzero(samples.active)
-    if not len(on):
-        return 0
+    if not len(on) or samples.part is None:
+        return np.zeros(0, np.int64)
     first = np.asarray(field(samples.points[on] + h * normals[on]))
     suspects = on[np.nan_to_num(first, nan=0.0) < -0.5 * h]
+    doubtful = [i for i in np.unique(samples.part[suspects]) if _doubtful_normals(scene, scene.parts[i])]
+    suspects = suspects[np.isin(samples.part[suspects], doubtful)]
     if not len(suspects):
-        return 0
-    p, n = samples.points[suspects], normals[suspects]
-    turn = suspects[(exact(p + h * n) < -0.5 * h) & (exact(p - h * n) > 0.5 * h)]
+        return np.zeros(0, np.int64)
+    turn = suspects[exact(samples.points[suspects] - h * normals[suspects]) > 0.5 * h]
     normals[turn] *= -1
-    return int(len(turn))
+    return turn
+
+
+def _doubtful_normals(scene, part) -> bool:
+    """The part's winding is inconsistent (an edge used twice in the same direction), or its file normals
+    point against its winding at more than 1% of (up to 4096) faces."""
+    faces = scene.part_faces(part)
+    if not len(faces):
+        return False
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keys = edges[:, 0] * np.int64(part.vertex_count) + edges[:, 1]
+    if len(np.unique(keys)) < len(keys):
+        return True
+    given = scene.normals[part.vertex_offset: part.vertex_offset + part.vertex_count]
+    pick = np.linspace(0, len(faces) - 1, min(len(faces), 4096)).astype(np.int64)
+    corner = given[faces[pick]].sum(axis=1)
+    cross = scene.face_cross()[part.face_offset + pick]
+    known = np.isfinite(corner).all(axis=1) & (np.linalg.norm(cross, axis=1) > 0)
+    return bool(known.any() and ((corner[known] * cross[known]).sum(axis=1) < 0).mean() > 0.01)
 
 
 def sheet_parts(scene, solid_faces: np.ndarray, two_sided: str = "auto") -> tuple[int, ...]:
