@@ -251,6 +251,7 @@ class Occlusion:
     normals: np.ndarray | None = None
     inverted: tuple[int, ...] = ()
     flipped: int = 0
+    thin_taps: int = 0  # the bake's taps estimated to read the wrong side of a thin wall (thin x all taps)
 
     def counts(self) -> dict:
         out = {} if self.exact is None else {"exact_sdf_queries": int(self.exact.queries)}
@@ -270,8 +271,8 @@ class Occlusion:
             out.append(f"{self.flipped} vertex or texel normals pointed into a solid (inconsistent winding or "
                        f"flipped normals): probed outward")
         if self.thin > THIN_WALL_WARNING:
-            out.append(f"{100 * self.thin:.1f}% of sampled taps read the wrong side of walls thinner than a grid "
-                       f"cell (or of open sheets) ({self.field.cell:.3g}): --cell-ratio "
+            out.append(f"about {self.thin_taps:,} taps ({100 * self.thin:.1f}% of those checked) read the wrong side "
+                       f"of walls thinner than a grid cell (or of open sheets) ({self.field.cell:.3g}): --cell-ratio "
                        f"{settings.cell_ratio / 2:.3g}, --quality high or --method exact resolves them")
         return out
 
@@ -334,6 +335,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         field = GridPair(grid, sample_grid(exact, samples.points[turned], normals[turned], radius, settings.taps,
                                            settings.probes, settings.cell_ratio))
     thin = thin_wall_share(exact, grid, points, probe, heights)
+    common["thin_taps"] = int(round(thin * len(points) * len(heights)))
     return Occlusion(occluders, exact, field, thin=thin, **common)
 
 

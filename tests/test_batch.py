@@ -209,3 +209,20 @@ def test_batch_flags_need_a_folder(tmp_path):
     assert "--jobs is for folder batches" in run.stderr
     run = aobake(asset("Duck.glb"), check_rc=2)
     assert "missing the output" in run.stderr
+
+
+def test_unknown_folder_config_key_fails_its_subtree_only(folder, tmp_path):
+    (folder / "sub" / "aobake.toml").write_text("radius_fraktion = 0.05\n")
+    out = tmp_path / "out"
+    jobs, refused = plan(folder, out, exclude=["wip/**"])
+    assert [o.rel for o in refused] == ["sub/spot/spot_triangulated.obj"]
+    assert "radius_fraktion" in refused[0].error and "aobake.toml" in refused[0].error
+    assert len(jobs) == 4  # the rest of the batch goes on
+
+
+def test_flags_override_folder_configs(folder, tmp_path):
+    jobs, _ = plan(folder, tmp_path / "out", exclude=["wip/**"], flags={"radius_fraction": 0.2})
+    spot = next(j for j in jobs if j.rel.startswith("sub/"))
+    assert spot.settings.radius_fraction == 0.2  # the folder's 0.05 is overridden by the flag
+    duck = next(j for j in jobs if j.rel == "Duck.glb")
+    assert duck.key != next(j for j in plan(folder, tmp_path / "o2", exclude=["wip/**"])[0] if j.rel == "Duck.glb").key

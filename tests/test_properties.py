@@ -188,6 +188,10 @@ def test_walls_thinner_than_a_cell_are_reported(tmp_path):
         return bake(src, tmp_path / f"{name}_ao.glb", DEFAULTS.replace(radius=0.13, texture=64))
 
     thin = baked(0.069, 0.071, "thin")  # 2 mm against a cell of 10.8 mm, between two grid nodes
-    assert any("thinner than a grid cell" in w for w in thin.warnings), thin.warnings
+    assert any("thinner than a grid cell" in w and "--cell-ratio" in w for w in thin.warnings), thin.warnings
+    import re
+
+    count = int(re.search(r"about ([\d,]+) taps", " ".join(thin.warnings)).group(1).replace(",", ""))
+    assert 0 < count <= thin.counts["samples"] * 5  # the count, not just a share
     thick = baked(0.05, 0.09, "thick")
     assert not any("thinner than a grid cell" in w for w in thick.warnings), thick.warnings
