@@ -337,6 +337,11 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
             uv, n_uv = None, 0
         else:
             continue
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise LoadError(f"{path}: vertex positions are not 3D (read as {pos.shape[-1]} coordinates each): "
+                            f"a damaged or mislabelled file")
+        if nrm.shape != pos.shape:
+            nrm = np.full_like(pos, np.nan)  # normals that don't match the vertices are not used
         if tri.size and (tri.min() < 0 or tri.max() >= len(pos)):
             raise LoadError(f"{path}: faces refer to vertices outside the {len(pos)} in the file")
         transform = np.asarray(transform, np.float64)

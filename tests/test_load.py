@@ -142,3 +142,18 @@ def test_unsupported_suffix(tmp_path):
     path.write_bytes(b"x")
     with pytest.raises(LoadError, match="unsupported file type"):
         load_scene(path)
+
+
+def test_obj_vertices_read_as_2d_are_refused(tmp_path):
+    """Found by the fuzz run: a carriage return inside a 'v' line made trimesh read (V, 2) positions,
+    which crashed the baker ("internal error")."""
+    from aobake.errors import LoadError
+
+    bad = tmp_path / "cr.obj"
+    bad.write_bytes(b"v -0.5 -0.\r5 -0.5\nv 0.5 -0.5 -0.5\nv 0.5 0.5 -0.5\nv -0.5 0.5 -0.5\nf 1 2 3\nf 1 3 4\n")
+    try:
+        scene = load_scene(bad)
+    except LoadError as exc:
+        assert "cr.obj" in str(exc) and "3D" in str(exc)
+    else:  # a parser that reads it whole is fine too, as long as it is 3D
+        assert scene.vertices.shape[1] == 3
