@@ -14,6 +14,7 @@ unit length or NaN where the file gave none.
 from __future__ import annotations
 
 import dataclasses
+from functools import cached_property
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,11 +97,18 @@ class Scene:
         for arr in (v, n, f) + ((self.uv0,) if self.uv0 is not None else ()):
             arr.setflags(write=False)
 
-    @property
+    @cached_property
     def bounds(self) -> np.ndarray:
         """(2, 3) min and max corner over the vertices used by triangles."""
-        used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
-        return np.stack([used.min(axis=0), used.max(axis=0)])
+        if len(self.faces):
+            mask = np.zeros(len(self.vertices), bool)
+            mask[self.faces.ravel()] = True
+            used = self.vertices[mask]
+        else:
+            used = self.vertices
+        out = np.stack([used.min(axis=0), used.max(axis=0)])
+        out.setflags(write=False)
+        return out
 
     def occluder_faces(self, blend_occludes: bool = False, exclude: tuple[int, ...] = ()) -> np.ndarray:
         """The triangles that occlude: all but those of alpha-blended parts (unless ``blend_occludes``)
@@ -131,9 +139,16 @@ class Scene:
         return self.uv0[part.vertex_offset: part.vertex_offset + part.vertex_count]
 
     def face_cross(self) -> np.ndarray:
-        """(F, 3) cross products of each triangle's edges: outward normal times twice its area."""
+        """(F, 3) cross products of each triangle's edges: outward normal times twice its area (read-only,
+        computed once)."""
+        return self._face_cross
+
+    @cached_property
+    def _face_cross(self) -> np.ndarray:
         v, f = self.vertices, self.faces
-        return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        out = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        out.setflags(write=False)
+        return out
 
     @property
     def diagonal(self) -> float:

@@ -40,7 +40,7 @@ class ExactSdf:
         self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
         self.queries = 0
         # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
-        self.tree = self.winding = None
+        self.tree = self.winding = self._fcpw = None
         if len(self.faces):
             self.tree = igl.AABB()
             self.tree.init(self.vertices, self.faces)
@@ -50,6 +50,48 @@ class ExactSdf:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
+
+    def band(self, points: np.ndarray, limit: float) -> np.ndarray:
+        """Signed distance at points already shifted by ``-center``, exact where it is under ``limit`` and
+        +-``limit`` beyond: what a grid over calcAO's taps needs (a tap reads no value above its height).
+
+        The closest-point search is bounded by ``limit`` (fcpw, float32 on the centred coordinates, about
+        1.7x faster than libigl's unbounded AABB search on the grids of the corpus); the sign is the
+        winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.
+        """
+        points = np.asarray(points, np.float64)
+        scene = self._closest_points()
+        if scene is None:
+            return np.clip(self.local(points), -limit, limit)
+        import fcpw
+
+        out = np.full(len(points), limit)
+        for start in range(0, len(points), CHUNK):
+            q = points[start:start + CHUNK]
+            hits = fcpw.interaction_3D_list()
+            scene.find_closest_points(np.asfortranarray(q, np.float32), np.full(len(q), limit * limit, np.float32),
+                                      hits)
+            d = np.fromiter((h.d for h in hits), np.float64, len(q))
+            d = np.minimum(np.where(np.isfinite(d), d, limit), limit)
+            w = self.winding.winding_number(np.ascontiguousarray(q)) if self.winding is not None else np.zeros(len(q))
+            out[start:start + CHUNK] = d * np.where(np.abs(w) > 0.5, -1.0, 1.0)
+        self.queries += len(points)
+        return out
+
+    def _closest_points(self):
+        """fcpw's closest-point scene of the faces, built on first use; None without fcpw or faces."""
+        if self._fcpw is None and len(self.faces):
+            try:
+                import fcpw
+            except ImportError:
+                return None
+            scene = fcpw.scene_3D()
+            scene.set_object_count(1)
+            scene.set_object_vertices(np.asarray(self.vertices, np.float32), 0)
+            scene.set_object_triangles(np.asarray(self.faces, np.int32), 0)
+            scene.build(fcpw.aggregate_type.bvh_surface_area, True)
+            self._fcpw = scene
+        return self._fcpw
 
     def local(self, points: np.ndarray) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``."""
@@ -198,7 +240,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
     node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
-    values = exact.local(node_pos)
+    # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
+    values = exact.band(node_pos, reach + 2 * cell)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
 
@@ -432,7 +475,7 @@ def _beside_faces(scene, part, probes: int = 512):
     if not good.any():
         return None
     verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
-    size = float(np.linalg.norm(np.ptp(verts[np.unique(faces)], axis=0)))
+    size = float(np.linalg.norm(np.ptp(verts[faces[pick[good]]].reshape(-1, 3), axis=0)))
     centroid = verts[faces[pick[good]]].mean(axis=1)
     step = (c[good] / length[good, None]) * (1e-4 * size)
     return centroid + step, centroid - step
@@ -452,8 +495,16 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
     is a solid wound backwards, and stays solid.
     """
     out, solids = [], []
+    cross = scene.face_cross()
     for i, part in enumerate(scene.parts):
-        beside = _beside_faces(scene, part) if part.face_count >= 4 else None  # a closed shell has 4 or more
+        if part.face_count < 4:  # a closed shell has 4 faces or more
+            continue
+        faces = scene.part_faces(part)
+        verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
+        corner = verts[faces[:, 0]] - verts.mean(axis=0)
+        if (corner * cross[part.face_offset: part.face_offset + part.face_count]).sum() >= 0:
+            continue  # signed volume >= 0: not inside-out (and no winding-number tree to build)
+        beside = _beside_faces(scene, part)
         if beside is None:
             continue
         verts = np.ascontiguousarray(scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count])

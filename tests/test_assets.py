@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from aobake.accuracy import grid_errors
@@ -35,8 +37,13 @@ def test_grid_converges_to_exact(name):
     assert means[-1] < 1 / 255, means
 
 
+SLOW_LAYOUTS = {"derived/stanford-bunny_subdiv2_1.1M.ply"}  # xatlas: ~220 s (a derived benchmark mesh)
+
+
 @pytest.mark.parametrize("name", MESH_FILES)
 def test_every_asset_bakes_to_a_texture(name, tmp_path):
+    if name in SLOW_LAYOUTS and os.environ.get("AOBAKE_SLOW_TESTS") != "1":
+        pytest.skip("a new xatlas layout of 1.1M triangles takes minutes: AOBAKE_SLOW_TESTS=1 runs it")
     out = tmp_path / "out.glb"
     report = bake(asset(name), out, DEFAULTS.replace(texture=256))
     assert 0.0 <= report.ao["min"] <= report.ao["mean"] <= report.ao["max"] <= 1.0

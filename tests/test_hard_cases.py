@@ -83,7 +83,7 @@ def test_normals_pointing_into_a_solid_are_turned(tmp_path):
         report = bake(src, out, DEFAULTS.replace(method=method, encoding="attribute"))
         ao = occlusion_values(out)
         assert report.counts["normals_turned"] == 9, method
-        assert ao[inner].min() == 1.0 and ao.min() > 0.5, method
+        assert ao[inner].min() > 1 - 1e-6 and ao.min() > 0.5, method  # the grid reads float32 distances
         assert any("pointed into a solid" in w for w in report.warnings)
 
 

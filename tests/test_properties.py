@@ -195,3 +195,12 @@ def test_walls_thinner_than_a_cell_are_reported(tmp_path):
     assert 0 < count <= thin.counts["samples"] * 5  # the count, not just a share
     thick = baked(0.05, 0.09, "thick")
     assert not any("thinner than a grid cell" in w for w in thick.warnings), thick.warnings
+
+
+def test_touching_bodies_one_ulp_apart_merge_the_same_anywhere():
+    """Found by the property above: two boxes whose faces are 1 ulp apart at the origin coincide 4 units
+    away, and exact-equality merging of positions gave their vertices other normals there."""
+    boxes = [(0.0, 0.0, 0.0, 1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 1.0, 1.0, 1.0), (0.0, 0.0, 1.0, 1.0, 1.0, 1.0000000000000007)]
+    scene = scene_of(boxes)
+    moved = Scene(scene.vertices + 4.0, scene.normals, scene.faces, (), ROOT, "obj")
+    assert np.abs(ao_of(scene, 0.5) - ao_of(moved, 0.5)).max() <= 1e-6
