@@ -73,10 +73,25 @@ class ExactSdf:
                                       hits)
             d = np.fromiter((h.d for h in hits), np.float64, len(q))
             d = np.minimum(np.where(np.isfinite(d), d, limit), limit)
-            w = self.winding.winding_number(np.ascontiguousarray(q)) if self.winding is not None else np.zeros(len(q))
-            out[start:start + CHUNK] = d * np.where(np.abs(w) > 0.5, -1.0, 1.0)
+            out[start:start + CHUNK] = d * self.sign(q)
         self.queries += len(points)
         return out
+
+    def sign(self, points: np.ndarray) -> np.ndarray:
+        """-1 inside (|winding number| > 1/2), +1 outside, at local points.
+
+        The fast winding number's cheaper expansion (accuracy 1: 4.5x faster on the truck's large
+        triangles) is re-evaluated at libigl's default accuracy wherever it falls within 1/4 of the
+        threshold, so only values that could flip the sign pay the full cost.
+        """
+        if self.winding is None:
+            return np.ones(len(points))
+        q = np.ascontiguousarray(points, np.float64)
+        w = np.abs(self.winding.winding_number(q, 1.0))
+        near = np.abs(w - 0.5) < 0.25
+        if near.any():
+            w[near] = np.abs(self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0))
+        return np.where(w > 0.5, -1.0, 1.0)
 
     def _closest_points(self):
         """fcpw's closest-point scene of the faces, built on first use; None without fcpw or faces."""
@@ -102,8 +117,7 @@ class ExactSdf:
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
             d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
-            w = self.winding.winding_number(q) if self.winding is not None else np.zeros(len(q))
-            out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * np.where(np.abs(w) > 0.5, -1.0, 1.0)
+            out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * self.sign(q)
         self.queries += len(points)
         return out
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 from . import budget
 from .load import Scene
@@ -76,8 +77,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
                              CONSERVATIVE_REACH)
             face = layout.tri_face[hits.tri]
             corner = part.vertex_offset + layout.vertex_map[layout.faces[face]]  # (M, 3) world vertex
-            p = np.einsum("mk,mkd->md", hits.bary, scene.vertices[corner])
-            nrm = np.einsum("mk,mkd->md", hits.bary, vertex_normals[corner])
+            p, nrm = _interpolate(hits.bary, corner, scene.vertices, vertex_normals)
             flat = face_normals[part.face_offset + face]
             picks.append((hits.sample, hits.dist, p, nrm, flat, np.full(len(p), i, np.int64)))
         sample, dist, p, nrm, flat, owner = (np.concatenate(x) for x in zip(*picks))
@@ -125,19 +125,46 @@ def check_texture_memory(plan: UvPlan, supersample: int) -> None:
 
 def _nearest(sample: np.ndarray, dist: np.ndarray):
     """(keep mask, count of kept rows for the same sample): rows at their sample's minimum distance."""
-    order = np.lexsort((dist, sample))
-    s, d = sample[order], dist[order]
-    first = np.ones(len(s), bool)
-    first[1:] = s[1:] != s[:-1]
-    group = np.cumsum(first) - 1
-    best = d[first][group]
-    keep_sorted = d <= best + 1e-9
-    counts = np.bincount(group, weights=keep_sorted)[group]
-    keep = np.zeros(len(s), bool)
-    keep[order] = keep_sorted
-    share = np.zeros(len(s))
-    share[order] = counts
+    if not len(sample):
+        return np.zeros(0, bool), np.zeros(0)
+    keep = np.empty(len(sample), np.bool_)
+    share = np.empty(len(sample))
+    _nearest_kernel(sample, dist, int(sample.max()) + 1, keep, share)
     return keep, share
+
+
+@njit(cache=True)
+def _nearest_kernel(sample, dist, size, keep, share):
+    """Two passes over a dense per-sample array (a lexsort of 10M rows cost 0.5 s at 2048^2)."""
+    best = np.full(size, np.inf)
+    for i in range(len(sample)):
+        if dist[i] < best[sample[i]]:
+            best[sample[i]] = dist[i]
+    count = np.zeros(size)
+    for i in range(len(sample)):
+        keep[i] = dist[i] <= best[sample[i]] + 1e-9
+        if keep[i]:
+            count[sample[i]] += 1.0
+    for i in range(len(sample)):
+        share[i] = count[sample[i]]
+
+
+@njit(cache=True, parallel=True)
+def _interpolate(bary, corner, vertices, normals):
+    """Barycentric position and normal of every hit: sum_k bary[m, k] * X[corner[m, k]]."""
+    m = len(bary)
+    p = np.empty((m, 3))
+    n = np.empty((m, 3))
+    for i in prange(m):
+        for a in range(3):
+            pa = 0.0
+            na = 0.0
+            for k in range(3):
+                pa += bary[i, k] * vertices[corner[i, k], a]
+                na += bary[i, k] * normals[corner[i, k], a]
+            p[i, a] = pa
+            n[i, a] = na
+    return p, n
 
 
 def _unit_or(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
