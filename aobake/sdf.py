@@ -39,11 +39,9 @@ class ExactSdf:
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
         self.queries = 0
-        # Built once: rebuilding the tree per call cost ~1.3 s on 1.1M triangles.
-        self.tree = self.winding = self._fcpw = None
-        if len(self.faces):
-            self.tree = igl.AABB()
-            self.tree.init(self.vertices, self.faces)
+        # Trees are built once (rebuilding per call cost ~1.3 s on 1.1M triangles), and only when used: a
+        # grid bake reads distances through ``band`` alone, and never builds libigl's AABB tree (1.1 s).
+        self._tree = self.winding = self._fcpw = None
         if len(self.solid):  # the winding number's tree, also built once
             self.winding = igl.FastWindingNumberBVH()
             self.winding.init(self.vertices, self.solid)
@@ -60,6 +58,9 @@ class ExactSdf:
         winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.
         """
         points = np.asarray(points, np.float64)
+        if not len(self.faces):
+            self.queries += len(points)
+            return np.full(len(points), limit)
         scene = self._closest_points()
         if scene is None:
             return np.clip(self.local(points), -limit, limit)
@@ -76,6 +77,13 @@ class ExactSdf:
             out[start:start + CHUNK] = d * self.sign(q)
         self.queries += len(points)
         return out
+
+    def tree(self):
+        """libigl's AABB tree of the faces, built on first use."""
+        if self._tree is None:
+            self._tree = igl.AABB()
+            self._tree.init(self.vertices, self.faces)
+        return self._tree
 
     def sign(self, points: np.ndarray) -> np.ndarray:
         """-1 inside (|winding number| > 1/2), +1 outside, at local points.
@@ -111,12 +119,12 @@ class ExactSdf:
     def local(self, points: np.ndarray) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``."""
         out = np.full(len(points), FAR)
-        if self.tree is None:  # nothing occludes (every part alpha-blended)
+        if not len(self.faces):  # nothing occludes (every part alpha-blended)
             self.queries += len(points)
             return out
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
-            d2, _, _ = self.tree.squared_distance(self.vertices, self.faces, q)
+            d2, _, _ = self.tree().squared_distance(self.vertices, self.faces, q)
             out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * self.sign(q)
         self.queries += len(points)
         return out
@@ -418,7 +426,8 @@ def turn_inward_normals(field, exact: ExactSdf, scene, samples, normals: np.ndar
     suspects = suspects[np.isin(samples.part[suspects], doubtful)]
     if not len(suspects):
         return np.zeros(0, np.int64)
-    turn = suspects[exact(samples.points[suspects] - h * normals[suspects]) > 0.5 * h]
+    behind = samples.points[suspects] - h * normals[suspects] - exact.center
+    turn = suspects[exact.band(behind, 2 * h) > 0.5 * h]
     normals[turn] *= -1
     return turn
 
@@ -560,7 +569,8 @@ def thin_wall_share(exact: ExactSdf, grid: SdfGrid, points: np.ndarray, normals:
         return 0.0
     pick = np.linspace(0, len(points) - 1, min(len(points), limit)).astype(np.int64)
     taps = (points[pick][None] + heights[:, None, None] * normals[pick][None]).reshape(-1, 3)
-    g, e = grid(taps), exact(taps)
+    g = grid(taps)
+    e = exact.band(taps - exact.center, float(np.abs(heights).max()) + 2 * grid.cell)  # taps are within reach
     wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4)
     return float(wrong.mean())
 
