@@ -38,6 +38,8 @@ def main():
     Examples:
       aobake bake scene.glb scene_ao.glb
       aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z --sky
+      aobake bake assets/ -o baked/ -j 2 --texture 1024
+      aobake preview scene_ao.glb -o scene_ao.png
       aobake info scene.glb
       aobake bench model.glb --texture 1024 --plot curve.png
     """

@@ -226,3 +226,26 @@ def test_flags_override_folder_configs(folder, tmp_path):
     assert spot.settings.radius_fraction == 0.2  # the folder's 0.05 is overridden by the flag
     duck = next(j for j in jobs if j.rel == "Duck.glb")
     assert duck.key != next(j for j in plan(folder, tmp_path / "o2", exclude=["wip/**"])[0] if j.rel == "Duck.glb").key
+
+
+def test_terminal_progress_bar_and_plain_lines(capsys):
+    """The bar (a terminal) shows done/total and the files in flight with their stage; plain lines otherwise."""
+    from aobake.batch import Outcome
+    from aobake.batch_cli import Display, summary
+
+    for terminal in (True, False):
+        display = Display(quiet=False, verbose=True, terminal=terminal)
+        events = display.events()
+        events.planned([None, None], [])
+        events.stage("a.glb", "sdf")
+        events.finished(Outcome("a.glb", "baked", 1.5, warnings=("w",)))
+        events.finished(Outcome("b.obj", "failed", error="b.obj: broken"))
+        display.close()
+    err = capsys.readouterr().err
+    assert "2/2" in err and "a.glb: sdf" in err and "[2/2] failed  b.obj: b.obj: broken" in err
+    table = summary([Outcome("a.glb", "baked", 1.5, warnings=("w",)), Outcome("b.obj", "skipped")], 2.0)
+    assert "1 baked, 1 skipped" in table and "1: w" in table
+    quiet = Display(quiet=True, verbose=False, terminal=True)
+    quiet.events().planned([None], [])
+    quiet.events().finished(Outcome("a.glb", "baked"))
+    assert capsys.readouterr().err == ""
