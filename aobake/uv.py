@@ -230,7 +230,7 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
     import xatlas
 
     atlas = xatlas.Atlas()
-    keys = []
+    keys, pieces = [], []  # pieces: per source key, (used vertices, faces) of each chunk given to xatlas
     # xatlas tests edge lengths and areas against absolute epsilons: at scan scale
     # (igea is 7 cm across, its triangles ~1e-8 m^2) it drops most faces as
     # degenerate.  One common scale for every part keeps relative chart sizes.
@@ -243,7 +243,13 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
         keys.append(key)
         faces = source_faces(scene, part)
         world = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
-        atlas.add_mesh(((world - scene.bounds[0]) * scale).astype(np.float32), faces.astype(np.uint32))
+        position = ((world - scene.bounds[0]) * scale).astype(np.float32)
+        chunks = []
+        for ids in compact_chunks(position, faces, CHUNK_FACES):
+            used, local = np.unique(faces[ids], return_inverse=True)
+            atlas.add_mesh(position[used], local.reshape(-1, 3).astype(np.uint32))
+            chunks.append((used, ids))
+        pieces.append(chunks)
     chart_options = xatlas.ChartOptions()
     pack_options = xatlas.PackOptions()
     pack_options.resolution = int(resolution)
@@ -251,12 +257,45 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
     pack_options.bilinear = True
     atlas.generate(chart_options, pack_options)
     made = {"gap": padding * resolution / max(atlas.width, atlas.height, resolution)}
-    for m, key in enumerate(keys):
-        vmap, faces, uv = atlas[m]
-        uv = np.asarray(uv, np.float64)
-        faces = np.asarray(faces, np.int64)
-        made[key] = PartLayout(uv, faces, np.asarray(vmap, np.int64), uv[faces], np.arange(len(faces)))
+    m = 0
+    for key, chunks in zip(keys, pieces):
+        uvs, vmaps = [], []
+        faces = np.empty((sum(len(ids) for _, ids in chunks), 3), np.int64)
+        offset = 0
+        for used, ids in chunks:
+            vmap, chunk_faces, uv = atlas[m]
+            m += 1
+            faces[ids] = np.asarray(chunk_faces, np.int64) + offset  # back in the part's own face order
+            uvs.append(np.asarray(uv, np.float64))
+            vmaps.append(used[np.asarray(vmap, np.int64)])
+            offset += len(uv)
+        uv = np.concatenate(uvs)
+        made[key] = PartLayout(uv, faces, np.concatenate(vmaps), uv[faces], np.arange(len(faces)))
     return made
+
+
+CHUNK_FACES = 8192  # xatlas's charting grows faster than linearly: igea (269k) took 168 s whole, 26 s in 64 chunks
+
+
+def compact_chunks(position: np.ndarray, faces: np.ndarray, leaf: int) -> list[np.ndarray]:
+    """Face indices in spatially compact chunks of at most ``leaf`` faces: the centroids split at the median
+    of their longest axis, recursively.  Each chunk is charted on its own (its cut is a chart seam; the
+    padding covers seams as any other)."""
+    if len(faces) <= leaf:
+        return [np.arange(len(faces))]
+    centroid = position[faces].mean(axis=1)
+    out, todo = [], [np.arange(len(faces))]
+    while todo:
+        ids = todo.pop()
+        if len(ids) <= leaf:
+            out.append(ids)
+            continue
+        c = centroid[ids]
+        axis = int(np.argmax(np.ptp(c, axis=0)))
+        order = ids[np.argsort(c[:, axis], kind="stable")]
+        half = len(order) // 2
+        todo += [order[half:], order[:half]]
+    return out
 
 
 def wrap_into_tile(tri: np.ndarray):
