@@ -58,7 +58,11 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
         k0 = np.clip(np.nan_to_num(np.ceil(lo * n - 0.5), nan=0), 0, size).astype(np.int64)
         k1 = np.clip(np.nan_to_num(np.floor(hi * n - 0.5), nan=-1), -1, size - 1).astype(np.int64)
     span = np.maximum(k1 - k0 + 1, 0)
-    args = (tri, k0, span, n, float(reach), bool(strict), int(width * n))
+    covered = np.zeros(0, np.bool_)
+    if reach > 0:  # a sample inside some triangle takes no near-miss from another (it would lose to the hit)
+        covered = np.zeros(int(size[0]) * int(size[1]), np.bool_)
+        _mark_inside(tri, k0, span, n, int(width * n), covered)
+    args = (tri, k0, span, n, float(reach), bool(strict), int(width * n), covered)
     counts = np.zeros(len(tri), np.int64)
     _raster_pass(*args, counts, False, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
     offsets = np.concatenate([[0], np.cumsum(counts)])
@@ -69,8 +73,10 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
 
 
 @njit(cache=True, parallel=True)
-def _raster_pass(tri, k0, span, n, reach, strict, row, counts, fill, out_tri, out_sample, out_bary, out_dist):
-    """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle."""
+def _raster_pass(tri, k0, span, n, reach, strict, row, covered, counts, fill, out_tri, out_sample, out_bary,
+                 out_dist):
+    """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle.
+    ``covered`` (empty: none): samples inside some triangle, which take no near-miss hits."""
     eps = 1e-9 if strict else 0.0
     for t in prange(len(tri)):
         ax, ay = tri[t, 0, 0], tri[t, 0, 1]
@@ -94,6 +100,8 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, counts, fill, out_tri, ou
                 if l0 > eps and l1 > eps and l2 > eps or (not strict and l0 >= 0 and l1 >= 0 and l2 >= 0):
                     pass
                 elif reach > 0:
+                    if len(covered) and covered[ky * row + kx]:
+                        continue
                     dist, l0, l1, l2 = _nearest_edge(px, py, e0x, e0y, e1x, e1y)
                     if dist > reach:
                         continue
@@ -109,6 +117,28 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, counts, fill, out_tri, ou
                 kept += 1
         if not fill:
             counts[t] = kept
+
+
+@njit(cache=True, parallel=True)
+def _mark_inside(tri, k0, span, n, row, covered):
+    """Mark every sample inside (or on the edge of) a triangle of non-zero area (races only write True)."""
+    for t in prange(len(tri)):
+        ax, ay = tri[t, 0, 0], tri[t, 0, 1]
+        e0x, e0y = tri[t, 1, 0] - ax, tri[t, 1, 1] - ay
+        e1x, e1y = tri[t, 2, 0] - ax, tri[t, 2, 1] - ay
+        den = e0x * e1y - e0y * e1x
+        if not (abs(den) > MIN_UV_AREA):
+            continue
+        for j in range(span[t, 1]):
+            ky = k0[t, 1] + j
+            py = (ky + 0.5) / n - ay
+            for i in range(span[t, 0]):
+                kx = k0[t, 0] + i
+                px = (kx + 0.5) / n - ax
+                l1 = (px * e1y - py * e1x) / den
+                l2 = (e0x * py - e0y * px) / den
+                if l1 >= 0 and l2 >= 0 and 1.0 - l1 - l2 >= 0:
+                    covered[ky * row + kx] = True
 
 
 @njit(cache=True, inline="always")

@@ -316,7 +316,8 @@ def main() -> None:
                   f"{r['peak_mib']:6.0f} MiB  stages " +
                   " ".join(f"{k} {v:.2f}" for k, v in r["stages"].items()), flush=True)
             if args.baseline:
-                entry["before"] = ours(path, w["args"], min(runs, 3), tmp, src=args.baseline.resolve())
+                entry["before"] = ours(path, w["args"], 1 if w.get("optional") else min(runs, 3), tmp,
+                                       src=args.baseline.resolve())
                 print(f"{'':16s} before: {entry['before']['wall']:.2f} s", flush=True)
             if not args.no_peers:
                 size = int(w["args"][1]) if w["args"] else 0
