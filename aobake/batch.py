@@ -468,8 +468,7 @@ def run_batch(jobs: list[Job], refused: list[Outcome], output_root: Path, *, wor
     except KeyboardInterrupt:
         result.interrupted = True
     result.seconds = time.perf_counter() - started
-    order = {o.rel: i for i, o in enumerate(sorted(result.outcomes, key=lambda o: o.rel))}
-    result.outcomes.sort(key=lambda o: order[o.rel])
+    result.outcomes.sort(key=lambda o: o.rel)
     return result
 
 

@@ -171,7 +171,6 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
     batch_only = [name for name in ("include", "exclude", "jobs", "force", "fail_fast", "scheduler", "out_type")
                   if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
     if input.is_dir() and preview_png:
-        batch_only.append("preview")
         raise click.UsageError("--preview renders one file; for a batch, run 'aobake preview' on the outputs")
     if not input.is_dir() and batch_only:
         raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")

@@ -101,24 +101,30 @@ def read_look(path: str | Path) -> Look:
     """The scene and, per part, the AO and base colour a viewer reads from ``path``."""
     scene = load_scene(path)
     if scene.document is None:
-        return Look(scene, tuple(_mesh_file_look(scene, part) for part in scene.parts))
+        return Look(scene, _mesh_file_looks(scene))
     return Look(scene, tuple(_gltf_look(scene, part) for part in scene.parts))
 
 
-def _mesh_file_look(scene: Scene, part) -> PartLook:
-    """PLY (and other mesh files): vertex colours are the AO (aobake's PLY output), else none."""
+def _mesh_file_looks(scene: Scene) -> tuple[PartLook, ...]:
+    """PLY (and other mesh files), read once: the float ``ao`` property of aobake's PLY output, else vertex
+    colours, are the AO; none where the file has neither or they don't match the scene's vertices."""
     import trimesh
 
     try:
         mesh = trimesh.load(scene.source, process=False, force="mesh")
-        colors = np.asarray(mesh.visual.vertex_colors, np.float64)[:, :3] / 255 \
-            if getattr(mesh.visual, "kind", None) == "vertex" else None
+        raw = mesh.metadata.get("_ply_raw", {}).get("vertex", {}).get("data")
+        if raw is not None and "ao" in (raw.dtype.names or ()):
+            ao = np.asarray(raw["ao"], np.float64).reshape(-1)
+        elif getattr(mesh.visual, "kind", None) == "vertex":
+            ao = np.asarray(mesh.visual.vertex_colors, np.float64)[:, :3].mean(axis=1) / 255
+        else:
+            ao = None
     except Exception:
-        colors = None
-    if colors is not None and len(colors) == part.vertex_count:
-        ao = np.asarray(mesh.vertex_attributes.get("ao", colors.mean(axis=1)), np.float64).reshape(-1)
-        return PartLook("COLOR_0", vertex_ao=ao)
-    return PartLook("none")
+        ao = None
+    if ao is None or len(ao) != len(scene.vertices):
+        return tuple(PartLook("none") for _ in scene.parts)
+    return tuple(PartLook("COLOR_0", vertex_ao=ao[p.vertex_offset: p.vertex_offset + p.vertex_count])
+                 for p in scene.parts)
 
 
 def _gltf_look(scene: Scene, part) -> PartLook:
@@ -227,7 +233,6 @@ def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Fra
     on = face >= 0
     m = int(on.sum())
     ao, albedo = np.ones(m), np.zeros((m, 3))
-    normal = np.zeros((m, 3))
     f = face[on]
     bary = np.column_stack([1 - hits["u"][on] - hits["v"][on], hits["u"][on], hits["v"][on]]).astype(np.float64)
     corners = scene.faces[f]
@@ -301,10 +306,13 @@ def panels(frame: Frame) -> list[np.ndarray]:
     ao = frame.ao[..., None]
     sky = frame.albedo * SKY_COLOR * frame.sky[..., None]
     back = frame.albedo * BACK_COLOR * frame.back[..., None]
-    out = [np.repeat(ao, 3, axis=2)]
-    for lit in (sky, sky * ao, back, back * ao):
-        out.append(_linear_to_srgb(lit))
-    return [np.where(hit, p, BACKGROUND) for p in out]
+    lit = [np.where(hit, _linear_to_srgb(x), BACKGROUND) for x in (sky, sky * ao, back, back * ao)]
+    return [ao_panel(frame)] + lit
+
+
+def ao_panel(frame: Frame) -> np.ndarray:
+    """AO alone as (H, W, 3) display values: the linear value the file holds, background grey."""
+    return np.where(frame.hit[..., None], np.repeat(frame.ao[..., None], 3, axis=2), BACKGROUND)
 
 
 def difference(a: Frame, b: Frame) -> np.ndarray:
@@ -375,7 +383,7 @@ def preview(path: str | Path, output: str | Path, *, views=("front", "back", "to
         ref = render(reference, view, size, up)
         diff = difference(frame, ref)
         diffs.append(diff[~np.isnan(diff)])
-        rows.append((view, [("AO", panels(frame)[0]), ("reference AO", panels(ref)[0]),
+        rows.append((view, [("AO", ao_panel(frame)), ("reference AO", ao_panel(ref)),
                             ("|difference| (white = 0.25)", heat(diff))]))
     if reference is not None:
         values = np.concatenate(diffs) if diffs else np.zeros(1)

@@ -61,10 +61,11 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
     covered = np.zeros(0, np.bool_)
     if reach > 0:  # a sample inside some triangle takes no near-miss from another (it would lose to the hit)
         covered = np.zeros(int(size[0]) * int(size[1]), np.bool_)
-        _mark_inside(tri, k0, span, n, int(width * n), covered)
-    args = (tri, k0, span, n, float(reach), bool(strict), int(width * n), covered)
+        _raster_pass(tri, k0, span, n, 0.0, False, int(width * n), np.zeros(0, np.bool_), covered,
+                     np.zeros(len(tri), np.int64), False, *_NO_OUTPUT)
+    args = (tri, k0, span, n, float(reach), bool(strict), int(width * n), covered, np.zeros(0, np.bool_))
     counts = np.zeros(len(tri), np.int64)
-    _raster_pass(*args, counts, False, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+    _raster_pass(*args, counts, False, *_NO_OUTPUT)
     offsets = np.concatenate([[0], np.cumsum(counts)])
     total = int(offsets[-1])
     out = (np.empty(total, np.int64), np.empty(total, np.int64), np.empty((total, 3)), np.empty(total))
@@ -72,11 +73,15 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
     return Hits(*out)
 
 
+_NO_OUTPUT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+
+
 @njit(cache=True, parallel=True)
-def _raster_pass(tri, k0, span, n, reach, strict, row, covered, counts, fill, out_tri, out_sample, out_bary,
+def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fill, out_tri, out_sample, out_bary,
                  out_dist):
     """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle.
-    ``covered`` (empty: none): samples inside some triangle, which take no near-miss hits."""
+    ``covered`` (empty: none): samples inside some triangle, which take no near-miss hits.
+    ``mark`` (empty: none): set True at every kept sample (parallel races only ever write True)."""
     eps = 1e-9 if strict else 0.0
     for t in prange(len(tri)):
         ax, ay = tri[t, 0, 0], tri[t, 0, 1]
@@ -107,6 +112,8 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, counts, fill, ou
                         continue
                 else:
                     continue
+                if len(mark):
+                    mark[ky * row + kx] = True
                 if fill:
                     out_tri[at + kept] = t
                     out_sample[at + kept] = ky * row + kx
@@ -117,28 +124,6 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, counts, fill, ou
                 kept += 1
         if not fill:
             counts[t] = kept
-
-
-@njit(cache=True, parallel=True)
-def _mark_inside(tri, k0, span, n, row, covered):
-    """Mark every sample inside (or on the edge of) a triangle of non-zero area (races only write True)."""
-    for t in prange(len(tri)):
-        ax, ay = tri[t, 0, 0], tri[t, 0, 1]
-        e0x, e0y = tri[t, 1, 0] - ax, tri[t, 1, 1] - ay
-        e1x, e1y = tri[t, 2, 0] - ax, tri[t, 2, 1] - ay
-        den = e0x * e1y - e0y * e1x
-        if not (abs(den) > MIN_UV_AREA):
-            continue
-        for j in range(span[t, 1]):
-            ky = k0[t, 1] + j
-            py = (ky + 0.5) / n - ay
-            for i in range(span[t, 0]):
-                kx = k0[t, 0] + i
-                px = (kx + 0.5) / n - ax
-                l1 = (px * e1y - py * e1x) / den
-                l2 = (e0x * py - e0y * px) / den
-                if l1 >= 0 and l2 >= 0 and 1.0 - l1 - l2 >= 0:
-                    covered[ky * row + kx] = True
 
 
 @njit(cache=True, inline="always")

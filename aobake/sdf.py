@@ -54,7 +54,7 @@ class ExactSdf:
         +-``limit`` beyond: what a grid over calcAO's taps needs (a tap reads no value above its height).
 
         The closest-point search is bounded by ``limit`` (fcpw, float32 on the centred coordinates, about
-        1.7x faster than libigl's unbounded AABB search on the grids of the corpus); the sign is the
+        1.4x faster per query than libigl's unbounded AABB search, benchmarks/components.py); the sign is the
         winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.
         """
         points = np.asarray(points, np.float64)
@@ -88,7 +88,7 @@ class ExactSdf:
     def sign(self, points: np.ndarray) -> np.ndarray:
         """-1 inside (|winding number| > 1/2), +1 outside, at local points.
 
-        The fast winding number's cheaper expansion (accuracy 1: 4.5x faster on the truck's large
+        The fast winding number's cheaper expansion (accuracy 1: 4x faster on the truck's large
         triangles) is re-evaluated at libigl's default accuracy wherever it falls within 1/4 of the
         threshold, so only values that could flip the sign pay the full cost.
         """

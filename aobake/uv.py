@@ -274,7 +274,7 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
     return made
 
 
-CHUNK_FACES = 8192  # xatlas's charting grows faster than linearly: igea (269k) took 168 s whole, 26 s in 64 chunks
+CHUNK_FACES = 8192  # xatlas's charting grows faster than linearly: igea (269k) took 171 s whole, 27 s in 64 chunks
 
 
 def compact_chunks(position: np.ndarray, faces: np.ndarray, leaf: int) -> list[np.ndarray]:

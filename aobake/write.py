@@ -358,12 +358,13 @@ def commit_files(files: dict[Path, bytes], changes=(), warnings=(), protected=()
             raise OutputError(f"{final}: writing it would overwrite an input file; pick another output name "
                               f"or folder")
     temps: list[tuple[Path, Path]] = []
+    mode = 0o666 & ~_umask()
     try:
         for final, data in files.items():
             final.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
             temps.append((Path(tmp), final))
-            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; an output gets the usual permissions
+            os.chmod(tmp, mode)  # mkstemp makes 0600; an output gets the usual permissions
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()

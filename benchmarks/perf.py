@@ -164,7 +164,7 @@ def blender(baked: Path, size: int, radius: float, samples: int = 64) -> dict | 
     return {"wall": wall, "bake": data["bake"], "samples": samples, "uv_map": uv_map, "blender": data["blender"]}
 
 
-def scaling(tmp: Path) -> dict:
+def scaling(tmp: Path, assets: Path) -> dict:
     """Vertex bakes of a sphere over a floor from 1.3k to 1.3M triangles; the truck from 256^2 to 4096^2."""
     import trimesh
 
@@ -183,7 +183,7 @@ def scaling(tmp: Path) -> dict:
               flush=True)
     textures = []
     for size in (256, 512, 1024, 2048, 4096):
-        r = ours(ASSETS / "CesiumMilkTruck.glb", ["--texture", str(size)], 1, tmp)
+        r = ours(assets / "CesiumMilkTruck.glb", ["--texture", str(size)], 1, tmp)
         textures.append({"size": size, **_brief(r)})
         print(f"  scaling: truck {size:>5}^2 {r['wall']:7.2f} s {r['peak_mib']:7.0f} MiB", flush=True)
     return {"vertex": rows, "texture": textures}
@@ -282,7 +282,6 @@ ASSETS = ROOT.parent / "shared" / "assets"
 
 
 def main() -> None:
-    global ASSETS
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="1 run, no scaling")
@@ -297,7 +296,6 @@ def main() -> None:
     if args.peer:
         print(json.dumps(peer(Path(args.peer[0]), int(args.peer[1]), int(args.peer[2]))))
         return
-    ASSETS = args.assets
     runs = 1 if args.quick else args.runs
     record = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "runs": runs, "workloads": [],
               "command": "python benchmarks/perf.py" + (" --igea" if args.igea else ""),
@@ -309,7 +307,7 @@ def main() -> None:
         for w in WORKLOADS:
             if w.get("optional") and not args.igea:
                 continue
-            path = ASSETS / w["file"]
+            path = args.assets / w["file"]
             entry = dict(w, ours=ours(path, w["args"], runs, tmp))
             r = entry["ours"]
             print(f"{w['key']:16s} {r['wall']:7.2f} s (runs {', '.join(f'{x:.2f}' for x in r['walls'])}) "
@@ -324,7 +322,7 @@ def main() -> None:
                 peers = [dict(embree(path, size, 64), name="Embree, 64 rays",
                               aim="at least 5x" if size else "no slower")]
                 if not size:
-                    noise = noise or noise_free_rays(ASSETS / "stanford-bunny.obj")
+                    noise = noise or noise_free_rays(args.assets / "stanford-bunny.obj")
                     peers.append(dict(embree(path, 0, noise["rays"]), name=f"Embree, {noise['rays']} rays "
                                                                             f"(noise < 1/255)", aim="at least 10x"))
                 if size and w["key"].startswith("truck"):
@@ -341,7 +339,7 @@ def main() -> None:
             record["workloads"].append(entry)
         record["noise"] = noise
         if not args.quick:
-            record["scaling"] = scaling(tmp)
+            record["scaling"] = scaling(tmp, args.assets)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(record, indent=1))
     if not args.quick:

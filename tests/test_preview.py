@@ -137,3 +137,15 @@ def test_preview_of_every_gltf_asset(tmp_path, name):
     stats = preview(asset(name), tmp_path / "p.png", views=["front", "top"], size=96)
     assert read_image(tmp_path / "p.png").shape[0] > 2 * 96
     assert stats["ao_sources"]
+
+
+def test_ply_output_is_read_at_its_float_precision(tmp_path):
+    """aobake's PLY holds 8-bit colours and a float `ao` property: the preview reads the float, per part."""
+    import trimesh
+
+    out = tmp_path / "spot.ply"
+    bake(asset("spot/spot_triangulated.obj"), out, DEFAULTS)
+    look = read_look(out)
+    raw = trimesh.load(out, process=False).metadata["_ply_raw"]["vertex"]["data"]["ao"]
+    assert look.sources() == ["COLOR_0"]
+    assert np.array_equal(look.parts[0].vertex_ao, np.asarray(raw, np.float64))
