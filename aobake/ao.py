@@ -21,6 +21,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from numba import njit, prange
+
+from .sdf import SdfGrid, trilinear_at
 
 Field = Callable[[np.ndarray], np.ndarray]
 
@@ -107,8 +110,12 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
     occ = np.zeros(n)
     live = np.flatnonzero(np.ones(n, bool) if active is None else active)
     evaluations = 0
+    grid = getattr(field, "main", field)  # a GridPair's main grid: its extra cells are read below
+    if isinstance(grid, SdfGrid) and live.size:
+        evaluations, live = _fused(grid, points, normals, heights, live, occ, lift, s, falloff, strength)
+        occ[live] = 0.0  # those reached a cell only ``field`` holds (or none): the generic loop below
     weight = 1.0
-    for h in heights:
+    for h in heights if live.size else ():
         if live.size == 0:
             break
         d = field(points[live] + h * normals[live])
@@ -123,6 +130,43 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
         ao[~active] = 1.0
     stopped = int(((strength * occ) >= 1.0).sum())
     return AoResult(ao=ao, evaluations=evaluations, stopped=stopped)
+
+
+def _fused(grid: SdfGrid, points, normals, heights, live, occ, lift, s, falloff, strength):
+    """calcAO of samples ``live`` through ``grid`` in one compiled pass (taps, trilinear reads and the early
+    stop fused: no (N, 3) temporaries per tap); (evaluations, samples that reached a cell ``grid`` lacks).
+    Operation for operation the loop of ``calc_ao`` over ``SdfGrid.__call__``: the same results."""
+    missed = np.zeros(len(live), np.bool_)
+    done = np.zeros(len(live), np.int64)
+    lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
+    _march(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64), heights, live,
+           grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells, lookup, grid.corners,
+           grid.values, float(lift), float(s), float(falloff), float(strength), occ, done, missed)
+    return int(done[~missed].sum()), live[missed]
+
+
+@njit(cache=True, parallel=True)
+def _march(points, normals, heights, live, center, origin, cell, shape, cells, lookup, corners, values, lift, s,
+           falloff, strength, occ, done, missed):
+    for q in prange(len(live)):
+        i = live[q]
+        total = 0.0
+        weight = 1.0
+        for k in range(len(heights)):
+            h = heights[k]
+            x = ((points[i, 0] + h * normals[i, 0] - center[0]) - origin[0]) / cell
+            y = ((points[i, 1] + h * normals[i, 1] - center[1]) - origin[1]) / cell
+            z = ((points[i, 2] + h * normals[i, 2] - center[2]) - origin[2]) / cell
+            d = trilinear_at(x, y, z, shape, cells, lookup, corners, values)
+            if np.isnan(d):
+                missed[q] = True
+                break
+            done[q] += 1
+            total += max(h * lift - d, 0.0) * (weight / s)
+            weight *= falloff
+            if not strength * total < 1.0:
+                break
+        occ[i] = total
 
 
 def evaluate_ao(occlusion, scene, samples, radius: float, settings) -> AoResult:

@@ -600,27 +600,32 @@ def _trilinear(local, shape, cells, lookup, corners, values, out):
 
     (A flag set inside prange would not be seen after it: the NaN is the report.)
     """
-    nx, ny, nz = shape[0], shape[1], shape[2]
     for p in prange(len(local)):
-        fx, fy, fz = np.floor(local[p, 0]), np.floor(local[p, 1]), np.floor(local[p, 2])
-        i, j, k = int(fx), int(fy), int(fz)
-        if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
-            out[p] = np.nan
-            continue
-        key = i + nx * (j + ny * k)
-        if len(lookup):
-            row = lookup[key]
-        else:
-            row = np.searchsorted(cells, key)
-            if row >= len(cells) or cells[row] != key:
-                row = -1
-        if row < 0:
-            out[p] = np.nan
-            continue
-        tx, ty, tz = local[p, 0] - fx, local[p, 1] - fy, local[p, 2] - fz
-        c = corners[row]
-        x00 = values[c[0]] * (1 - tx) + values[c[1]] * tx
-        x10 = values[c[2]] * (1 - tx) + values[c[3]] * tx
-        x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
-        x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
-        out[p] = (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz
+        out[p] = trilinear_at(local[p, 0], local[p, 1], local[p, 2], shape, cells, lookup, corners, values)
+
+
+@njit(cache=True, inline="always")
+def trilinear_at(x, y, z, shape, cells, lookup, corners, values):
+    """The trilinear SDF at one grid-unit point (``SdfGrid``'s arrays; ``lookup`` empty: binary search
+    of ``cells``); NaN where the point has no built cell.  Also calcAO's fused kernel (ao.py) reads it."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    fx, fy, fz = np.floor(x), np.floor(y), np.floor(z)
+    i, j, k = int(fx), int(fy), int(fz)
+    if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
+        return np.nan
+    key = i + nx * (j + ny * k)
+    if len(lookup):
+        row = lookup[key]
+    else:
+        row = np.searchsorted(cells, key)
+        if row >= len(cells) or cells[row] != key:
+            row = -1
+    if row < 0:
+        return np.nan
+    tx, ty, tz = x - fx, y - fy, z - fz
+    c = corners[row]
+    x00 = values[c[0]] * (1 - tx) + values[c[1]] * tx
+    x10 = values[c[2]] * (1 - tx) + values[c[3]] * tx
+    x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
+    x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
+    return (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz

@@ -9,7 +9,7 @@ import trimesh
 from aobake.ao import calc_ao, tap_heights
 from aobake.sdf import ExactSdf, build_grid
 
-from conftest import box_mesh
+from conftest import ASSETS, box_mesh
 
 H = np.array([0.01, 0.04, 0.07, 0.10, 0.13])
 A = 0.95 ** np.arange(5)
@@ -153,3 +153,29 @@ def test_translation_far_from_origin():
     b = calc_ao(moved, ORIGIN + offset, UP, 0.13).ao
     # coordinates at 1e6 carry ~1e-10 absolute rounding in float64; AO moves by ~1e-9 at most
     assert b == pytest.approx(a, abs=1e-6)
+
+
+def test_fused_grid_kernel_equals_the_generic_loop():
+    """calcAO through an SdfGrid runs one compiled pass; it must equal, bit for bit, the per-tap loop
+    over the grid's own ``__call__`` (the arithmetic of the tap keys), early stops and counts included."""
+    from aobake.load import load_scene
+    from aobake.samples import vertex_samples
+    from aobake.sdf import GridPair, sample_grid
+
+    scene = load_scene(ASSETS / "spot" / "spot_triangulated.obj")
+    s = vertex_samples(scene)
+    radius = 0.1 * scene.diagonal
+    exact = ExactSdf(scene.vertices, scene.faces)
+    grid = sample_grid(exact, s.points, s.normals, radius)
+    fused = calc_ao(grid, s.points, s.normals, radius, active=s.active)
+    plain = calc_ao(lambda q: grid(q), s.points, s.normals, radius, active=s.active)
+    assert np.array_equal(fused.ao, plain.ao)
+    assert (fused.evaluations, fused.stopped) == (plain.evaluations, plain.stopped) and fused.stopped > 0
+    # A GridPair: samples whose taps reach the extra grid's cells take the generic loop, same values.
+    half = np.arange(len(s.points)) % 2 == 0
+    main = sample_grid(exact, s.points[half], s.normals[half], radius)
+    pair = GridPair(main, sample_grid(exact, s.points[~half], s.normals[~half], radius))
+    both = calc_ao(pair, s.points, s.normals, radius, active=s.active)
+    assert np.array_equal(both.ao, calc_ao(lambda q: pair(q), s.points, s.normals, radius, active=s.active).ao)
+    with pytest.raises(ValueError, match="outside"):
+        calc_ao(main, s.points, s.normals, radius)
