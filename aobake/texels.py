@@ -67,39 +67,44 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
-    points, normals, images, texels, weights, parts = [], [], [], [], [], []
+    points, normals, active, images, texels, weights, parts = [], [], [], [], [], [], []
     for g, group in enumerate(plan.groups):
         n = supersample
-        picks = []
-        for i in group.parts:
+        hits = [rasterize(plan.layouts[i].tri_uv * (group.width, group.height), group.width, group.height, n,
+                          CONSERVATIVE_REACH) for i in group.parts]
+        if not hits:
+            continue
+        keep, share = _nearest(np.concatenate([h.sample for h in hits]), np.concatenate([h.dist for h in hits]))
+        at = 0
+        for i, h in zip(group.parts, hits):
             part, layout = scene.parts[i], plan.layouts[i]
-            hits = rasterize(layout.tri_uv * (group.width, group.height), group.width, group.height, n,
-                             CONSERVATIVE_REACH)
-            face = layout.tri_face[hits.tri]
-            corner = part.vertex_offset + layout.vertex_map[layout.faces[face]]  # (M, 3) world vertex
-            p, nrm = _interpolate(hits.bary, corner, scene.vertices, vertex_normals)
-            flat = face_normals[part.face_offset + face]
-            picks.append((hits.sample, hits.dist, p, nrm, flat, np.full(len(p), i, np.int64)))
-        sample, dist, p, nrm, flat, owner = (np.concatenate(x) for x in zip(*picks))
-        keep, share = _nearest(sample, dist)
-        sample, p, nrm, flat, owner = sample[keep], p[keep], nrm[keep], flat[keep], owner[keep]
-        row = group.width * n
-        texel = (sample // row // n) * group.width + (sample % row) // n
+            rows = np.flatnonzero(keep[at: at + len(h.sample)])
+            # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
+            p, nrm, on = _surface_at(rows, h.tri, h.bary, layout.tri_face,
+                                     part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
+                                     vertex_normals, face_normals[part.face_offset: part.face_offset + part.face_count])
+            sample, kept_share = h.sample[rows], share[at: at + len(h.sample)][rows]
+            at += len(h.sample)
+            row = group.width * n
+            texel = (sample // row // n) * group.width + (sample % row) // n
+            points.append(p)
+            normals.append(nrm)
+            active.append(on)
+            images.append(np.full(len(p), g, np.int64))
+            parts.append(np.full(len(p), i, np.int64))
+            texels.append(texel)
+            weights.append(1.0 / kept_share)
         # Each kept sub-sample is 1/share of its sample; each texel averages its sub-samples.
-        subs_per_texel = np.bincount(texel, weights=1.0 / share[keep], minlength=group.width * group.height)
-        points.append(p)
-        normals.append(_unit_or(nrm, flat))
-        images.append(np.full(len(p), g, np.int64))
-        parts.append(owner)
-        texels.append(texel)
-        weights.append(1.0 / share[keep] / subs_per_texel[texel])
+        mine = slice(len(weights) - len(hits), len(weights))
+        subs_per_texel = np.bincount(np.concatenate(texels[mine]), weights=np.concatenate(weights[mine]),
+                                     minlength=group.width * group.height)
+        weights[mine] = [w / subs_per_texel[t] for w, t in zip(weights[mine], texels[mine])]
     if not points:
         empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
         return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
-    points, normals = np.concatenate(points), np.concatenate(normals)
-    active = np.linalg.norm(normals, axis=1) > 0.5
-    return TexelSamples(Samples(points, normals, active, part=np.concatenate(parts)), np.concatenate(images), np.concatenate(texels),
-                        np.concatenate(weights))
+    return TexelSamples(Samples(np.concatenate(points), np.concatenate(normals), np.concatenate(active),
+                                part=np.concatenate(parts)),
+                        np.concatenate(images), np.concatenate(texels), np.concatenate(weights))
 
 
 def check_texture_memory(plan: UvPlan, supersample: int) -> None:
@@ -150,30 +155,30 @@ def _nearest_kernel(sample, dist, size, keep, share):
 
 
 @njit(cache=True, parallel=True)
-def _interpolate(bary, corner, vertices, normals):
-    """Barycentric position and normal of every hit: sum_k bary[m, k] * X[corner[m, k]]."""
-    m = len(bary)
+def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals, flat):
+    """Position, unit probe normal and "active" of hits ``rows``: barycentric sums over the corners of
+    their triangle's face, sum_k bary[m, k] * X[corner[face, k]]; a normal that cancels (opposed vertex
+    normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
+    m = len(rows)
     p = np.empty((m, 3))
     n = np.empty((m, 3))
-    for i in prange(m):
+    active = np.empty(m, np.bool_)
+    for r in prange(m):
+        h = rows[r]
+        face = tri_face[hit_tri[h]]
         for a in range(3):
             pa = 0.0
             na = 0.0
             for k in range(3):
-                pa += bary[i, k] * vertices[corner[i, k], a]
-                na += bary[i, k] * normals[corner[i, k], a]
-            p[i, a] = pa
-            n[i, a] = na
-    return p, n
-
-
-def _unit_or(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Normalise rows; rows that cancel (opposed vertex normals) take ``fallback`` (unit or zero)."""
-    length = np.linalg.norm(vectors, axis=1, keepdims=True)
-    good = length[:, 0] > 1e-6
-    out = fallback.copy()
-    out[good] = vectors[good] / length[good]
-    return out
+                pa += bary[h, k] * vertices[corner[face, k], a]
+                na += bary[h, k] * vertex_normals[corner[face, k], a]
+            p[r, a] = pa
+            n[r, a] = na
+        length = np.sqrt(n[r, 0] * n[r, 0] + n[r, 1] * n[r, 1] + n[r, 2] * n[r, 2])
+        for a in range(3):
+            n[r, a] = n[r, a] / length if length > 1e-6 else flat[face, a]
+        active[r] = n[r, 0] * n[r, 0] + n[r, 1] * n[r, 1] + n[r, 2] * n[r, 2] > 0.25
+    return p, n, active
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
