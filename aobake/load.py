@@ -98,14 +98,18 @@ class Scene:
             arr.setflags(write=False)
 
     @cached_property
+    def used(self) -> np.ndarray:
+        """(V,) bool: the vertices some triangle uses (read-only; a mask, since numpy 2.4's plain np.unique
+        of ints is a hash table 100x slower than a sort on a million distinct values)."""
+        mask = np.zeros(len(self.vertices), bool)
+        mask[self.faces.ravel()] = True
+        mask.setflags(write=False)
+        return mask
+
+    @cached_property
     def bounds(self) -> np.ndarray:
         """(2, 3) min and max corner over the vertices used by triangles."""
-        if len(self.faces):
-            mask = np.zeros(len(self.vertices), bool)
-            mask[self.faces.ravel()] = True
-            used = self.vertices[mask]
-        else:
-            used = self.vertices
+        used = self.vertices[self.used] if len(self.faces) else self.vertices
         out = np.stack([used.min(axis=0), used.max(axis=0)])
         out.setflags(write=False)
         return out
@@ -173,7 +177,7 @@ def load_scene(path: str | Path) -> Scene:
                         f"supported: {', '.join(SUPPORTED_SUFFIXES)}")
     if len(scene.faces) == 0:
         raise InvalidMeshError(f"{path}: holds no triangles to bake (points or lines only, or empty)")
-    used = scene.vertices[np.unique(scene.faces)]
+    used = scene.vertices[scene.used]
     if not np.isfinite(used).all():
         bad = int((~np.isfinite(used).all(axis=1)).sum())
         raise InvalidMeshError(f"{path}: {bad} vertices used by triangles have NaN or infinite coordinates")

@@ -258,7 +258,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         lookup = np.full(dense, -1, np.int32)
         lookup[cells] = np.arange(len(cells), dtype=np.int32)
     else:
-        cells = np.unique(keys)
+        keys.sort()  # (not np.unique: a hash table in numpy 2.4, 100x slower than a sort)
+        cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
     node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
@@ -440,7 +441,8 @@ def _doubtful_normals(scene, part) -> bool:
         return False
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     keys = edges[:, 0] * np.int64(part.vertex_count) + edges[:, 1]
-    if len(np.unique(keys)) < len(keys):
+    keys.sort()  # (a sort: numpy 2.4's np.unique of ints is 100x slower here)
+    if (keys[1:] == keys[:-1]).any():
         return True
     given = scene.normals[part.vertex_offset: part.vertex_offset + part.vertex_count]
     pick = np.linspace(0, len(faces) - 1, min(len(faces), 4096)).astype(np.int64)
@@ -538,7 +540,7 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
         # A room holds something; an empty inside-out shell is a solid wound backwards (mode5's bolts).
         others = np.ones(len(scene.vertices), bool)
         others[part.vertex_offset: part.vertex_offset + part.vertex_count] = False
-        others[np.setdiff1d(np.arange(len(scene.vertices)), np.unique(scene.faces))] = False
+        others &= scene.used
         probe = scene.vertices[others]
         probe = probe[np.linspace(0, len(probe) - 1, min(len(probe), 4096)).astype(np.int64)] if len(probe) else probe
         if len(probe) and (np.abs(igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces),

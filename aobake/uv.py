@@ -252,11 +252,16 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
         pieces.append(chunks)
     chart_options = xatlas.ChartOptions()
     pack_options = xatlas.PackOptions()
-    pack_options.resolution = int(resolution)
-    pack_options.padding = int(padding)
+    # Few charts pack as well on a grid half as fine, 4x faster: the truck at 2048^2 0.76 -> 0.14 s, chart
+    # utilization within 3% either way on six assets (README, AO textures); a scan's thousands of small charts
+    # would lose 7% (igea), so only small meshes are packed so.
+    faces = sum(len(ids) for chunks in pieces for _, ids in chunks)
+    grid = resolution // 2 if resolution >= 2048 and faces <= HALF_GRID_FACES else resolution
+    pack_options.resolution = int(grid)
+    pack_options.padding = int(np.ceil(padding * grid / resolution))
     pack_options.bilinear = True
     atlas.generate(chart_options, pack_options)
-    made = {"gap": padding * resolution / max(atlas.width, atlas.height, resolution)}
+    made = {"gap": pack_options.padding * resolution / max(atlas.width, atlas.height, grid)}
     m = 0
     for key, chunks in zip(keys, pieces):
         uvs, vmaps = [], []
@@ -274,6 +279,7 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
     return made
 
 
+HALF_GRID_FACES = 32768  # at most this many faces in an atlas: packed on a grid half as fine (generate_layout)
 CHUNK_FACES = 8192  # xatlas's charting grows faster than linearly: igea (269k) took 171 s whole, 27 s in 64 chunks
 
 

@@ -418,3 +418,49 @@ def test_nan_uvs_are_refused_by_auto_and_survive_when_forced(tmp_path):
     report = bake(src, tmp_path / "b.glb", DEFAULTS.replace(texture=32, uv="existing"))
     assert report.uv[0]["uv"] == "TEXCOORD_0" and "NaN" in report.uv[0]["materials"][0]["reason"]
     assert 0 <= report.ao["min"] <= report.ao["max"] <= 1
+
+
+@pytest.mark.parametrize("name, size", [("CesiumMilkTruck.glb", 2048), ("CesiumMilkTruck.glb", 1024),
+                                        ("Duck.glb", 2048)])
+def test_generated_charts_are_as_far_apart_as_reported(name, size):
+    """xatlas packs small meshes on a grid half as fine (2048^2 and up); the charts must still lie the
+    reported gap apart in texels, and that gap must not fall below the padding by more than the scaling
+    warning says.  Oracle: the texels nearest to two different charts meet halfway between them."""
+    from scipy.ndimage import distance_transform_edt
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from aobake.raster import rasterize
+    from aobake.uv import generate_layout
+
+    scene = load_scene(asset(name))
+    members = [i for i, p in enumerate(scene.parts) if p.face_count]
+    padding = DEFAULTS.replace(texture=size).texture_padding
+    made = generate_layout(scene, members, size, padding)
+    label = np.zeros(size * size, np.int64)
+    first = 1
+    for key, layout in made.items():
+        if key == "gap":
+            continue
+        f, m = layout.faces, len(layout.uv)
+        # a chart: faces joined by their UV vertices, or by vertices at the very same UV (xatlas splits
+        # vertices that differ in normal or chunk)
+        _, same = np.unique(layout.uv, axis=0, return_inverse=True)
+        graph = coo_matrix((np.ones(2 * len(f) + m), (np.r_[f[:, 0], f[:, 0], np.arange(m)],
+                                                      np.r_[f[:, 1], f[:, 2], m + same.ravel()])),
+                           shape=(m + same.max() + 1,) * 2)
+        _, chart = connected_components(graph, directed=False)
+        hits = rasterize(layout.tri_uv * size, size, size, strict=True)
+        label[hits.sample] = first + chart[f[layout.tri_face[hits.tri], 0]]
+        first += chart.max() + 1
+    label = label.reshape(size, size)
+    dist, (iy, ix) = distance_transform_edt(label == 0, return_indices=True)
+    owner = label[iy, ix]
+    gaps = []
+    for a, b, da, db in ((owner[:, 1:], owner[:, :-1], dist[:, 1:], dist[:, :-1]),
+                         (owner[1:], owner[:-1], dist[1:], dist[:-1])):
+        meet = a != b
+        gaps.append((da[meet] + db[meet] + 1).min())
+    # texel centres inside triangles: a chart's outline lies up to a texel beyond its centres
+    assert min(gaps) >= made["gap"] - 2, (min(gaps), made["gap"])
+    assert made["gap"] > 0.6 * padding
