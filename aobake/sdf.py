@@ -391,8 +391,11 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     heights = tap_heights(radius, settings.taps)
 
     on = samples.active
-    points = np.concatenate([samples.points[on], samples.points[back]])
-    probe = np.concatenate([normals[on], -normals[back]])
+    if on.all() and not len(back):  # (no copies of millions of rows)
+        points, probe = samples.points, normals
+    else:
+        points = np.concatenate([samples.points[on], samples.points[back]])
+        probe = np.concatenate([normals[on], -normals[back]])
     grid = sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio)
     turned = turn_inward_normals(grid, exact, scene, samples, normals, radius, settings.taps)
     common["flipped"] = len(turned)
@@ -421,10 +424,13 @@ def turn_inward_normals(field, exact: ExactSdf, scene, samples, normals: np.ndar
     on = np.flatnonzero(samples.active)
     if not len(on) or samples.part is None:
         return np.zeros(0, np.int64)
+    present = np.flatnonzero(np.bincount(samples.part[on], minlength=len(scene.parts)))
+    doubtful = [i for i in present if _doubtful_normals(scene, scene.parts[i])]  # (0.08 s on 1.1M faces)
+    if not doubtful:
+        return np.zeros(0, np.int64)
+    on = on[np.isin(samples.part[on], doubtful)]
     first = np.asarray(field(samples.points[on] + h * normals[on]))
     suspects = on[np.nan_to_num(first, nan=0.0) < -0.5 * h]
-    doubtful = [i for i in np.unique(samples.part[suspects]) if _doubtful_normals(scene, scene.parts[i])]
-    suspects = suspects[np.isin(samples.part[suspects], doubtful)]
     if not len(suspects):
         return np.zeros(0, np.int64)
     behind = samples.points[suspects] - h * normals[suspects] - exact.center

@@ -183,8 +183,6 @@ def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals,
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
     """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels."""
-    from scipy.ndimage import distance_transform_edt
-
     out = []
     for g, group in enumerate(plan.groups):
         mine = texels.image == g
@@ -194,9 +192,90 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
         covered = (weight > 0.5).reshape(group.height, group.width)
         values = np.divide(total, weight, out=np.ones(size), where=weight > 0.5).reshape(group.height, group.width)
         if covered.any() and not covered.all():
-            distance, (iy, ix) = distance_transform_edt(~covered, return_indices=True)
-            near = (distance > 0) & (distance <= padding)
+            d2, iy, ix = nearest_covered(covered)
+            near = (d2 > 0) & (d2 <= padding * padding)
             mean = float(values[covered].mean())
             values = np.where(near, values[iy, ix], np.where(covered, values, mean))
         out.append(AoImage(np.clip(values, 0, 1).astype(np.float32), covered))
     return tuple(out)
+
+
+def nearest_covered(covered: np.ndarray):
+    """(squared distance, row, column) of the nearest True texel of ``covered`` (H, W) from every texel:
+    the exact Euclidean feature transform (scipy's ``distance_transform_edt(return_indices=True)``; ties may
+    pick another texel at the same distance), separable as in Felzenszwalb and Huttenlocher (2012), in two
+    compiled passes parallel over columns, then rows (4x faster than scipy's single thread at 2048^2)."""
+    covered = np.ascontiguousarray(covered, np.bool_)
+    height, width = covered.shape
+    column = np.empty((height, width), np.int64)
+    _nearest_in_columns(covered, column)
+    d2 = np.empty((height, width), np.int64)
+    iy = np.empty((height, width), np.int64)
+    ix = np.empty((height, width), np.int64)
+    _nearest_in_rows(column, d2, iy, ix)
+    return d2, iy, ix
+
+
+@njit(cache=True, parallel=True)
+def _nearest_in_columns(covered, column):
+    """column[y, x]: the row of the nearest covered texel in column x (-1: none).  Sweeps down and up
+    rows, over blocks of 64 columns in parallel (row-major memory is read along rows)."""
+    height, width = covered.shape
+    for block in prange((width + 63) // 64):
+        x0, x1 = block * 64, min(width, block * 64 + 64)
+        last = np.full(x1 - x0, -1)
+        for y in range(height):
+            for x in range(x0, x1):
+                if covered[y, x]:
+                    last[x - x0] = y
+                column[y, x] = last[x - x0]
+        last[:] = -1
+        for y in range(height - 1, -1, -1):
+            for x in range(x0, x1):
+                if covered[y, x]:
+                    last[x - x0] = y
+                up = last[x - x0]
+                if up >= 0 and (column[y, x] < 0 or up - y < y - column[y, x]):
+                    column[y, x] = up
+
+
+@njit(cache=True, parallel=True)
+def _nearest_in_rows(column, d2, iy, ix):
+    """Per row y, the lower envelope of the parabolas (x - q)^2 + (y - column[y, q])^2 over the columns q
+    that have a covered texel; its minimiser at every x is the nearest covered texel."""
+    height, width = column.shape
+    big = np.int64(1) << 62
+    for y in prange(height):
+        site = np.empty(width, np.int64)   # columns whose parabolas form the envelope
+        start = np.empty(width + 1)        # where each takes over
+        cost = np.empty(width, np.int64)   # (y - column)^2 of each column
+        k = -1
+        for q in range(width):
+            if column[y, q] < 0:
+                continue
+            cost[q] = (y - column[y, q]) ** 2
+            s = -np.inf  # where q's parabola drops below the envelope's last one
+            while k >= 0:
+                p = site[k]
+                s = ((cost[q] + q * q) - (cost[p] + p * p)) / (2.0 * (q - p))
+                if s > start[k]:
+                    break
+                k -= 1
+                s = -np.inf
+            k += 1
+            site[k] = q
+            start[k] = s
+        if k < 0:
+            for x in range(width):
+                d2[y, x] = big
+                iy[y, x] = 0
+                ix[y, x] = 0
+            continue
+        j = 0
+        for x in range(width):
+            while j < k and start[j + 1] <= x:
+                j += 1
+            q = site[j]
+            d2[y, x] = (x - q) ** 2 + cost[q]
+            iy[y, x] = column[y, q]
+            ix[y, x] = q

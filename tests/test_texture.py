@@ -88,12 +88,17 @@ def test_padding_fills_every_texel_within_reach():
 
     covered = disc.reshape(size, size)
     assert (image.covered == covered).all()
-    distance, (iy, ix) = distance_transform_edt(~covered, return_indices=True)
+    distance = distance_transform_edt(~covered)
     values = np.full(size * size, np.nan)
     values[texel] = ao
     values = values.reshape(size, size)
     near = (distance > 0) & (distance <= padding)
-    assert np.allclose(image.values[near], values[iy, ix][near], atol=1e-6)  # nearest covered texel
+    # each texel within reach copies a nearest covered texel (any of those tied at that distance)
+    cy, cx = np.nonzero(covered)
+    for y, x in zip(*np.nonzero(near)):
+        d2 = (cy - y) ** 2 + (cx - x) ** 2
+        tied = values[cy[d2 == d2.min()], cx[d2 == d2.min()]]
+        assert np.isclose(tied, image.values[y, x], atol=1e-6).any(), (y, x)
     assert np.allclose(image.values[covered], values[covered], atol=1e-6)
     assert np.allclose(image.values[distance > padding], ao.mean(), atol=1e-6)  # mip levels average right
 
@@ -464,3 +469,23 @@ def test_generated_charts_are_as_far_apart_as_reported(name, size):
     # texel centres inside triangles: a chart's outline lies up to a texel beyond its centres
     assert min(gaps) >= made["gap"] - 2, (min(gaps), made["gap"])
     assert made["gap"] > 0.6 * padding
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_nearest_covered_texel_is_scipys_feature_transform(seed):
+    """The padding's compiled feature transform against scipy's: the same distance everywhere, and the texel
+    it picks is covered and at that distance (ties may pick another)."""
+    from scipy.ndimage import distance_transform_edt
+
+    from aobake.texels import nearest_covered
+
+    rng = np.random.default_rng(seed)
+    shape = [(64, 64), (97, 33), (1, 50), (300, 7)][seed]
+    covered = rng.random(shape) < [0.02, 0.3, 0.1, 0.001][seed]
+    covered[rng.integers(shape[0]), rng.integers(shape[1])] = True
+    d2, iy, ix = nearest_covered(covered)
+    want = distance_transform_edt(~covered)
+    assert np.array_equal(np.sqrt(d2), want)
+    assert covered[iy, ix].all()
+    yy, xx = np.indices(shape)
+    assert np.array_equal((yy - iy) ** 2 + (xx - ix) ** 2, d2)
