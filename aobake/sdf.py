@@ -23,6 +23,8 @@ import igl
 import numpy as np
 from numba import njit, prange
 
+from .load import row_bounds
+
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
@@ -34,7 +36,7 @@ class ExactSdf:
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None):
         """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``)."""
-        self.center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+        self.center = row_bounds(vertices).mean(axis=0) if len(vertices) else np.zeros(3)
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
@@ -235,7 +237,7 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
     normals = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
     heights = np.ascontiguousarray(heights, np.float64).ravel()
     reach = float(np.abs(heights).max()) if len(heights) else 0.0
-    lo, hi = points.min(axis=0) - exact.center - reach, points.max(axis=0) - exact.center + reach
+    lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
     origin = np.floor(lo / cell) * cell - cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
     keys = np.empty(len(points) * len(heights), np.int64)
@@ -403,7 +405,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     if len(turned):  # their taps get cells of their own
         field = GridPair(grid, sample_grid(exact, samples.points[turned], normals[turned], radius, settings.taps,
                                            settings.probes, settings.cell_ratio))
-    thin = thin_wall_share(exact, grid, points, probe, heights)
+    thin = thin_wall_share(exact, field, points, probe, heights)  # (probe may be normals, turned in place)
     common["thin_taps"] = int(round(thin * len(points) * len(heights)))
     return Occlusion(occluders, exact, field, thin=thin, **common)
 
@@ -588,7 +590,7 @@ def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, c
     from . import budget
 
     cell = cell_ratio * radius
-    extent = (points.max(axis=0) - points.min(axis=0)) + 2 * radius if len(points) else np.zeros(3)
+    extent = np.ptp(row_bounds(points), axis=0) + 2 * radius if len(points) else np.zeros(3)
     dense = float(np.prod(np.floor(extent / cell) + 4))
     taps = float(len(points)) * taps_per_point
     needed = taps * budget.BYTES_PER_TAP + (dense * budget.BYTES_PER_DENSE_NODE if dense <= DENSE_LIMIT else 0)
