@@ -68,8 +68,9 @@ def main():
 @click.option("--quality", type=click.Choice(tuple(PRESETS)), default=None,
               help="A preset from the accuracy study (docs/accuracy.md); explicit flags override it.")
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
-              help="grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap (reference for the "
-                   "grid); raytrace: ray-traced AO with Embree (reference for calcAO).")
+              help="auto: the grid, or the exact SDF at the taps where they are fewer than the grid's nodes "
+                   "(small vertex bakes); grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap "
+                   "(reference for the grid); raytrace: ray-traced AO with Embree (reference for calcAO).")
 @click.option("--rays", type=_range("rays"), default=DEFAULTS.rays, show_default=True,
               help="Rays per sample with --method raytrace.")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
@@ -225,6 +226,10 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
                 c = result.counts
                 click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
                            f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
+            elif result.counts.get("tap_field"):
+                c = result.counts
+                click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
+                           f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
         for group in result.uv:
             click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
                        "; ".join(m["reason"] for m in group["materials"]), err=True)

@@ -51,13 +51,15 @@ class ExactSdf:
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
 
-    def band(self, points: np.ndarray, limit: float) -> np.ndarray:
+    def band(self, points: np.ndarray, limit: float, ordered: bool = False) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``, exact where it is under ``limit`` and
         +-``limit`` beyond: what a grid over calcAO's taps needs (a tap reads no value above its height).
 
         The closest-point search is bounded by ``limit`` (fcpw, float32 on the centred coordinates, about
         1.4x faster per query than libigl's unbounded AABB search, benchmarks/components.py); the sign is the
-        winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.
+        winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.  Points not ``ordered``
+        (near ones next to each other, as a grid's nodes are) are searched in the order of coarse cells of
+        ``limit`` / 4: neighbours share tree paths (taps of the bunny's vertices: 2x faster).
         """
         points = np.asarray(points, np.float64)
         if not len(self.faces):
@@ -68,6 +70,12 @@ class ExactSdf:
             return np.clip(self.local(points), -limit, limit)
         import fcpw
 
+        if not ordered and len(points) > 1:
+            cell = np.floor((points - points.min(axis=0)) / (limit / 4)).astype(np.int64)
+            order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
+            out = np.empty(len(points))
+            out[order] = self.band(points[order], limit, ordered=True)
+            return out
         out = np.full(len(points), limit)
         for start in range(0, len(points), CHUNK):
             q = points[start:start + CHUNK]
@@ -226,12 +234,32 @@ class GridPair:
 DENSE_LIMIT = 1 << 27  # nodes of the virtual dense grid up to which cells are marked in dense arrays
 
 
+@dataclass(frozen=True)
+class TapField:
+    """The exact SDF read at the taps themselves, for bakes with fewer taps than their grid would have
+    nodes (method "auto": small vertex bakes): exact, and fewer values than a grid.  A tap lies within its
+    height (at most ``reach``) of the surface point it starts from, so the search bounded by ``reach`` is
+    exact for every tap.
+
+    nodes: the nodes the grid would have computed; dense: those of its dense box.
+    """
+
+    exact: ExactSdf
+    reach: float
+    nodes: int
+    dense: int
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return self.exact.band(np.asarray(points, np.float64) - self.exact.center, self.reach)
+
+
 def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights: np.ndarray,
-               cell: float) -> SdfGrid:
+               cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
     """A grid holding exact values at the corners of every cell a tap p + h n falls in.
 
     ``points`` and ``normals`` are (N, 3), ``heights`` the K tap distances; the
-    N x K taps are never stored, only the keys of their cells.
+    N x K taps are never stored, only the keys of their cells.  ``taps_if_fewer``:
+    a ``TapField`` instead where the N x K taps are no more than the grid's nodes.
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     normals = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
@@ -264,9 +292,11 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
+    if taps_if_fewer and len(keys) <= len(nodes):
+        return TapField(exact, reach, len(nodes), dense)
     node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
     # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
-    values = exact.band(node_pos, reach + 2 * cell)
+    values = exact.band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
 
@@ -326,7 +356,10 @@ class Occlusion:
         if isinstance(self.field, (SdfGrid, GridPair)):
             g = self.field
             out.update(grid_nodes_computed=g.computed, grid_nodes_dense=g.dense, grid_cell=g.cell,
-                       grid_shape=list(g.shape))
+                       grid_shape=list(g.shape), sdf_values_computed=g.computed)
+        elif isinstance(self.field, TapField):
+            out.update(tap_field=True, grid_nodes_avoided=self.field.nodes, grid_nodes_dense=self.field.dense,
+                       sdf_values_computed=int(self.exact.queries))
         out.update(two_sided_samples=int(len(self.back)), normals_turned=int(self.flipped))
         return out
 
@@ -387,7 +420,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     if settings.method == "raytrace":
         return Occlusion(occluders, None, None, **common)
     exact = exact if exact is not None else exact_sdf(scene, settings, shells)
-    if settings.method != "grid" or not samples.active.any():
+    if settings.method == "exact" or not samples.active.any():
         common["flipped"] = len(turn_inward_normals(exact, exact, scene, samples, normals, radius, settings.taps))
         return Occlusion(occluders, exact, exact, **common)
     heights = tap_heights(radius, settings.taps)
@@ -398,9 +431,12 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     else:
         points = np.concatenate([samples.points[on], samples.points[back]])
         probe = np.concatenate([normals[on], -normals[back]])
-    grid = sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio)
+    grid = sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio,
+                       taps_if_fewer=settings.method == "auto")
     turned = turn_inward_normals(grid, exact, scene, samples, normals, radius, settings.taps)
     common["flipped"] = len(turned)
+    if isinstance(grid, TapField):  # exact at every tap: no cells to add for turned normals, no thin walls
+        return Occlusion(occluders, exact, grid, **common)
     field = grid
     if len(turned):  # their taps get cells of their own
         field = GridPair(grid, sample_grid(exact, samples.points[turned], normals[turned], radius, settings.taps,
@@ -560,14 +596,15 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
 
 
 def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
-                probes: int = 1, cell_ratio: float = 1 / 12) -> SdfGrid:
-    """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell."""
+                probes: int = 1, cell_ratio: float = 1 / 12, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+    """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell
+    (``taps_if_fewer``: see ``build_grid``)."""
     from .ao import probe_directions, tap_heights
 
     dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
     _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
     return build_grid(exact, np.tile(points, (len(dirs), 1)), dirs.reshape(-1, 3), tap_heights(radius, taps),
-                      cell_ratio * radius)
+                      cell_ratio * radius, taps_if_fewer)
 
 
 def thin_wall_share(exact: ExactSdf, grid: SdfGrid, points: np.ndarray, normals: np.ndarray,

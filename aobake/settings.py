@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 from .errors import SettingsError
 
-METHODS = ("grid", "exact", "raytrace")
+METHODS = ("auto", "grid", "exact", "raytrace")
 ENCODINGS = ("color", "uv", "attribute")
 EXISTING_COLOR = ("multiply", "replace", "error")
 UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
@@ -57,9 +57,12 @@ class BakeSettings:
     strength:        ao = clamp(1 - strength * occ, 0, 1) (3 in the original).
     sky:             multiply by the sky term 0.5 + 0.5 n.up (a lighting choice).
     up:              the up axis of the sky term; glTF is +y, many OBJ/STL are +z.
-    method:          "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
-                     at every tap (the reference for the grid; fine for small
-                     vertex bakes); "raytrace": not calcAO but ray-traced AO
+    method:          "auto": the grid, or, where the bake has no more taps than
+                     the grid would have nodes (small vertex bakes), the exact
+                     SDF at the taps themselves (fewer values, and exact);
+                     "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
+                     at every tap, double precision (the reference for the
+                     grid); "raytrace": not calcAO but ray-traced AO
                      (cosine-weighted hemisphere within R, Embree), the
                      reference for calcAO itself.
     rays:            rays per sample with method "raytrace".
@@ -107,7 +110,7 @@ class BakeSettings:
     strength: float = 3.0
     sky: bool = False
     up: str = "+y"
-    method: str = "grid"
+    method: str = "auto"
     cell_ratio: float = 1 / 12
     rays: int = 256
     probes: int = 1

@@ -137,7 +137,7 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
     """Measure every configuration on ``path``; returns {"asset", "machine", "reference", "rows"}."""
     say = progress or (lambda message: None)
     path = Path(path)
-    base = DEFAULTS.replace(texture=texture)
+    base = DEFAULTS.replace(texture=texture, method="grid")  # the grid's own cost ("auto" may skip it)
     configs = configs if configs is not None else sweep(texture=bool(texture))
     scene = load_scene(path)
     radius = resolve_radius(base, scene)
@@ -189,6 +189,7 @@ def _whole_process(path: Path, settings: BakeSettings, changes: dict, texture) -
     with tempfile.TemporaryDirectory() as tmp:
         config = Path(tmp) / "settings.toml"
         values = dict(changes)
+        values.setdefault("method", settings.method)
         if texture:
             values["texture"] = texture
         config.write_text("".join(f"{k} = {_toml(v)}\n" for k, v in values.items()))

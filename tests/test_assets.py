@@ -21,8 +21,39 @@ def test_every_asset_bakes(name, tmp_path):
     ao = report.ao
     assert 0.0 <= ao["min"] <= ao["mean"] <= ao["max"] <= 1.0
     assert report.counts["samples"] > 0
-    assert 0 < report.counts["grid_nodes_computed"] <= report.counts["grid_nodes_dense"]
+    c = report.counts  # SDF values only where samples land: the grid's nodes, or the taps themselves
+    assert 0 < c["sdf_values_computed"] <= c["grid_nodes_dense"]
+    if c.get("tap_field"):
+        assert c["sdf_values_computed"] <= c["grid_nodes_avoided"] + c["samples"]  # (+ turned normals' checks)
     assert (tmp_path / "out.glb").stat().st_size > 0
+
+
+def test_auto_reads_the_taps_exactly_where_they_are_fewer_than_nodes():
+    """method auto: spot's 3k vertices have fewer taps than their grid would have nodes, so the taps are
+    read exactly (AO = method exact's, up to float32 distances); its 512^2 texels have more: the grid."""
+    from aobake.ao import evaluate_ao
+    from aobake.pipeline import resolve_radius
+    from aobake.samples import vertex_samples
+    from aobake.sdf import SdfGrid, TapField, build_field
+    from aobake.texels import texel_samples
+    from aobake.uv import plan_uvs
+
+    scene = load_scene(asset("spot/spot_triangulated.obj"))
+    samples = vertex_samples(scene)
+    radius = resolve_radius(DEFAULTS, scene)
+    ao = {}
+    for method in ("auto", "exact", "grid"):
+        settings = DEFAULTS.replace(method=method)
+        occlusion = build_field(scene, samples, radius, settings)
+        ao[method] = evaluate_ao(occlusion, scene, samples, radius, settings).ao
+        if method == "auto":
+            assert isinstance(occlusion.field, TapField)
+            assert occlusion.counts()["sdf_values_computed"] <= 5 * len(samples.points) < occlusion.field.nodes
+    assert abs(ao["auto"] - ao["exact"]).max() < 1e-5
+    assert abs(ao["grid"] - ao["exact"]).max() > 1e-3  # (so the comparison above can fail)
+    settings = DEFAULTS.replace(texture=512)
+    texels = texel_samples(scene, plan_uvs(scene, settings), samples.normals)
+    assert isinstance(build_field(scene, texels.samples, radius, settings).field, SdfGrid)
 
 
 @pytest.mark.parametrize("name", ["bunny.ply", "spot/spot_triangulated.obj", "CesiumMilkTruck.glb"])

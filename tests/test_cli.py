@@ -28,7 +28,7 @@ def test_bake_sample_and_report(tmp_path):
     result = run("bake", SAMPLE, out, "--report", report, "-v")
     assert result.exit_code == 0, result.output
     assert f"wrote {out}" in result.stdout
-    assert "sdf" in result.stderr and "nodes computed" in result.stderr
+    assert "sdf" in result.stderr and ("nodes computed" in result.stderr or "taps evaluated exactly" in result.stderr)
     data = json.loads(report.read_text())
     assert data["settings"]["taps"] == 5 and data["counts"]["samples"] > 0
     assert set(data["timings"]) >= {"load", "samples", "sdf", "ao", "write", "total"}

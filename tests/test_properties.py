@@ -173,7 +173,7 @@ def test_an_empty_inside_out_shell_stays_solid_and_is_probed_outward(tmp_path):
     assert not any("room" in w for w in report.warnings)
     assert any("solid wound inside-out" in w and "probed outward" in w for w in report.warnings)
     doc = open_document(out)
-    assert doc.accessor(doc.gltf.meshes[0].primitives[0].attributes._OCCLUSION).min() == 1.0
+    assert doc.accessor(doc.gltf.meshes[0].primitives[0].attributes._OCCLUSION).min() > 1 - 1e-6  # float32 distances
 
 
 def test_walls_thinner_than_a_cell_are_reported(tmp_path):
@@ -185,7 +185,7 @@ def test_walls_thinner_than_a_cell_are_reported(tmp_path):
         pane = box_mesh((-1.5, lo, -1.5), (1.5, hi, 1.5))  # a pane over the floor; the tap at h = 0.07 is in it
         src = write_gltf(tmp_path / f"{name}.glb", [dict(vertices=floor.vertices, faces=floor.faces),
                                                     dict(vertices=pane.vertices, faces=pane.faces)])
-        return bake(src, tmp_path / f"{name}_ao.glb", DEFAULTS.replace(radius=0.13, texture=64))
+        return bake(src, tmp_path / f"{name}_ao.glb", DEFAULTS.replace(radius=0.13, texture=64, method="grid"))
 
     thin = baked(0.069, 0.071, "thin")  # 2 mm against a cell of 10.8 mm, between two grid nodes
     assert any("thinner than a grid cell" in w and "--cell-ratio" in w for w in thin.warnings), thin.warnings

@@ -395,7 +395,7 @@ def test_texture_bake_samples_only_texels(tmp_path):
     report = bake(SAMPLE, tmp_path / "o.glb", DEFAULTS.replace(texture=64))
     # one calcAO sample per covered (sub-)texel, never the vertices as well
     assert report.counts["samples"] <= 64 * 64
-    assert report.counts["grid_nodes_computed"] < report.counts["grid_nodes_dense"]
+    assert report.counts["sdf_values_computed"] < report.counts["grid_nodes_dense"]
 
 
 def test_supersampling_averages_sub_samples(tmp_path):
