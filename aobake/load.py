@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit, prange
 
 from .errors import InvalidMeshError, LoadError
 from .gltf import Document, node_local_matrix, open_document
@@ -149,8 +150,8 @@ class Scene:
 
     @cached_property
     def _face_cross(self) -> np.ndarray:
-        v, f = self.vertices, self.faces
-        out = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        out = np.empty((len(self.faces), 3))
+        _cross_kernel(self.vertices, self.faces, out)  # np.cross's arithmetic, without its 5 temporaries
         out.setflags(write=False)
         return out
 
@@ -158,6 +159,18 @@ class Scene:
     def diagonal(self) -> float:
         lo, hi = self.bounds
         return float(np.linalg.norm(hi - lo))
+
+
+@njit(cache=True, parallel=True)
+def _cross_kernel(v, f, out):
+    """out[t] = (v[f[t, 1]] - v[f[t, 0]]) x (v[f[t, 2]] - v[f[t, 0]])."""
+    for t in prange(len(f)):
+        a, b, c = f[t, 0], f[t, 1], f[t, 2]
+        e0x, e0y, e0z = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1], v[b, 2] - v[a, 2]
+        e1x, e1y, e1z = v[c, 0] - v[a, 0], v[c, 1] - v[a, 1], v[c, 2] - v[a, 2]
+        out[t, 0] = e0y * e1z - e0z * e1y
+        out[t, 1] = e0z * e1x - e0x * e1z
+        out[t, 2] = e0x * e1y - e0y * e1x
 
 
 def row_bounds(points: np.ndarray) -> np.ndarray:
