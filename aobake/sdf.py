@@ -16,6 +16,7 @@ scene's centre first, so far-from-origin assets keep their precision.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 
@@ -34,8 +35,12 @@ FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 
 class ExactSdf:
     """The exact signed distance to a triangle mesh, callable on (N, 3) world points."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None):
-        """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``)."""
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None,
+                 band: bool = False):
+        """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``).
+
+        ``band``: ``band`` will be called, so its closest-point tree is built now, in a thread beside the
+        winding number's (the two builds overlap: 1.1M faces 1.65 -> 1.4 s)."""
         self.center = row_bounds(vertices).mean(axis=0) if len(vertices) else np.zeros(3)
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
@@ -44,9 +49,15 @@ class ExactSdf:
         # Trees are built once (rebuilding per call cost ~1.3 s on 1.1M triangles), and only when used: a
         # grid bake reads distances through ``band`` alone, and never builds libigl's AABB tree (1.1 s).
         self._tree = self.winding = self._fcpw = None
+        building = None
+        if band and len(self.faces):
+            building = threading.Thread(target=self._closest_points, daemon=True)
+            building.start()
         if len(self.solid):  # the winding number's tree, also built once
             self.winding = igl.FastWindingNumberBVH()
             self.winding.init(self.vertices, self.solid)
+        if building is not None:
+            building.join()
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.local(np.asarray(points, np.float64) - self.center)
@@ -399,7 +410,8 @@ def classify_parts(scene, settings) -> Shells:
 def exact_sdf(scene, settings, shells: Shells) -> ExactSdf:
     """The exact SDF of the occluders, signed by the winding number of all but rooms and sheets."""
     return ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes),
-                    scene.occluder_faces(settings.blend_occludes, exclude=shells.rooms + shells.sheets))
+                    scene.occluder_faces(settings.blend_occludes, exclude=shells.rooms + shells.sheets),
+                    band=settings.method in ("auto", "grid"))
 
 
 def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None" = None) -> Occlusion:
