@@ -207,11 +207,12 @@ def nearest_covered(covered: np.ndarray):
     compiled passes parallel over columns, then rows (4x faster than scipy's single thread at 2048^2)."""
     covered = np.ascontiguousarray(covered, np.bool_)
     height, width = covered.shape
-    column = np.empty((height, width), np.int64)
+    # int32 throughout (half the memory traffic): squared distances up to 2 * 16384^2 fit
+    column = np.empty((height, width), np.int32)
     _nearest_in_columns(covered, column)
-    d2 = np.empty((height, width), np.int64)
-    iy = np.empty((height, width), np.int64)
-    ix = np.empty((height, width), np.int64)
+    d2 = np.empty((height, width), np.int32)
+    iy = np.empty((height, width), np.int32)
+    ix = np.empty((height, width), np.int32)
     _nearest_in_rows(column, d2, iy, ix)
     return d2, iy, ix
 
@@ -223,7 +224,7 @@ def _nearest_in_columns(covered, column):
     height, width = covered.shape
     for block in prange((width + 63) // 64):
         x0, x1 = block * 64, min(width, block * 64 + 64)
-        last = np.full(x1 - x0, -1)
+        last = np.full(x1 - x0, -1, np.int32)
         for y in range(height):
             for x in range(x0, x1):
                 if covered[y, x]:
@@ -244,7 +245,7 @@ def _nearest_in_rows(column, d2, iy, ix):
     """Per row y, the lower envelope of the parabolas (x - q)^2 + (y - column[y, q])^2 over the columns q
     that have a covered texel; its minimiser at every x is the nearest covered texel."""
     height, width = column.shape
-    big = np.int64(1) << 62
+    big = np.int32(2 ** 31 - 1)
     for y in prange(height):
         site = np.empty(width, np.int64)   # columns whose parabolas form the envelope
         start = np.empty(width + 1)        # where each takes over

@@ -71,8 +71,10 @@ def ours(path: Path, args: list[str], runs: int, tmp: Path, src: Path | None = N
               "peak_mib": max(r["peak_mib"] for r in records), "stages": stages, "counts": c,
               "radius": last["radius"], "samples": c["samples"]}
     result["samples_per_s"] = c["samples"] / result["wall"]
-    if "grid_nodes_computed" in c and stages.get("sdf"):
-        result["sdf_values_per_s"] = c["grid_nodes_computed"] / stages["sdf"]
+    values = c.get("sdf_values_computed", c.get("grid_nodes_computed"))
+    seconds = stages.get("sdf", 0) + (stages.get("ao", 0) if c.get("tap_field") else 0)  # taps: read in ao
+    if values and seconds:
+        result["sdf_values_per_s"] = values / seconds
     return result
 
 
@@ -191,7 +193,8 @@ def scaling(tmp: Path, assets: Path) -> dict:
 
 def _brief(r: dict) -> dict:
     return {k: r[k] for k in ("wall", "peak_mib", "samples", "stages")} | {
-        "sdf_nodes": r["counts"].get("grid_nodes_computed"), "dense_nodes": r["counts"].get("grid_nodes_dense")}
+        "sdf_nodes": r["counts"].get("sdf_values_computed", r["counts"].get("grid_nodes_computed")),
+        "dense_nodes": r["counts"].get("grid_nodes_dense")}
 
 
 def plot(record: dict, path: Path) -> None:
@@ -240,13 +243,14 @@ def write_doc(record: dict, path: Path) -> None:
                      f"{'yes' if ok else 'no'} |")
     lines += ["", "## Stages, throughput and SDF work", "",
               "| workload | samples | " + " | ".join(["load", "uv", "samples", "sdf", "ao", "write"]) +
-              " | samples/s | SDF values/s | SDF nodes computed / dense |", "|" + " --- |" * 12]
+              " | samples/s | SDF values/s | SDF values computed / dense grid nodes |", "|" + " --- |" * 12]
     for w in record["workloads"]:
         r = w["ours"]
         c = r["counts"]
-        nodes = (f"{c['grid_nodes_computed']:,} / {c['grid_nodes_dense']:,} "
-                 f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)"
-                 if "grid_nodes_computed" in c else "-")
+        values = c.get("sdf_values_computed", c.get("grid_nodes_computed"))
+        what = f" taps (a grid: {c['grid_nodes_avoided']:,} nodes)" if c.get("tap_field") else ""
+        nodes = (f"{values:,}{what} / {c['grid_nodes_dense']:,} ({100 * values / max(c['grid_nodes_dense'], 1):.1f}%)"
+                 if values else "-")
         stage = " | ".join(f"{r['stages'].get(k, 0):.2f}" for k in ["load", "uv", "samples", "sdf", "ao", "write"])
         lines.append(f"| {w['key']} | {r['samples']:,} | {stage} | {r['samples_per_s']:,.0f} | "
                      f"{r.get('sdf_values_per_s', 0):,.0f} | {nodes} |")
