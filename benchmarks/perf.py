@@ -243,7 +243,7 @@ def write_doc(record: dict, path: Path) -> None:
                      f"{'yes' if ok else 'no'} |")
     lines += ["", "## Stages, throughput and SDF work", "",
               "| workload | samples | " + " | ".join(["load", "uv", "samples", "sdf", "ao", "write"]) +
-              " | samples/s | SDF values/s | SDF values computed / dense grid nodes |", "|" + " --- |" * 12]
+              " | samples/s | SDF values/s | SDF values computed / dense grid nodes |", "|" + " --- |" * 11]
     for w in record["workloads"]:
         r = w["ours"]
         c = r["counts"]
