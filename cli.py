@@ -1,3 +1,3 @@
-from aobake.cli import main
+from aobake.cli import run
 
-main()
+run()

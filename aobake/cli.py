@@ -6,6 +6,7 @@ Exit codes: 0 ok, 1 bake failed, 2 usage or bad settings, 3 unreadable or invali
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 import traceback
@@ -434,5 +435,25 @@ def _fail(exc: AobakeError):
 
 
 
+def run() -> None:
+    """The console entry point: ``main``, then an exit that skips the interpreter's teardown.
+
+    Tearing down the libraries a bake loads (numba, llvmlite, scipy, trimesh) took 0.2 s after every
+    command (of the 69k bunny's 1.8 s bake).  Nothing is left for it to do: a command returns only after
+    every output is committed (renamed into place) and its worker pools and cluster client are closed.
+    """
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is not None and not isinstance(code, int):
+        click.echo(code, err=True)
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
 if __name__ == "__main__":
-    main()
+    run()

@@ -121,6 +121,14 @@ def test_installed_command_end_to_end(tmp_path):
     assert out.exists() and proc.stdout.startswith("wrote")
     shim = subprocess.run([sys.executable, str(ROOT / "cli.py"), "--version"], capture_output=True, text=True)
     assert shim.returncode == 0 and "aobake" in shim.stdout
+    # The entry point exits without the interpreter's teardown: output flushed, exit codes kept.
+    assert out.read_bytes()[:4] == b"glTF"
+    for args, code, text in ((["bake", str(tmp_path / "missing.obj"), str(out)], 3, "file not found"),
+                             (["bake", str(SAMPLE), str(out), "--rays", "5"], 2, "--rays")):
+        proc = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == code and text in proc.stderr, (proc.returncode, proc.stderr)
+    proc = subprocess.run([sys.executable, "-m", "aobake.cli", "info", str(SAMPLE)], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout == run("info", SAMPLE).output  # every line reached the pipe
 
 
 def test_texture_bake_from_the_command_line(tmp_path):
