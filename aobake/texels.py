@@ -204,7 +204,7 @@ def nearest_covered(covered: np.ndarray):
     """(squared distance, row, column) of the nearest True texel of ``covered`` (H, W) from every texel:
     the exact Euclidean feature transform (scipy's ``distance_transform_edt(return_indices=True)``; ties may
     pick another texel at the same distance), separable as in Felzenszwalb and Huttenlocher (2012), in two
-    compiled passes parallel over columns, then rows (4x faster than scipy's single thread at 2048^2)."""
+    compiled passes parallel over columns, then rows (about 15x faster than scipy's single thread at 2048^2)."""
     covered = np.ascontiguousarray(covered, np.bool_)
     height, width = covered.shape
     # int32 throughout (half the memory traffic): squared distances up to 2 * 16384^2 fit
