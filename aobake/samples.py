@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .load import Scene
+from .load import Scene, row_bounds
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,7 @@ class Samples:
 
 def vertex_samples(scene: Scene) -> Samples:
     """One sample per scene vertex; vertices no triangle uses are inactive."""
-    used = np.zeros(len(scene.vertices), bool)
-    used[scene.faces.ravel()] = True
+    used = scene.used
     given = scene.normals
     good = np.isfinite(given).all(axis=1) & (np.linalg.norm(np.nan_to_num(given), axis=1) > 1e-12)
     normals = np.where(good[:, None], np.nan_to_num(given), 0.0)
@@ -115,8 +114,9 @@ def face_area_normals(scene: Scene, merge_positions: bool = True) -> np.ndarray:
             part_of[part.vertex_offset: part.vertex_offset + part.vertex_count] = i
         # Positions within 1e-9 of the scene's size are one: exact float equality is not translation-invariant
         # (faces of two bodies 1 ulp apart became equal 4 units away; found by test_properties).
-        lo = v.min(axis=0) if len(v) else np.zeros(3)
-        quantum = max(float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0, 1e-300) * 1e-9
+        bounds = row_bounds(v) if len(v) else np.zeros((2, 3))
+        lo = bounds[0]
+        quantum = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300) * 1e-9
         group = _groups_of_equal_rows(np.column_stack([part_of, np.round((v - lo) / quantum)]))
     else:
         group = np.arange(len(v))

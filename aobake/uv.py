@@ -221,8 +221,11 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
     return found, None
 
 
-def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dict:
-    """{source key: PartLayout}: one xatlas atlas over these parts (one chart set per source primitive).
+def generate_layout(scene: Scene, members, resolution: int, padding: int, chunk_faces: int | None = None,
+                    half_grid_faces: int | None = None) -> dict:
+    """{source key: PartLayout}: one xatlas atlas over these parts (one chart set per source primitive),
+    charted in chunks of ``chunk_faces`` and packed on a grid half as fine up to ``half_grid_faces``
+    (defaults ``CHUNK_FACES``, ``HALF_GRID_FACES``; benchmarks/components.py measures both against 0).
 
     Also "gap": the texels between charts once scaled to ``resolution`` (xatlas
     may pack into a slightly larger square than asked, which is scaled to fit).
@@ -245,18 +248,19 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int) -> dic
         world = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
         position = ((world - scene.bounds[0]) * scale).astype(np.float32)
         chunks = []
-        for ids in compact_chunks(position, faces, CHUNK_FACES):
+        for ids in compact_chunks(position, faces, chunk_faces or CHUNK_FACES):
             used, local = np.unique(faces[ids], return_inverse=True)
             atlas.add_mesh(position[used], local.reshape(-1, 3).astype(np.uint32))
             chunks.append((used, ids))
         pieces.append(chunks)
     chart_options = xatlas.ChartOptions()
     pack_options = xatlas.PackOptions()
-    # Few charts pack as well on a grid half as fine, 4x faster: the truck at 2048^2 0.76 -> 0.14 s, chart
-    # utilization within 3% either way on six assets (README, AO textures); a scan's thousands of small charts
-    # would lose 7% (igea), so only small meshes are packed so.
+    # Few charts pack as well on a grid half as fine, 3-6x faster: the truck at 2048^2 0.80 -> 0.14 s, the texels
+    # a bake samples within 4% either way on five assets (benchmarks/components.py); a scan's thousands of
+    # small charts would lose 7% (igea), so only small meshes are packed so.
     faces = sum(len(ids) for chunks in pieces for _, ids in chunks)
-    grid = resolution // 2 if resolution >= 2048 and faces <= HALF_GRID_FACES else resolution
+    limit = HALF_GRID_FACES if half_grid_faces is None else half_grid_faces
+    grid = resolution // 2 if resolution >= 2048 and faces <= limit else resolution
     pack_options.resolution = int(grid)
     pack_options.padding = int(np.ceil(padding * grid / resolution))
     pack_options.bilinear = True

@@ -8,8 +8,10 @@ alternative it replaced, on the same inputs, in one process.
    (``ExactSdf.band``), on the very nodes a default bake computes; the largest difference within the bound.
 2. The sign: the fast winding number at libigl's default accuracy against ``ExactSdf.sign`` (the cheap
    expansion, re-evaluated near 1/2), on the same nodes: seconds and how many signs differ.
-3. xatlas: one mesh against compact chunks of ``uv.CHUNK_FACES`` faces, at 4096^2: seconds, atlas size,
-   utilization.
+3. xatlas packing at 2048^2 on the full grid against the half grid (``uv.HALF_GRID_FACES``): seconds and the
+   texels a bake samples.
+4. xatlas: one mesh against compact chunks of ``uv.CHUNK_FACES`` faces, at 4096^2: seconds and the texels a bake
+   samples.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ sys.path.insert(0, str(ROOT))
 from aobake.load import load_scene  # noqa: E402
 from aobake.pipeline import resolve_radius  # noqa: E402
 from aobake.samples import vertex_samples  # noqa: E402
+from aobake.raster import CONSERVATIVE_REACH, rasterize  # noqa: E402
 from aobake.sdf import ExactSdf, build_field  # noqa: E402
+from aobake.uv import CHUNK_FACES, HALF_GRID_FACES, generate_layout  # noqa: E402
 from aobake.settings import DEFAULTS  # noqa: E402
 
 FIELD_WORKLOADS = [("stanford-bunny.obj", None), ("derived/stanford-bunny_subdiv2_1.1M.ply", None),
@@ -97,26 +101,39 @@ def fields(assets: Path) -> None:
 
 
 def layouts(assets: Path, names: list[str]) -> None:
-    import xatlas
-
-    from aobake.uv import CHUNK_FACES, compact_chunks
-
-    print(f"{'layout (4096^2)':24s} {'chunks':>6s} {'seconds':>8s} {'atlas':>11s} {'utilization':>11s}")
+    """xatlas (through ``uv.generate_layout``) on one mesh against compact chunks, at 4096^2."""
+    print(f"{'layout (4096^2)':24s} {'chunk':>8s} {'seconds':>8s} {'covered texels':>15s}")
     for name in names:
         scene = load_scene(assets / name)
-        position = ((scene.vertices - scene.bounds[0]) * 1000 / scene.diagonal).astype(np.float32)
         for leaf in (len(scene.faces), CHUNK_FACES):
-            chunks = compact_chunks(position, scene.faces, leaf)
             t = time.perf_counter()
-            atlas = xatlas.Atlas()
-            for ids in chunks:
-                used, local = np.unique(scene.faces[ids], return_inverse=True)
-                atlas.add_mesh(position[used], local.reshape(-1, 3).astype(np.uint32))
-            pack = xatlas.PackOptions()
-            pack.resolution, pack.padding, pack.bilinear = 4096, 32, True
-            atlas.generate(xatlas.ChartOptions(), pack)
-            print(f"{name:24s} {len(chunks):6d} {time.perf_counter() - t:8.1f} {atlas.width:5d}x{atlas.height:<5d} "
-                  f"{atlas.utilization:11.3f}", flush=True)
+            made = generate_layout(scene, [0], 4096, 32, chunk_faces=leaf)
+            seconds = time.perf_counter() - t
+            print(f"{name:24s} {leaf:8d} {seconds:8.1f} {_covered(made, 4096):15,d}", flush=True)
+
+
+def packing(assets: Path, names: list[str], size: int = 2048) -> None:
+    """xatlas packing on the full grid against the half grid (``uv.HALF_GRID_FACES``), at ``size``^2."""
+    print(f"{'packing (2048^2)':28s} {'full s':>7s} {'half s':>7s} {'full texels':>12s} {'half texels':>12s}")
+    for name in names:
+        scene = load_scene(assets / name)
+        members = [i for i, p in enumerate(scene.parts) if p.face_count]
+        row = []
+        for limit in (0, HALF_GRID_FACES):
+            t = time.perf_counter()
+            made = generate_layout(scene, members, size, max(2, round(size / 128)), half_grid_faces=limit)
+            row.append((time.perf_counter() - t, _covered(made, size)))
+        (t_full, c_full), (t_half, c_half) = row
+        print(f"{name:28s} {t_full:7.2f} {t_half:7.2f} {c_full:12,d} {c_half:12,d} ({c_half / c_full:.3f})",
+              flush=True)
+
+
+def _covered(made: dict, size: int) -> int:
+    """Texels a bake of this layout samples (within half a texel diagonal of a triangle)."""
+    tri = np.concatenate([layout.tri_uv for key, layout in made.items() if key != "gap"]) * size
+    hit = np.zeros(size * size, bool)
+    hit[rasterize(tri, size, size, 1, CONSERVATIVE_REACH).sample] = True
+    return int(hit.sum())
 
 
 def main() -> None:
@@ -125,6 +142,8 @@ def main() -> None:
     ap.add_argument("--igea", action="store_true", help="also xatlas on igea.ply whole (about 3 minutes)")
     args = ap.parse_args()
     fields(args.assets)
+    packing(args.assets, ["CesiumMilkTruck.glb", "Duck.glb", "spot/spot_triangulated.obj", "teapot.obj",
+                          "fandisk.obj"])
     layouts(args.assets, ["stanford-bunny.obj"] + (["igea.ply"] if args.igea else []))
 
 
