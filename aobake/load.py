@@ -2,7 +2,8 @@
 
 glTF scenes are flattened through their node hierarchy; OBJ, PLY, STL and OFF
 load through trimesh (plus a decoder for PLY ``tristrips``, which trimesh
-alone reads as a point cloud).  Every world vertex remembers the source part
+alone reads as a point cloud), plain OBJ files through ``objread`` (the same
+result, without trimesh's 0.3 s import).  Every world vertex remembers the source part
 (glTF node + mesh + primitive, or trimesh geometry) and its index there, so the
 writer can put AO back where it came from.
 
@@ -23,6 +24,7 @@ from numba import njit, prange
 
 from .errors import InvalidMeshError, LoadError
 from .gltf import Document, node_local_matrix, open_document
+from .objread import read_plain_obj
 
 GLTF_SUFFIXES = (".gltf", ".glb")
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
@@ -191,7 +193,7 @@ def load_scene(path: str | Path) -> Scene:
     if suffix in GLTF_SUFFIXES:
         scene = _load_gltf(path)
     elif suffix in MESH_SUFFIXES:
-        scene = _load_trimesh(path, suffix[1:])
+        scene = _load_mesh_file(path, suffix[1:])
     else:
         raise LoadError(f"{path}: unsupported file type {suffix or '(none)'!r}; "
                         f"supported: {', '.join(SUPPORTED_SUFFIXES)}")
@@ -347,35 +349,16 @@ def _transform_normals(normals: np.ndarray, linear: np.ndarray) -> np.ndarray:
     return out
 
 
-# -- OBJ / PLY / STL / OFF through trimesh ----------------------------------
+# -- OBJ / PLY / STL / OFF through trimesh (plain OBJ files without it) ------
 
-def _load_trimesh(path: Path, fmt: str) -> Scene:
-    import trimesh
-
-    try:
-        loaded = trimesh.load(str(path), force="scene", process=False)
-    except Exception as exc:
-        raise LoadError(f"{path}: can't be read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+def _load_mesh_file(path: Path, fmt: str) -> Scene:
+    plain = read_plain_obj(path) if fmt == "obj" else None
+    geometries = ([(plain.name, plain.vertices, plain.faces, plain.normals, plain.uv, None)] if plain
+                  else _trimesh_geometries(path, fmt))
     verts, norms, faces, parts, warnings, uvs = [], [], [], [], [], []
     n_verts = n_faces = 0
-    for node_name in loaded.graph.nodes_geometry:
-        transform, geom_name = loaded.graph[node_name]
-        geom = loaded.geometry[geom_name]
-        if isinstance(geom, trimesh.Trimesh):
-            pos = np.asarray(geom.vertices, np.float64)
-            tri = np.asarray(geom.faces, np.int64).reshape(-1, 3)
-            given = "vertex_normals" in geom._cache and fmt != "stl"
-            nrm = np.asarray(geom.vertex_normals, np.float64) if given else np.full_like(pos, np.nan)
-            uv = getattr(geom.visual, "uv", None)
-            uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(pos) else None
-            n_uv = int(uv is not None)
-        elif isinstance(geom, trimesh.PointCloud) and fmt == "ply":
-            pos = np.asarray(geom.vertices, np.float64)
-            tri = _ply_tristrips(geom.metadata.get("_ply_raw", {}), len(pos), path)
-            nrm = np.full_like(pos, np.nan)
-            uv, n_uv = None, 0
-        else:
-            continue
+    for name, pos, tri, nrm, uv, transform in geometries:
+        nrm = np.full_like(pos, np.nan) if nrm is None else nrm
         if pos.ndim != 2 or pos.shape[1] != 3:
             raise LoadError(f"{path}: vertex positions are not 3D (read as {pos.shape[-1]} coordinates each): "
                             f"a damaged or mislabelled file")
@@ -383,11 +366,11 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
             nrm = np.full_like(pos, np.nan)  # normals that don't match the vertices are not used
         if tri.size and (tri.min() < 0 or tri.max() >= len(pos)):
             raise LoadError(f"{path}: faces refer to vertices outside the {len(pos)} in the file")
-        transform = np.asarray(transform, np.float64)
-        if not np.allclose(transform, np.eye(4)):
+        if transform is not None and not np.allclose(transform, np.eye(4)):
             pos = pos @ transform[:3, :3].T + transform[:3, 3]
             nrm = _transform_normals(nrm, transform[:3, :3])
-        parts.append(Part(None, None, None, str(geom_name), n_verts, len(pos), n_faces, len(tri), False, n_uv))
+        parts.append(Part(None, None, None, str(name), n_verts, len(pos), n_faces, len(tri), False,
+                          int(uv is not None)))
         verts.append(pos)
         norms.append(nrm)
         # OBJ/PLY UVs have v up; glTF's (and aobake's) v points down the image.
@@ -399,6 +382,34 @@ def _load_trimesh(path: Path, fmt: str) -> Scene:
     if any(p.texcoords for p in parts):
         scene = dataclasses.replace(scene, uv0=np.concatenate(uvs))
     return scene
+
+
+def _trimesh_geometries(path: Path, fmt: str):
+    """(name, positions, triangles, normals or None, uv or None, 4x4 transform) of each geometry trimesh
+    reads from ``path``."""
+    import trimesh
+
+    try:
+        loaded = trimesh.load(str(path), force="scene", process=False)
+    except Exception as exc:
+        raise LoadError(f"{path}: can't be read as {fmt.upper()} ({type(exc).__name__}: {exc})") from None
+    for node_name in loaded.graph.nodes_geometry:
+        transform, geom_name = loaded.graph[node_name]
+        geom = loaded.geometry[geom_name]
+        if isinstance(geom, trimesh.Trimesh):
+            pos = np.asarray(geom.vertices, np.float64)
+            tri = np.asarray(geom.faces, np.int64).reshape(-1, 3)
+            given = "vertex_normals" in geom._cache and fmt != "stl"
+            nrm = np.asarray(geom.vertex_normals, np.float64) if given else None
+            uv = getattr(geom.visual, "uv", None)
+            uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(pos) else None
+        elif isinstance(geom, trimesh.PointCloud) and fmt == "ply":
+            pos = np.asarray(geom.vertices, np.float64)
+            tri = _ply_tristrips(geom.metadata.get("_ply_raw", {}), len(pos), path)
+            nrm = uv = None
+        else:
+            continue
+        yield geom_name, pos, tri, nrm, uv, np.asarray(transform, np.float64)
 
 
 def _ply_tristrips(raw: dict, n_vertices: int, path: Path) -> np.ndarray:
