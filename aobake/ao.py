@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from numba import njit, prange
+from .jit import njit, prange
 
 from .sdf import SdfGrid, trilinear_at
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
+from .jit import SMALL, njit, prange
 
 from .errors import InvalidMeshError, LoadError
 from .gltf import Document, node_local_matrix, open_document
@@ -152,8 +152,13 @@ class Scene:
 
     @cached_property
     def _face_cross(self) -> np.ndarray:
-        out = np.empty((len(self.faces), 3))
-        _cross_kernel(self.vertices, self.faces, out)  # np.cross's arithmetic, without its 5 temporaries
+        if len(self.faces) < SMALL:  # no kernel: numba's start-up costs more than np.cross here
+            v = self.vertices
+            a = v[self.faces[:, 0]]
+            out = np.cross(v[self.faces[:, 1]] - a, v[self.faces[:, 2]] - a)
+        else:
+            out = np.empty((len(self.faces), 3))
+            _cross_kernel(self.vertices, self.faces, out)  # np.cross's arithmetic, without its 5 temporaries
         out.setflags(write=False)
         return out
 

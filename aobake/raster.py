@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from .jit import njit, prange
 
 CONSERVATIVE_REACH = 0.5 * np.sqrt(2.0)  # half a texel's diagonal: every texel a triangle touches
 MIN_UV_AREA = 1e-12  # twice the texel-space area below which a UV triangle has no interior

@@ -22,7 +22,7 @@ from dataclasses import field as dataclass_field
 
 import igl
 import numpy as np
-from numba import njit, prange
+from .jit import SMALL, njit, prange
 
 from .load import row_bounds
 
@@ -279,8 +279,7 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
     lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
     origin = np.floor(lo / cell) * cell - cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
-    keys = np.empty(len(points) * len(heights), np.int64)
-    _tap_keys(points, normals, heights, exact.center, origin, float(cell), np.asarray(shape, np.int64), keys)
+    keys = _cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape)
     dense = int(np.prod(np.asarray(shape, np.int64)))
     offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
     lookup = None
@@ -310,6 +309,18 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
     values = exact.band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
+
+
+def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major): numpy's for fewer
+    than ``SMALL`` taps, else the kernel's (the same arithmetic, the same keys)."""
+    if len(points) * len(heights) < SMALL:
+        tap = points[:, None, :] + heights[None, :, None] * normals[:, None, :]
+        c = np.floor(((tap - center) - origin) / cell).astype(np.int64)
+        return (c[..., 0] + shape[0] * (c[..., 1] + shape[1] * c[..., 2])).ravel()
+    keys = np.empty(len(points) * len(heights), np.int64)
+    _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
+    return keys
 
 
 @njit(cache=True, parallel=True)

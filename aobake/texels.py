@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
+from .jit import njit, prange
 
 from . import budget
 from .load import Scene

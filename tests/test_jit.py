@@ -1,0 +1,63 @@
+"""Deferred kernels: a small vertex bake never starts numba, and the numpy paths it takes instead give the
+kernels' results bit for bit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from aobake.load import _cross_kernel
+from aobake.sdf import _cells_of_taps, _tap_keys
+
+from conftest import ROOT, asset
+
+
+def test_a_small_vertex_bake_never_imports_numba(tmp_path):
+    out = tmp_path / "spot.glb"
+    code = ("import json, sys; from aobake.pipeline import bake; "
+            f"r = bake({str(asset('spot/spot_triangulated.obj'))!r}, {str(out)!r}); "
+            "print(json.dumps([('numba' in sys.modules), r.counts['samples']]))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    numba_loaded, samples = json.loads(done.stdout.strip().splitlines()[-1])
+    assert samples > 0 and out.exists()
+    assert not numba_loaded
+
+
+def test_a_texture_bake_does_import_it(tmp_path):
+    code = ("import sys; from aobake.pipeline import bake; from aobake.settings import DEFAULTS; "
+            f"bake({str(asset('Duck.glb'))!r}, {str(tmp_path / 'duck.glb')!r}, DEFAULTS.replace(texture=64)); "
+            "print('numba' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert done.stdout.strip().splitlines()[-1] == "True"  # the check above can fail
+
+
+def test_numpy_cross_products_equal_the_kernels():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-4, 5, size=(500, 1))
+    f = rng.integers(0, 500, size=(2000, 3))
+    a = v[f[:, 0]]
+    expected = np.cross(v[f[:, 1]] - a, v[f[:, 2]] - a)
+    out = np.empty((len(f), 3))
+    _cross_kernel(v, f, out)
+    assert np.array_equal(out, expected)
+
+
+def test_numpy_tap_cells_equal_the_kernels():
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-3, 3, size=(4000, 3))
+    normals = rng.normal(size=(4000, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    heights = np.array([0.01, 0.04, 0.07, 0.1, 0.13]) / 0.13 * 0.7
+    center, cell = np.array([0.1, -0.2, 0.3]), 0.7 / 12
+    origin = np.floor((points.min(axis=0) - center - 1) / cell) * cell - cell
+    shape = tuple(int(s) for s in np.floor((points.max(axis=0) - center + 1 - origin) / cell) + 3)
+    on_planes = center + origin + cell * rng.integers(10, 40, size=(1000, 3))  # taps on cell boundaries
+    points[:1000] = on_planes
+    normals[:1000] = np.eye(3)[rng.integers(0, 3, 1000)]
+    heights[:3] = cell * np.array([1.0, 2.0, 3.0])
+    keys = np.empty(len(points) * len(heights), np.int64)
+    _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
+    assert np.array_equal(_cells_of_taps(points, normals, heights, center, origin, cell, shape), keys)
