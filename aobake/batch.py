@@ -28,10 +28,10 @@ from urllib.parse import unquote
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError, SettingsError
-from .settings import BakeSettings, load_toml, resolve_settings
+from .settings import BATCH_OUTPUT_TYPES, BakeSettings, load_toml, resolve_settings
 
 SUPPORTED = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
-OUTPUT_TYPES = ("glb", "gltf", "ply")
+OUTPUT_TYPES = BATCH_OUTPUT_TYPES
 CONFIG_NAME = "aobake.toml"
 MANIFEST_NAME = ".aobake-manifest.json"
 TEMP_PATTERN = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")  # commit_files' temporaries (mkstemp)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -250,8 +249,13 @@ def resolve_settings(layers: Sequence[tuple[str, Mapping[str, Any]]] = (), quali
     return settings.replace(**flags) if flags else settings
 
 
+BATCH_OUTPUT_TYPES = ("glb", "gltf", "ply")  # what a folder batch may write
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML settings file into a mapping (validated by ``settings_from_mapping``)."""
+    import tomllib  # here: most commands read no config file
+
     path = Path(path)
     try:
         with path.open("rb") as fh:

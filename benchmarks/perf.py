@@ -11,7 +11,7 @@ SDF values/s) and the SDF node count against the dense grid's.  Peers, on the sa
 radius, in the same run:
 
 - Embree (embreex) ray-traced AO: 64 cosine rays per sample, and, per vertex, the ray count whose Monte
-  Carlo noise falls under 1/255 (measured here: the mean |difference| of two seeds / sqrt 2);
+  Carlo noise falls under 1/255 (measured here: the standard deviation of a vertex's estimate, from two seeds);
 - Blender's Cycles AO bake (``blender`` on PATH, Debian's package) at 64 samples, on the very UV layout
   aobake baked (``benchmarks/blender_bake.py``), AO distance = aobake's radius.
 
@@ -123,8 +123,10 @@ def embree(path: Path, size: int, rays: int) -> dict:
 
 
 def noise_free_rays(path: Path, limit: float = NOISE_LIMIT) -> dict:
-    """The smallest power-of-two ray count whose Monte Carlo noise (mean |a - b| / sqrt 2 of two seeds,
-    stratified cosine rays, per vertex) falls under ``limit``."""
+    """The smallest square ray count whose Monte Carlo noise falls under ``limit``: the standard
+    deviation of a vertex's estimate (stratified cosine rays), sqrt(mean (a - b)^2 / 2) over the vertices
+    for two seeds a, b.  (Up to session 4 this was mean |a - b| / sqrt 2, which reads 0.8 of the standard
+    deviation for Gaussian noise: it understated the noise; both are recorded.)"""
     from aobake.load import load_scene
     from aobake.pipeline import resolve_radius
     from aobake.raytrace import raytrace_ao
@@ -134,14 +136,16 @@ def noise_free_rays(path: Path, limit: float = NOISE_LIMIT) -> dict:
     scene = load_scene(path)
     s = vertex_samples(scene)
     radius = resolve_radius(DEFAULTS, scene)
-    seen = {}
-    for rays in (64, 256, 1024, 2048, 4096):
+    seen, mean_abs = {}, {}
+    for rays in (64, 256, 1024, 4096):  # squares: the stratified counts (others are plain random)
         a = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=1).ao
         b = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=2).ao
-        seen[rays] = float(np.abs(a - b)[s.active].mean() / np.sqrt(2))
+        diff = (a - b)[s.active]
+        seen[rays] = float(np.sqrt(np.mean(diff ** 2) / 2))
+        mean_abs[rays] = float(np.abs(diff).mean() / np.sqrt(2))
         if seen[rays] < limit:
-            return {"rays": rays, "noise": seen}
-    return {"rays": max(seen), "noise": seen}
+            break
+    return {"rays": rays, "noise": seen, "mean_abs": mean_abs}
 
 
 def blender(baked: Path, size: int, radius: float, samples: int = 64) -> dict | None:
@@ -263,9 +267,12 @@ def write_doc(record: dict, path: Path) -> None:
                          f"{ratio:.2f}x faster | {p.get('aim', '-')} |")
     if record.get("noise"):
         n = record["noise"]
-        lines += ["", f"Monte Carlo noise per vertex on the bunny (mean |difference of two seeds| / sqrt 2): "
-                      + ", ".join(f"{k} rays {v * 255:.2f}/255" for k, v in n["noise"].items())
-                      + f"; under 1/255 from {n['rays']} rays."]
+        lines += ["", "Monte Carlo noise per vertex on the bunny, the standard deviation of a vertex's estimate "
+                  "(sqrt(mean (a - b)^2 / 2) for two seeds a, b; in brackets the mean |a - b| / sqrt 2 that "
+                  "sessions up to 4 used, 0.8 of it for Gaussian noise): "
+                  + ", ".join(f"{k} rays {v * 255:.2f}/255 ({n.get('mean_abs', {}).get(k, float('nan')) * 255:.2f})"
+                              for k, v in n["noise"].items())
+                  + f"; under 1/255 from {n['rays']} rays."]
     if record.get("scaling"):
         lines += ["", "## Scaling", "", "![log-log: time and memory against triangles and texels]"
                   "(performance_scaling.png)", "", "| triangles | wall s | sdf s | peak MiB | SDF nodes |",
