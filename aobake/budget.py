@@ -45,3 +45,24 @@ def require(needed: float, what: str, advice: str) -> None:
 def fits_factor(needed: float) -> float:
     """How much smaller a quantity must get for ``needed`` bytes to fit (>= 1)."""
     return max(1.0, needed / (SHARE * available_bytes()))
+
+
+def keep_freed_memory() -> bool:
+    """Have glibc's malloc keep freed memory for reuse instead of handing it back to the system: for the
+    command line, whose process owns its heap (a library caller's process is never changed).
+
+    By default every array of 32 MiB and more (a 2048^2 float64 image) is a fresh mmap, and freed memory
+    at the heap's top goes back to the system, so each new large temporary page-faults on every page it
+    touches.  With arrays under 1 GiB taken from the heap and kept there, the truck's 2048^2 bake went
+    3.5 -> 3.15 s (whole process, median of 7); peaks: the 1.1M bunny unchanged, igea at 4096^2
+    2.51 -> 2.64 GB.  False where the C library has no ``mallopt`` (not glibc).
+    """
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    trim_threshold, top_pad, mmap_threshold = -1, -2, -3  # glibc's M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD
+    settings = ((mmap_threshold, 1 << 30), (trim_threshold, 1 << 30), (top_pad, 256 << 20))
+    return all(mallopt(key, value) == 1 for key, value in settings)

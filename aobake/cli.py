@@ -440,7 +440,11 @@ def run() -> None:
     Tearing down the libraries a bake loads (numba, llvmlite, scipy, trimesh) took 0.2 s after every
     command (of the 69k bunny's 1.8 s bake).  Nothing is left for it to do: a command returns only after
     every output is committed (renamed into place) and its worker pools and cluster client are closed.
+    The process's malloc keeps freed memory for reuse (``budget.keep_freed_memory``).
     """
+    from .budget import keep_freed_memory
+
+    keep_freed_memory()
     try:
         main()
         code = 0

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from aobake.load import _cross_kernel
 from aobake.sdf import _cells_of_taps, _tap_keys
@@ -61,3 +62,28 @@ def test_numpy_tap_cells_equal_the_kernels():
     keys = np.empty(len(points) * len(heights), np.int64)
     _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
     assert np.array_equal(_cells_of_taps(points, normals, heights, center, origin, cell, shape), keys)
+
+
+FAULTS = """
+import resource, sys
+import numpy as np
+import pytest
+from aobake.budget import keep_freed_memory
+kept = keep_freed_memory() if sys.argv[1] == "keep" else None
+a = np.ones(1 << 23); del a               # 64 MiB, touched, freed
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+b = np.ones(1 << 23)                      # the next one: fresh pages, or the freed ones again
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_the_command_lines_malloc_reuses_freed_memory():
+    def faults(mode):
+        done = subprocess.run([sys.executable, "-c", FAULTS, mode], capture_output=True, text=True, check=True)
+        kept, count = done.stdout.split()
+        return kept, int(count)
+
+    assert faults("default")[1] >= 32              # a fresh mmap: every page faults (32 even as 2 MiB pages)
+    kept, count = faults("keep")
+    assert kept == "True" and count < 8              # the freed pages again
