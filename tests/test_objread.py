@@ -3,8 +3,12 @@ own reading wherever it declines."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from aobake import load
 from aobake.load import load_scene
@@ -97,4 +101,29 @@ def test_generated_variants_load_as_trimesh_loads_them(tmp_path, monkeypatch, na
         with pytest.raises(type(exc)):
             load_scene(path)
         return
+    assert_same_scene(load_scene(path), expected)
+
+
+PLAIN_SEEDS = [(CUBE_V + UV + NORMALS + corners("v/t/n")).encode(), (CUBE_V + corners("v")).encode()]
+FUZZ_EXAMPLES = int(os.environ.get("AOBAKE_FUZZ_EXAMPLES", "40"))
+
+
+@settings(max_examples=4 * FUZZ_EXAMPLES, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(PLAIN_SEEDS),
+       st.lists(st.tuples(st.integers(0, 1 << 20), st.sampled_from(list(b"0123456789" * 3 + b" ./-+eE\nvtnf#\r\t"))),
+                min_size=1, max_size=6))
+def test_mutated_plain_files_read_as_trimesh_reads_them(tmp_path_factory, monkeypatch, seed, edits):
+    """Differential fuzzing: wherever the fast path accepts a mutated plain file, trimesh gives the same."""
+    data = bytearray(seed)
+    for where, byte in edits:
+        data[where % len(data)] = byte
+    path = tmp_path_factory.mktemp("objfuzz") / "cube.obj"
+    path.write_bytes(bytes(data))
+    if read_plain_obj(path) is None:
+        return
+    try:
+        expected = through_trimesh(path, monkeypatch)
+    except Exception as exc:
+        pytest.fail(f"the fast path read a file trimesh refuses ({type(exc).__name__}: {exc}): {bytes(data)!r}")
     assert_same_scene(load_scene(path), expected)
