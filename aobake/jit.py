@@ -12,10 +12,12 @@ one), then the kernel compiles, from numba's on-disk cache after the first run.
 from __future__ import annotations
 
 import functools
+import threading
 
 SMALL = 1 << 18   # rows under which a kernel with a numpy path takes it (numpy's cost < numba's 0.4 s start)
 
 prange = range    # outside a kernel; numba's prange inside one (set when the kernel compiles)
+_LOCK = threading.RLock()  # a threaded scheduler's workers may call a kernel first at the same time
 
 
 class Deferred:
@@ -30,19 +32,30 @@ class Deferred:
     def dispatcher(self):
         """The numba dispatcher (imports numba on the first kernel's first use)."""
         if self._dispatcher is None:
-            import numba
-
-            names = self.py_func.__globals__
-            if names.get("prange") is range:
-                names["prange"] = numba.prange
-            self._dispatcher = numba.njit(**self.options)(self.py_func)
-            for name, value in list(names.items()):  # kernels this one calls: numba must see dispatchers
-                if isinstance(value, Deferred):
-                    names[name] = value.dispatcher()
+            with _LOCK:
+                if self._dispatcher is None:
+                    _compile_module(self.py_func.__globals__)
         return self._dispatcher
 
     def __call__(self, *args):
         return self.dispatcher()(*args)
+
+
+def _compile_module(names: dict) -> None:
+    """Give every deferred kernel of the module whose globals are ``names`` its numba dispatcher, and put the
+    dispatchers (of its own kernels and of those it imported) in its globals, where numba resolves calls."""
+    import numba
+
+    if names.get("prange") is range:
+        names["prange"] = numba.prange
+    own = {name: value for name, value in names.items() if isinstance(value, Deferred)
+           and value.py_func.__globals__ is names}
+    made = {id(value): numba.njit(**value.options)(value.py_func) for value in own.values()}
+    for name, value in list(names.items()):
+        if isinstance(value, Deferred):
+            names[name] = made[id(value)] if id(value) in made else value.dispatcher()  # another module's
+    for value in own.values():  # published last: another thread sees a dispatcher only once names are set
+        value._dispatcher = made[id(value)]
 
 
 def njit(**options):

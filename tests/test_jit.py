@@ -87,3 +87,36 @@ def test_the_command_lines_malloc_reuses_freed_memory():
     assert faults("default")[1] >= 32              # a fresh mmap: every page faults (32 even as 2 MiB pages)
     kept, count = faults("keep")
     assert kept == "True" and count < 8              # the freed pages again
+
+
+THREADS = """
+import threading
+import numpy as np
+from aobake.load import _cross_kernel
+from aobake.texels import nearest_covered
+rng = np.random.default_rng(5)
+v, f = rng.normal(size=(300, 3)), rng.integers(0, 300, size=(5000, 3))
+mask = rng.random((64, 64)) < 0.05
+results, errors = {}, []
+def cross(i):
+    try:
+        out = np.empty((len(f), 3)); _cross_kernel(v, f, out); results[i] = out
+    except Exception as exc:
+        errors.append(repr(exc))
+def nearest(i):
+    try:
+        results[i] = nearest_covered(mask)[0]
+    except Exception as exc:
+        errors.append(repr(exc))
+threads = [threading.Thread(target=cross if i % 2 else nearest, args=(i,)) for i in range(6)]
+[t.start() for t in threads]; [t.join() for t in threads]
+a = v[f[:, 0]]
+ok = all(np.array_equal(results[i], np.cross(v[f[:, 1]] - a, v[f[:, 2]] - a)) for i in (1, 3, 5))
+ok = ok and all(np.array_equal(results[i], results[0]) for i in (2, 4))
+print(ok, errors)
+"""
+
+
+def test_kernels_first_called_from_several_threads_at_once():
+    done = subprocess.run([sys.executable, "-c", THREADS], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "True []", done.stdout + done.stderr
