@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from .jit import njit, prange
 
+from .jit import njit, prange
 from .sdf import SdfGrid, trilinear_at
 
 Field = Callable[[np.ndarray], np.ndarray]

@@ -31,7 +31,6 @@ from .errors import EXIT_FAILED, AobakeError, OutputError, SettingsError
 from .settings import BATCH_OUTPUT_TYPES, BakeSettings, load_toml, resolve_settings
 
 SUPPORTED = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
-OUTPUT_TYPES = BATCH_OUTPUT_TYPES
 CONFIG_NAME = "aobake.toml"
 MANIFEST_NAME = ".aobake-manifest.json"
 TEMP_PATTERN = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")  # commit_files' temporaries (mkstemp)
@@ -208,8 +207,8 @@ def plan(root: Path, output_root: Path, *, include=(), exclude=(), config: Path 
     if output_root.resolve() == root.resolve():
         raise OutputError(f"{output_root}: the output folder is the input folder; pick another so no output "
                           f"can land on an input")
-    if out_type not in OUTPUT_TYPES:
-        raise SettingsError(f"output type {out_type!r} is not valid: pick one of {', '.join(OUTPUT_TYPES)}")
+    if out_type not in BATCH_OUTPUT_TYPES:
+        raise SettingsError(f"output type {out_type!r} is not valid: pick one of {', '.join(BATCH_OUTPUT_TYPES)}")
     base = [(str(config), load_toml(config))] if config else []
     sources = discover(root, output_root, include, exclude)
     names = [output_root / Path(p.relative_to(root)).with_suffix("." + out_type) for p in sources]

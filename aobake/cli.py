@@ -17,9 +17,9 @@ from click.core import ParameterSource
 
 from . import __version__
 from .errors import EXIT_FAILED, AobakeError, OutputError
-from .settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS, INVERTED, METHODS,
-                       PRESETS,
-                       PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES, UV_MODES, load_toml, resolve_settings)
+from .settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS,
+                       INVERTED, METHODS, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES, UV_MODES, load_toml,
+                       resolve_settings)
 from .preview import VIEWS
 from .write import check_folder, commit_files
 

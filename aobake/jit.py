@@ -62,9 +62,3 @@ def njit(**options):
     """``numba.njit(**options)`` (always with ``cache=True``), deferred until the first call."""
     return lambda function: Deferred(function, {"cache": True, **options})
 
-
-def loaded() -> bool:
-    """Whether numba has been imported in this process (tests: a small vertex bake never imports it)."""
-    import sys
-
-    return "numba" in sys.modules

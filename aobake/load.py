@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from .jit import SMALL, njit, prange
 
 from .errors import InvalidMeshError, LoadError
 from .gltf import Document, node_local_matrix, open_document
+from .jit import SMALL, njit, prange
 from .objread import read_plain_obj
 
 GLTF_SUFFIXES = (".gltf", ".glb")

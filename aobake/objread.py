@@ -7,7 +7,7 @@ which then goes to trimesh: polygons, objects and groups, several materials, neg
 (``f 1/5/9``), vertex colours, line continuations, inline comments, numbers in any other form.  What it
 accepts it loads the way ``trimesh.load(path, force="scene", process=False)`` does: only the vertices the
 triangles use, in file order; UVs and normals of those vertices; the geometry named after the file.
-tests/test_load.py checks it against trimesh on every OBJ asset and on generated variants.
+tests/test_objread.py checks it against trimesh on every OBJ asset, generated variants and mutated files.
 """
 
 from __future__ import annotations
@@ -111,7 +111,8 @@ def _numbers(text: str, dtype) -> np.ndarray:
 
 
 def _face_form(line: str) -> str | None:
-    first = line.split()[1] if len(line.split()) > 1 else ""
+    tokens = line.split()
+    first = tokens[1] if len(tokens) > 1 else ""
     for form, (pattern, _) in _CORNER.items():
         if re.fullmatch(pattern, first):
             return form

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from .jit import njit, prange
 
 CONSERVATIVE_REACH = 0.5 * np.sqrt(2.0)  # half a texel's diagonal: every texel a triangle touches

@@ -22,8 +22,8 @@ from dataclasses import field as dataclass_field
 
 import igl
 import numpy as np
-from .jit import SMALL, njit, prange
 
+from .jit import SMALL, njit, prange
 from .load import row_bounds
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
@@ -630,7 +630,7 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
                       cell_ratio * radius, taps_if_fewer)
 
 
-def thin_wall_share(exact: ExactSdf, grid: SdfGrid, points: np.ndarray, normals: np.ndarray,
+def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndarray, normals: np.ndarray,
                     heights: np.ndarray, limit: int = 4096) -> float:
     """The share of (up to ``limit`` samples') taps where the grid reads the wrong side of a surface by
     more than a quarter cell: walls thinner than a cell, whose inside the grid can't hold (near a

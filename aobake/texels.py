@@ -21,9 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from .jit import njit, prange
 
 from . import budget
+from .jit import njit, prange
 from .load import Scene
 from .raster import CONSERVATIVE_REACH, rasterize
 from .samples import Samples
