@@ -185,19 +185,58 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
     """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels."""
     out = []
     for g, group in enumerate(plan.groups):
-        mine = texels.image == g
-        size = group.width * group.height
-        total = np.bincount(texels.texel[mine], weights=texels.weight[mine] * ao[mine], minlength=size)
-        weight = np.bincount(texels.texel[mine], weights=texels.weight[mine], minlength=size)
-        covered = (weight > 0.5).reshape(group.height, group.width)
-        values = np.divide(total, weight, out=np.ones(size), where=weight > 0.5).reshape(group.height, group.width)
+        values = np.zeros((group.height, group.width))
+        weight = np.zeros((group.height, group.width))
+        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g, values, weight)
+        covered = weight > 0.5
         if covered.any() and not covered.all():
             d2, iy, ix = nearest_covered(covered)
-            near = (d2 > 0) & (d2 <= padding * padding)
-            mean = float(values[covered].mean())
-            values = np.where(near, values[iy, ix], np.where(covered, values, mean))
-        out.append(AoImage(np.clip(values, 0, 1).astype(np.float32), covered))
+            image = np.empty((group.height, group.width), np.float32)
+            _dilate(values, weight, d2, iy, ix, padding * padding, image)
+        else:
+            image = _means(values, weight)
+        out.append(AoImage(image, covered))
     return tuple(out)
+
+
+def _means(total: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """float32 weighted means clipped to [0, 1]; 1 where nothing was baked."""
+    values = np.divide(total, weight, out=np.ones_like(total), where=weight > 0.5)
+    return np.clip(values, 0, 1).astype(np.float32)
+
+
+@njit(cache=True)
+def _texel_sums(image, texel, weight, ao, g, total, weights):
+    """total[texel] += weight * ao and weights[texel] += weight over the samples of image ``g``."""
+    flat_total, flat_weight = total.reshape(-1), weights.reshape(-1)
+    for s in range(len(texel)):
+        if image[s] == g:
+            flat_total[texel[s]] += weight[s] * ao[s]
+            flat_weight[texel[s]] += weight[s]
+
+
+@njit(cache=True, parallel=True)
+def _dilate(total, weight, d2, iy, ix, reach2, image):
+    """image: each covered texel's mean; an uncovered one within sqrt(reach2) of its nearest covered
+    texel (iy, ix) copies that texel's mean; the others the mean over covered texels.  Clipped to [0, 1]."""
+    height, width = total.shape
+    row_sum = np.zeros(height)
+    row_count = np.zeros(height)
+    for y in prange(height):
+        for x in range(width):
+            if weight[y, x] > 0.5:
+                row_sum[y] += total[y, x] / weight[y, x]
+                row_count[y] += 1.0
+    mean = row_sum.sum() / max(row_count.sum(), 1.0)
+    for y in prange(height):
+        for x in range(width):
+            if weight[y, x] > 0.5:
+                v = total[y, x] / weight[y, x]
+            elif d2[y, x] <= reach2:
+                v = total[iy[y, x], ix[y, x]] / weight[iy[y, x], ix[y, x]]
+            else:
+                v = mean
+            image[y, x] = min(max(v, 0.0), 1.0)
 
 
 def nearest_covered(covered: np.ndarray):

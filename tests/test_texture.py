@@ -103,6 +103,23 @@ def test_padding_fills_every_texel_within_reach():
     assert np.allclose(image.values[distance > padding], ao.mean(), atol=1e-6)  # mip levels average right
 
 
+def test_each_image_reads_only_its_own_samples():
+    # two 8x8 images, sub-sampled texels (weights 1/2): image 1's samples must not leak into image 0
+    texel = np.array([0, 0, 9, 9, 0, 0, 63])
+    image_of = np.array([0, 0, 0, 0, 1, 1, 1])
+    ao = np.array([0.2, 0.4, 0.6, 0.8, 0.9, 0.7, 0.1])
+    weight = np.array([0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 1.0])
+    n = len(texel)
+    samples = Samples(np.zeros((n, 3)), np.tile([0.0, 1.0, 0.0], (n, 1)), np.ones(n, bool))
+    groups = tuple(MapGroup(f"g{i}", (None,), (0,), None, ("test",), 8, 8) for i in range(2))
+    first, second = ao_images(TexelSamples(samples, image_of, texel, weight), ao, UvPlan(groups, (None,)), 1)
+    assert first.covered.sum() == 2 and second.covered.sum() == 2
+    assert np.isclose(first.values[0, 0], 0.3) and np.isclose(first.values[1, 1], 0.7)
+    assert np.isclose(second.values[0, 0], 0.8) and np.isclose(second.values[7, 7], 0.1)
+    assert np.isclose(first.values[2, 1], 0.7) and np.isclose(first.values[5, 5], 0.5)  # padded; the mean
+    assert second.values.dtype == np.float32
+
+
 def _bilinear(image, uv):
     """Sample (H, W) ``image`` at glTF UVs like a GPU: texel centres at (i + 0.5) / W, clamped."""
     h, w = image.shape
