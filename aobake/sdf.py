@@ -279,13 +279,13 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
     lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
     origin = np.floor(lo / cell) * cell - cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
-    keys = _cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape)
     dense = int(np.prod(np.asarray(shape, np.int64)))
+    taps = len(points) * len(heights)
     offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
     lookup = None
-    if dense <= DENSE_LIMIT:
+    if dense <= DENSE_LIMIT:  # the taps' cells marked as they are found: no (N x K) keys array
         mark = np.zeros(dense, bool)
-        mark[keys] = True
+        _mark_cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape, mark)
         cells = np.flatnonzero(mark)
         del mark
         node_mark = np.zeros(dense, bool)
@@ -298,11 +298,12 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         lookup = np.full(dense, -1, np.int32)
         lookup[cells] = np.arange(len(cells), dtype=np.int32)
     else:
+        keys = _cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape)
         keys.sort()  # (not np.unique: a hash table in numpy 2.4, 100x slower than a sort)
         cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
-    if taps_if_fewer and len(keys) <= len(nodes):
+    if taps_if_fewer and taps <= len(nodes):
         return TapField(exact, reach, len(nodes), dense)
     node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
     # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
@@ -323,23 +324,43 @@ def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.
     return keys
 
 
+def _mark_cells_of_taps(points, normals, heights, center, origin, cell, shape, mark) -> None:
+    """mark[key] = True at the cell key of every tap (``_cells_of_taps``'s keys), without storing them."""
+    if len(points) * len(heights) < SMALL:
+        mark[_cells_of_taps(points, normals, heights, center, origin, cell, shape)] = True
+    else:
+        _tap_marks(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), mark)
+
+
 @njit(cache=True, parallel=True)
 def _tap_keys(points, normals, heights, center, origin, cell, shape, keys):
-    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major).
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major)."""
+    m = len(heights)
+    for p in prange(len(points)):
+        for k in range(m):
+            keys[p * m + k] = _tap_key(points, normals, heights, center, origin, cell, shape, p, k)
+
+
+@njit(cache=True, parallel=True)
+def _tap_marks(points, normals, heights, center, origin, cell, shape, mark):
+    """mark[key] = True at the cell of every tap (parallel races only ever write True)."""
+    for p in prange(len(points)):
+        for k in range(len(heights)):
+            mark[_tap_key(points, normals, heights, center, origin, cell, shape, p, k)] = True
+
+
+@njit(cache=True, inline="always")
+def _tap_key(points, normals, heights, center, origin, cell, shape, p, k):
+    """The cell key of tap points[p] + heights[k] * normals[p].
 
     The arithmetic is the query's, operation for operation (``SdfGrid.__call__``:
     tap, minus centre, minus origin, over cell), so a tap on a cell boundary is
     marked in the very cell its query will read.
     """
-    nx, ny = shape[0], shape[1]
-    m = len(heights)
-    for p in prange(len(points)):
-        for k in range(m):
-            c = np.empty(3, np.int64)
-            for a in range(3):
-                tap = points[p, a] + heights[k] * normals[p, a]
-                c[a] = int(np.floor(((tap - center[a]) - origin[a]) / cell))
-            keys[p * m + k] = c[0] + nx * (c[1] + ny * c[2])
+    i = int(np.floor(((points[p, 0] + heights[k] * normals[p, 0] - center[0]) - origin[0]) / cell))
+    j = int(np.floor(((points[p, 1] + heights[k] * normals[p, 1] - center[1]) - origin[1]) / cell))
+    n = int(np.floor(((points[p, 2] + heights[k] * normals[p, 2] - center[2]) - origin[2]) / cell))
+    return i + shape[0] * (j + shape[1] * n)
 
 
 THIN_WALL_WARNING = 0.01  # share of checked taps on the wrong side of a thin wall that earns a warning
@@ -626,7 +647,8 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
 
     dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
     _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
-    return build_grid(exact, np.tile(points, (len(dirs), 1)), dirs.reshape(-1, 3), tap_heights(radius, taps),
+    points = np.tile(points, (len(dirs), 1)) if len(dirs) > 1 else points
+    return build_grid(exact, points, dirs.reshape(-1, 3), tap_heights(radius, taps),
                       cell_ratio * radius, taps_if_fewer)
 
 

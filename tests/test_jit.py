@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
+from aobake.jit import SMALL
 from aobake.load import _cross_kernel
-from aobake.sdf import _cells_of_taps, _tap_keys
+from aobake.sdf import _cells_of_taps, _mark_cells_of_taps, _tap_keys
 
 from conftest import ROOT, asset
 
@@ -62,6 +63,12 @@ def test_numpy_tap_cells_equal_the_kernels():
     keys = np.empty(len(points) * len(heights), np.int64)
     _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
     assert np.array_equal(_cells_of_taps(points, normals, heights, center, origin, cell, shape), keys)
+    # marking the cells of the taps (the kernel's path: over SMALL taps) marks exactly these keys
+    many = -(-SMALL // keys.size) + 1
+    mark = np.zeros(int(np.prod(shape)), bool)
+    _mark_cells_of_taps(np.tile(points, (many, 1)), np.tile(normals, (many, 1)), heights, center, origin, cell,
+                        shape, mark)
+    assert np.array_equal(np.flatnonzero(mark), np.unique(keys))
 
 
 FAULTS = """
@@ -92,6 +99,7 @@ def test_the_command_lines_malloc_reuses_freed_memory():
 THREADS = """
 import threading
 import numpy as np
+from aobake.jit import SMALL
 from aobake.load import _cross_kernel
 from aobake.texels import nearest_covered
 rng = np.random.default_rng(5)
