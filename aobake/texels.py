@@ -67,44 +67,45 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
-    points, normals, active, images, texels, weights, parts = [], [], [], [], [], [], []
+    out = []  # per image: (points, normals, active, image, texel, weight, part)
     for g, group in enumerate(plan.groups):
-        n = supersample
+        n, row = supersample, group.width * supersample
         hits = [rasterize(plan.layouts[i].tri_uv * (group.width, group.height), group.width, group.height, n,
                           CONSERVATIVE_REACH) for i in group.parts]
         if not hits:
             continue
-        keep, share = _nearest(np.concatenate([h.sample for h in hits]), np.concatenate([h.dist for h in hits]))
-        at = 0
-        for i, h in zip(group.parts, hits):
-            part, layout = scene.parts[i], plan.layouts[i]
+        keep, share = _nearest(_join([h.sample for h in hits]), _join([h.dist for h in hits]))
+        # The image's arrays are allocated once, and each part's kept hits written into its slice.
+        kept = int(keep.sum())
+        points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
+        texel, weight, part_of = np.empty(kept, np.int64), np.empty(kept), np.empty(kept, np.int64)
+        at = done = 0
+        for k, i in enumerate(group.parts):
+            h, part, layout = hits[k], scene.parts[i], plan.layouts[i]
+            hits[k] = None  # this part's hits are freed once read
             rows = np.flatnonzero(keep[at: at + len(h.sample)])
+            mine = slice(done, done + len(rows))
             # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
-            p, nrm, on = _surface_at(rows, h.tri, h.bary, layout.tri_face,
-                                     part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
-                                     vertex_normals, face_normals[part.face_offset: part.face_offset + part.face_count])
-            sample, kept_share = h.sample[rows], share[at: at + len(h.sample)][rows]
-            at += len(h.sample)
-            row = group.width * n
-            texel = (sample // row // n) * group.width + (sample % row) // n
-            points.append(p)
-            normals.append(nrm)
-            active.append(on)
-            images.append(np.full(len(p), g, np.int64))
-            parts.append(np.full(len(p), i, np.int64))
-            texels.append(texel)
-            weights.append(1.0 / kept_share)
-        # Each kept sub-sample is 1/share of its sample; each texel averages its sub-samples.
-        mine = slice(len(weights) - len(hits), len(weights))
-        subs_per_texel = np.bincount(np.concatenate(texels[mine]), weights=np.concatenate(weights[mine]),
-                                     minlength=group.width * group.height)
-        weights[mine] = [w / subs_per_texel[t] for w, t in zip(weights[mine], texels[mine])]
-    if not points:
+            flat = face_normals[part.face_offset: part.face_offset + part.face_count]
+            _surface_at(rows, h.tri, h.bary, layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces],
+                        scene.vertices, vertex_normals, flat, points[mine], normals[mine], active[mine])
+            sample = h.sample[rows]
+            texel[mine] = (sample // row // n) * group.width + (sample % row) // n
+            weight[mine] = 1.0 / share[at: at + len(h.sample)][rows]  # each kept sub-sample is 1/share of its sample
+            part_of[mine] = i
+            at, done = at + len(h.sample), done + len(rows)
+        weight /= np.bincount(texel, weights=weight, minlength=group.width * group.height)[texel]  # texel means
+        out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
+    if not out:
         empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
         return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
-    return TexelSamples(Samples(np.concatenate(points), np.concatenate(normals), np.concatenate(active),
-                                part=np.concatenate(parts)),
-                        np.concatenate(images), np.concatenate(texels), np.concatenate(weights))
+    points, normals, active, image, texel, weight, part_of = (_join(list(a)) for a in zip(*out))
+    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight)
+
+
+def _join(arrays: list) -> np.ndarray:
+    """``np.concatenate(arrays)``, without the copy for a single array."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
 
 def check_texture_memory(plan: UvPlan, supersample: int) -> None:
@@ -155,15 +156,11 @@ def _nearest_kernel(sample, dist, size, keep, share):
 
 
 @njit(cache=True, parallel=True)
-def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals, flat):
-    """Position, unit probe normal and "active" of hits ``rows``: barycentric sums over the corners of
-    their triangle's face, sum_k bary[m, k] * X[corner[face, k]]; a normal that cancels (opposed vertex
-    normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
-    m = len(rows)
-    p = np.empty((m, 3))
-    n = np.empty((m, 3))
-    active = np.empty(m, np.bool_)
-    for r in prange(m):
+def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals, flat, p, n, active):
+    """Position ``p``, unit probe normal ``n`` and ``active`` of hits ``rows``: barycentric sums over the
+    corners of their triangle's face, sum_k bary[m, k] * X[corner[face, k]]; a normal that cancels (opposed
+    vertex normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
+    for r in prange(len(rows)):
         h = rows[r]
         face = tri_face[hit_tri[h]]
         for a in range(3):
@@ -178,7 +175,6 @@ def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals,
         for a in range(3):
             n[r, a] = n[r, a] / length if length > 1e-6 else flat[face, a]
         active[r] = n[r, 0] * n[r, 0] + n[r, 1] * n[r, 1] + n[r, 2] * n[r, 2] > 0.25
-    return p, n, active
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
