@@ -457,15 +457,16 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     occluders = scene.occluder_faces(settings.blend_occludes)
     shells = classify_parts(scene, settings)
     back = two_sided_samples(scene, samples, shells.sheets, settings.two_sided)
-    normals = samples.normals.copy()
+    normals = samples.normals  # copied only where some are turned
     if shells.inverted and samples.part is not None:
-        normals[np.isin(samples.part, shells.inverted)] *= -1
+        normals = _turned(normals, np.flatnonzero(np.isin(samples.part, shells.inverted)))
     common = dict(rooms=shells.rooms, sheets=shells.sheets, back=back, normals=normals, inverted=shells.inverted)
     if settings.method == "raytrace":
         return Occlusion(occluders, None, None, **common)
     exact = exact if exact is not None else exact_sdf(scene, settings, shells)
     if settings.method == "exact" or not samples.active.any():
-        common["flipped"] = len(turn_inward_normals(exact, exact, scene, samples, normals, radius, settings.taps))
+        turned = turn_inward_normals(exact, exact, scene, samples, normals, radius, settings.taps)
+        common.update(flipped=len(turned), normals=_turned(normals, turned))
         return Occlusion(occluders, exact, exact, **common)
     heights = tap_heights(radius, settings.taps)
 
@@ -478,21 +479,34 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     grid = sample_grid(exact, points, probe, radius, settings.taps, settings.probes, settings.cell_ratio,
                        taps_if_fewer=settings.method == "auto")
     turned = turn_inward_normals(grid, exact, scene, samples, normals, radius, settings.taps)
-    common["flipped"] = len(turned)
+    if len(turned):
+        aliased = probe is normals
+        normals = _turned(normals, turned)
+        probe = normals if aliased else probe
+    common.update(flipped=len(turned), normals=normals)
     if isinstance(grid, TapField):  # exact at every tap: no cells to add for turned normals, no thin walls
         return Occlusion(occluders, exact, grid, **common)
     field = grid
     if len(turned):  # their taps get cells of their own
         field = GridPair(grid, sample_grid(exact, samples.points[turned], normals[turned], radius, settings.taps,
                                            settings.probes, settings.cell_ratio))
-    thin = thin_wall_share(exact, field, points, probe, heights)  # (probe may be normals, turned in place)
+    thin = thin_wall_share(exact, field, points, probe, heights)
     common["thin_taps"] = int(round(thin * len(points) * len(heights)))
     return Occlusion(occluders, exact, field, thin=thin, **common)
 
 
+def _turned(normals: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``normals`` with ``rows`` negated: a copy where there are any, else ``normals`` itself."""
+    if not len(rows):
+        return normals
+    normals = normals.copy()
+    normals[rows] *= -1
+    return normals
+
+
 def turn_inward_normals(field, exact: ExactSdf, scene, samples, normals: np.ndarray, radius: float,
                         taps: int) -> np.ndarray:
-    """Turn (in place) probe normals that point into a solid; returns the turned samples.
+    """The samples whose probe normals (``normals``) point into a solid, to be turned.
 
     Only parts that show how it can happen are checked: inconsistent winding, or file normals that
     disagree with the winding.  There a sample is turned when its first tap lies inside by more than half
@@ -516,9 +530,7 @@ def turn_inward_normals(field, exact: ExactSdf, scene, samples, normals: np.ndar
     if not len(suspects):
         return np.zeros(0, np.int64)
     behind = samples.points[suspects] - h * normals[suspects] - exact.center
-    turn = suspects[exact.band(behind, 2 * h) > 0.5 * h]
-    normals[turn] *= -1
-    return turn
+    return suspects[exact.band(behind, 2 * h) > 0.5 * h]
 
 
 def _doubtful_normals(scene, part) -> bool:
