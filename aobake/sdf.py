@@ -30,6 +30,9 @@ from .load import row_bounds
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
+SIGN_MARGIN = 0.25  # |winding number| within this of 1/2 is re-evaluated (the cheap expansion's error < 0.24)
+NEAR_CELLS = 2.0    # grid nodes nearer a surface than this many cells get their own winding number (grid_signs)
+INTERPOLATED_MARGIN = 0.3  # an interpolated |winding number| within this of 1/2 is computed (grid_signs)
 
 
 class ExactSdf:
@@ -65,38 +68,41 @@ class ExactSdf:
     def band(self, points: np.ndarray, limit: float, ordered: bool = False) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``, exact where it is under ``limit`` and
         +-``limit`` beyond: what a grid over calcAO's taps needs (a tap reads no value above its height).
+        The distance is ``unsigned_band``'s, the sign the winding number's, as in ``local``."""
+        points = np.asarray(points, np.float64)
+        return self.unsigned_band(points, limit, ordered) * self.sign(points)
+
+    def unsigned_band(self, points: np.ndarray, limit: float, ordered: bool = False) -> np.ndarray:
+        """The distance at points already shifted by ``-center``, exact under ``limit``, ``limit`` beyond.
 
         The closest-point search is bounded by ``limit`` (fcpw, float32 on the centred coordinates, about
-        1.4x faster per query than libigl's unbounded AABB search, benchmarks/components.py); the sign is the
-        winding number's, as in ``local``.  Without fcpw it is ``local``, clamped.  Points not ``ordered``
-        (near ones next to each other, as a grid's nodes are) are searched in the order of coarse cells of
-        ``limit`` / 4: neighbours share tree paths (taps of the bunny's vertices: 2x faster).
+        1.4x faster per query than libigl's unbounded AABB search, benchmarks/components.py).  Without fcpw
+        it is ``local``'s distance, clamped.  Points not ``ordered`` (near ones next to each other, as a
+        grid's nodes are) are searched in the order of coarse cells of ``limit`` / 4: neighbours share tree
+        paths (taps of the bunny's vertices: 2x faster).
         """
         points = np.asarray(points, np.float64)
-        if not len(self.faces):
-            self.queries += len(points)
-            return np.full(len(points), limit)
         scene = self._closest_points()
-        if scene is None:
-            return np.clip(self.local(points), -limit, limit)
-        import fcpw
-
-        if not ordered and len(points) > 1:
+        if scene is not None and not ordered and len(points) > 1:
             cell = np.floor((points - points.min(axis=0)) / (limit / 4)).astype(np.int64)
             order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
             out = np.empty(len(points))
-            out[order] = self.band(points[order], limit, ordered=True)
+            out[order] = self.unsigned_band(points[order], limit, ordered=True)
             return out
-        out = np.full(len(points), limit)
-        for start in range(0, len(points), CHUNK):
-            q = points[start:start + CHUNK]
-            hits = fcpw.interaction_3D_list()
-            scene.find_closest_points(np.asfortranarray(q, np.float32), np.full(len(q), limit * limit, np.float32),
-                                      hits)
-            d = np.fromiter((h.d for h in hits), np.float64, len(q))
-            d = np.minimum(np.where(np.isfinite(d), d, limit), limit)
-            out[start:start + CHUNK] = d * self.sign(q)
         self.queries += len(points)
+        if scene is not None:
+            import fcpw
+        out = np.full(len(points), limit)
+        for start in range(0, len(points) if len(self.faces) else 0, CHUNK):
+            q = points[start:start + CHUNK]
+            if scene is None:
+                d = self._distance(q)
+            else:
+                hits = fcpw.interaction_3D_list()
+                scene.find_closest_points(np.asfortranarray(q, np.float32),
+                                          np.full(len(q), limit * limit, np.float32), hits)
+                d = np.fromiter((h.d for h in hits), np.float64, len(q))
+            out[start:start + CHUNK] = np.minimum(np.where(np.isfinite(d), d, limit), limit)
         return out
 
     def tree(self):
@@ -107,20 +113,25 @@ class ExactSdf:
         return self._tree
 
     def sign(self, points: np.ndarray) -> np.ndarray:
-        """-1 inside (|winding number| > 1/2), +1 outside, at local points.
+        """-1 inside (|winding number| > 1/2), +1 outside, at local points."""
+        return inside_sign(self.winding_number(points))
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """The generalized winding number of the solid at local points (0 everywhere without one).
 
         The fast winding number's cheaper expansion (accuracy 1: 4x faster on the truck's large
-        triangles) is re-evaluated at libigl's default accuracy wherever it falls within 1/4 of the
-        threshold, so only values that could flip the sign pay the full cost.
+        triangles; its error there under 0.24) is re-evaluated at libigl's default accuracy wherever its
+        magnitude falls within ``SIGN_MARGIN`` of the 1/2 threshold, so only values that could flip the
+        sign pay the full cost.
         """
         if self.winding is None:
-            return np.ones(len(points))
+            return np.zeros(len(points))
         q = np.ascontiguousarray(points, np.float64)
-        w = np.abs(self.winding.winding_number(q, 1.0))
-        near = np.abs(w - 0.5) < 0.25
+        w = self.winding.winding_number(q, 1.0)
+        near = np.abs(np.abs(w) - 0.5) < SIGN_MARGIN
         if near.any():
-            w[near] = np.abs(self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0))
-        return np.where(w > 0.5, -1.0, 1.0)
+            w[near] = self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0)
+        return w
 
     def _closest_points(self):
         """fcpw's closest-point scene of the faces, built on first use; None without fcpw or faces."""
@@ -145,10 +156,20 @@ class ExactSdf:
             return out
         for start in range(0, len(points), CHUNK):
             q = np.ascontiguousarray(points[start:start + CHUNK])
-            d2, _, _ = self.tree().squared_distance(self.vertices, self.faces, q)
-            out[start:start + CHUNK] = np.sqrt(np.maximum(d2, 0.0)) * self.sign(q)
+            out[start:start + CHUNK] = self._distance(q) * self.sign(q)
         self.queries += len(points)
         return out
+
+    def _distance(self, points: np.ndarray) -> np.ndarray:
+        """The exact unbounded distance at (at most ``CHUNK``) local points: libigl's AABB tree."""
+        q = np.ascontiguousarray(points, np.float64)
+        d2, _, _ = self.tree().squared_distance(self.vertices, self.faces, q)
+        return np.sqrt(np.maximum(d2, 0.0))
+
+
+def inside_sign(w: np.ndarray) -> np.ndarray:
+    """-1 where |winding number| > 1/2 (inside), +1 elsewhere."""
+    return np.where(np.abs(w) > 0.5, -1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -305,11 +326,89 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         corners = corners.reshape(-1, 8).astype(np.int64)
     if taps_if_fewer and taps <= len(nodes):
         return TapField(exact, reach, len(nodes), dense)
-    node_pos = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1) * cell + origin
+    ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
+    node_pos = ijk * cell + origin
     # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
-    values = exact.band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
+    distance = exact.unsigned_band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
+    values = distance * grid_signs(exact, ijk, distance, origin, cell)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
+
+
+def grid_signs(exact: ExactSdf, ijk: np.ndarray, distance: np.ndarray, origin: np.ndarray, cell: float) -> np.ndarray:
+    """``exact.sign`` at grid nodes ``ijk`` (N, 3) (their unsigned ``distance``), with the winding number
+    computed at about a third of them (truck 2048^2: 0.36 -> 0.2 s).
+
+    Off the surface the winding number is harmonic, and smooth at the scale of a cell: a node with no
+    surface within ``NEAR_CELLS`` cells (a ball that holds every node it is interpolated from, at most
+    sqrt 3 cells away: no surface lies between them, where the winding number would jump) takes the
+    (bi/tri)linear interpolation of the winding numbers at the even nodes (all indices even) around it,
+    where the interpolated magnitude lies more than ``INTERPOLATED_MARGIN`` from 1/2.  The interpolation's
+    own error is about 0.002 there (the truck's 220k such nodes; a linear fit's error near an open edge,
+    the worst case, is ~ 1 / (64 pi) at two cells); the margin also covers the cheap expansion's error
+    (``winding_number``).  Even nodes (also those not in the grid), near nodes and the nodes the margin sends
+    back are computed.  Signs equal ``exact.sign``'s at every node of every asset: tests/test_sdf.py.
+    A box of nodes over ``DENSE_LIMIT`` (its marks would not fit) is signed node by node.
+    """
+    if exact.winding is None or not len(ijk):
+        return np.ones(len(ijk))
+    span = (ijk.max(axis=0) + 2).astype(np.int64)  # a box one past the nodes (an odd node's upper even neighbour)
+    if float(np.prod(span.astype(np.float64))) > DENSE_LIMIT:
+        return exact.sign(ijk * cell + origin)
+    ijk = np.ascontiguousarray(ijk, np.int64)
+    free = (distance >= NEAR_CELLS * cell) & (ijk & 1).astype(bool).any(axis=1)
+    mark = np.zeros(int(np.prod(span)), np.bool_)
+    _mark_sign_nodes(ijk, free, span, mark)
+    needed = np.flatnonzero(mark)
+    del mark
+    slot = np.full(int(np.prod(span)), -1, np.int32)
+    slot[needed] = np.arange(len(needed), dtype=np.int32)
+    computed = exact.winding_number(np.stack(np.unravel_index(needed, tuple(span), order="F"), axis=1) * cell + origin)
+    w = np.empty(len(ijk))
+    doubtful = np.empty(len(ijk), np.bool_)
+    _interpolate_winding(ijk, free, span, slot, computed, INTERPOLATED_MARGIN, w, doubtful)
+    if doubtful.any():
+        w[doubtful] = exact.winding_number(ijk[doubtful] * cell + origin)
+    return inside_sign(w)
+
+
+@njit(cache=True, parallel=True)
+def _mark_sign_nodes(ijk, free, span, mark):
+    """Mark the nodes whose winding number ``grid_signs`` computes: each node not ``free``, and the even
+    nodes free ones interpolate from (parallel races only ever write True)."""
+    for n in prange(len(ijk)):
+        i, j, k = ijk[n, 0], ijk[n, 1], ijk[n, 2]
+        if not free[n]:
+            mark[i + span[0] * (j + span[1] * k)] = True
+            continue
+        for c in range(8):
+            di, dj, dk = c & 1, (c >> 1) & 1, (c >> 2) & 1
+            if (di and not i & 1) or (dj and not j & 1) or (dk and not k & 1):
+                continue
+            mark[(i & ~1) + 2 * di + span[0] * ((j & ~1) + 2 * dj + span[1] * ((k & ~1) + 2 * dk))] = True
+
+
+@njit(cache=True, parallel=True)
+def _interpolate_winding(ijk, free, span, slot, computed, margin, w, doubtful):
+    """w: the computed winding number of a node not ``free``; a free node's mean over the even nodes
+    around it (its odd axes' two neighbours: the (bi/tri)linear interpolation at their midpoint), and
+    ``doubtful`` where that lies within ``margin`` of 1/2 in magnitude."""
+    for n in prange(len(ijk)):
+        i, j, k = ijk[n, 0], ijk[n, 1], ijk[n, 2]
+        doubtful[n] = False
+        if not free[n]:
+            w[n] = computed[slot[i + span[0] * (j + span[1] * k)]]
+            continue
+        total = 0.0
+        count = 0
+        for c in range(8):
+            di, dj, dk = c & 1, (c >> 1) & 1, (c >> 2) & 1
+            if (di and not i & 1) or (dj and not j & 1) or (dk and not k & 1):
+                continue
+            total += computed[slot[(i & ~1) + 2 * di + span[0] * ((j & ~1) + 2 * dj + span[1] * ((k & ~1) + 2 * dk))]]
+            count += 1
+        w[n] = total / count
+        doubtful[n] = abs(abs(w[n]) - 0.5) <= margin
 
 
 def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:

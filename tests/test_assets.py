@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
+from aobake import sdf
 from aobake.accuracy import grid_errors
 from aobake.gltf import open_document
 from aobake.load import load_scene
@@ -66,6 +68,48 @@ def test_grid_converges_to_exact(name):
     assert all(b < a for a, b in zip(means, means[1:])), means
     # at 1/16 of R the mean error is far under one 8-bit step on these assets
     assert means[-1] < 1 / 255, means
+
+
+def spy_on_grid_signs(monkeypatch):
+    """Record, for every grid the bake builds: (its signs, the winding number's signs at its nodes, the
+    share of nodes that were interpolated, the share whose winding number was computed)."""
+    calls, real = [], sdf.grid_signs
+
+    def spy(exact, ijk, distance, origin, cell):
+        computed, winding = [0], exact.winding_number
+
+        def counting(points):
+            computed[0] += len(points)
+            return winding(points)
+
+        monkeypatch.setattr(exact, "winding_number", counting)
+        signs = real(exact, ijk, distance, origin, cell)
+        monkeypatch.setattr(exact, "winding_number", winding)
+        free = (distance >= sdf.NEAR_CELLS * cell) & (ijk % 2 == 1).any(axis=1)
+        calls.append((signs, exact.sign(ijk * cell + origin), free.mean(), computed[0] / max(len(ijk), 1)))
+        return signs
+
+    monkeypatch.setattr(sdf, "grid_signs", spy)
+    return calls
+
+
+@pytest.mark.parametrize("name", MESH_FILES)
+def test_grid_signs_are_the_winding_numbers(name, tmp_path, monkeypatch):
+    # the grid interpolates the winding number away from surfaces (sdf.grid_signs): the same signs as
+    # computing it at every node, on every asset (open meshes, soups, inside-out shells, overlapping parts)
+    calls = spy_on_grid_signs(monkeypatch)
+    bake(asset(name), tmp_path / "out.glb", DEFAULTS.replace(method="grid"))
+    assert calls
+    for signs, expected, _, _ in calls:
+        assert np.array_equal(signs, expected)
+
+
+def test_grid_signs_interpolate_most_nodes_of_a_texture_bake(tmp_path, monkeypatch):
+    calls = spy_on_grid_signs(monkeypatch)
+    bake(asset("CesiumMilkTruck.glb"), tmp_path / "out.glb", DEFAULTS.replace(texture=512))
+    signs, expected, interpolated, computed = calls[0]
+    assert np.array_equal(signs, expected)
+    assert interpolated > 0.5 and computed < 0.5  # (2048^2: 69% interpolated, 35% computed)
 
 
 SLOW_LAYOUTS = {"derived/stanford-bunny_subdiv2_1.1M.ply"}  # xatlas: ~220 s (a derived benchmark mesh)
