@@ -23,6 +23,7 @@ from .jit import njit, prange
 
 CONSERVATIVE_REACH = 0.5 * np.sqrt(2.0)  # half a texel's diagonal: every texel a triangle touches
 MIN_UV_AREA = 1e-12  # twice the texel-space area below which a UV triangle has no interior
+STRICT = 1e-9  # barycentrics a strictly inside sample exceeds (``strict``: an edge's samples are outside)
 
 
 @dataclass(frozen=True)
@@ -51,14 +52,8 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
     """
     tri = np.ascontiguousarray(tri, np.float64)
     n = int(supersample)
-    lo = np.nanmin(tri, axis=1) - reach
-    hi = np.nanmax(tri, axis=1) + reach
-    # Sample index range per axis: (k + 0.5) / n in [lo, hi]  <=>  k in [lo n - 0.5, hi n - 0.5].
     size = np.array([width * n, height * n])
-    with np.errstate(invalid="ignore"):
-        k0 = np.clip(np.nan_to_num(np.ceil(lo * n - 0.5), nan=0), 0, size).astype(np.int64)
-        k1 = np.clip(np.nan_to_num(np.floor(hi * n - 0.5), nan=-1), -1, size - 1).astype(np.int64)
-    span = np.maximum(k1 - k0 + 1, 0)
+    k0, span = _sample_ranges(tri, width, height, n, reach)
     covered = np.zeros(0, np.bool_)
     if reach > 0:  # a sample inside some triangle takes no near-miss from another (it would lose to the hit)
         covered = np.zeros(int(size[0]) * int(size[1]), np.bool_)
@@ -74,6 +69,19 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
     return Hits(*out)
 
 
+def _sample_ranges(tri: np.ndarray, width: int, height: int, n: int, reach: float):
+    """(k0, span) (T, 2): the first sample index and the count per axis whose centres lie in each
+    triangle's bounding box grown by ``reach``."""
+    lo = np.nanmin(tri, axis=1) - reach
+    hi = np.nanmax(tri, axis=1) + reach
+    # Sample index range per axis: (k + 0.5) / n in [lo, hi]  <=>  k in [lo n - 0.5, hi n - 0.5].
+    size = np.array([width * n, height * n])
+    with np.errstate(invalid="ignore"):
+        k0 = np.clip(np.nan_to_num(np.ceil(lo * n - 0.5), nan=0), 0, size).astype(np.int64)
+        k1 = np.clip(np.nan_to_num(np.floor(hi * n - 0.5), nan=-1), -1, size - 1).astype(np.int64)
+    return k0, np.maximum(k1 - k0 + 1, 0)
+
+
 _NO_OUTPUT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
 
 
@@ -83,12 +91,9 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
     """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle.
     ``covered`` (empty: none): samples inside some triangle, which take no near-miss hits.
     ``mark`` (empty: none): set True at every kept sample (parallel races only ever write True)."""
-    eps = 1e-9 if strict else 0.0
+    eps = STRICT if strict else 0.0
     for t in prange(len(tri)):
-        ax, ay = tri[t, 0, 0], tri[t, 0, 1]
-        e0x, e0y = tri[t, 1, 0] - ax, tri[t, 1, 1] - ay
-        e1x, e1y = tri[t, 2, 0] - ax, tri[t, 2, 1] - ay
-        den = e0x * e1y - e0y * e1x
+        ax, ay, e0x, e0y, e1x, e1y, den = _edges(tri, t)
         if not (abs(den) > MIN_UV_AREA):
             continue
         at = counts[t] if fill else 0
@@ -99,9 +104,7 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
             for i in range(span[t, 0]):
                 kx = k0[t, 0] + i
                 px = (kx + 0.5) / n - ax
-                l1 = (px * e1y - py * e1x) / den
-                l2 = (e0x * py - e0y * px) / den
-                l0 = 1.0 - l1 - l2
+                l0, l1, l2 = _barycentric(px, py, e0x, e0y, e1x, e1y, den)
                 dist = 0.0
                 if l0 > eps and l1 > eps and l2 > eps or (not strict and l0 >= 0 and l1 >= 0 and l2 >= 0):
                     pass
@@ -125,6 +128,41 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
                 kept += 1
         if not fill:
             counts[t] = kept
+
+
+@njit(cache=True)
+def _count_pass(tri, k0, span, row, counts):
+    """counts[sample] += 1 for every triangle whose interior holds the sample (``_raster_pass``'s strict
+    test; serial: the increments would race)."""
+    for t in range(len(tri)):
+        ax, ay, e0x, e0y, e1x, e1y, den = _edges(tri, t)
+        if not (abs(den) > MIN_UV_AREA):
+            continue
+        for j in range(span[t, 1]):
+            ky = k0[t, 1] + j
+            py = ky + 0.5 - ay
+            for i in range(span[t, 0]):
+                kx = k0[t, 0] + i
+                l0, l1, l2 = _barycentric(kx + 0.5 - ax, py, e0x, e0y, e1x, e1y, den)
+                if l0 > STRICT and l1 > STRICT and l2 > STRICT:
+                    counts[ky * row + kx] += 1
+
+
+@njit(cache=True, inline="always")
+def _edges(tri, t):
+    """Triangle ``t``'s first corner (ax, ay), its edges e0, e1 from it, and twice its signed area."""
+    ax, ay = tri[t, 0, 0], tri[t, 0, 1]
+    e0x, e0y = tri[t, 1, 0] - ax, tri[t, 1, 1] - ay
+    e1x, e1y = tri[t, 2, 0] - ax, tri[t, 2, 1] - ay
+    return ax, ay, e0x, e0y, e1x, e1y, e0x * e1y - e0y * e1x
+
+
+@njit(cache=True, inline="always")
+def _barycentric(px, py, e0x, e0y, e1x, e1y, den):
+    """(l0, l1, l2) of the point (px, py) relative to a triangle's first corner, edges e0, e1."""
+    l1 = (px * e1y - py * e1x) / den
+    l2 = (e0x * py - e0y * px) / den
+    return 1.0 - l1 - l2, l1, l2
 
 
 @njit(cache=True, inline="always")
@@ -155,6 +193,10 @@ def _nearest_edge(px, py, e0x, e0y, e1x, e1y):
 
 
 def coverage_counts(tri: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(height, width) int: how many triangles contain each texel centre (strictly inside)."""
-    hits = rasterize(tri, width, height, strict=True)
-    return np.bincount(hits.sample, minlength=width * height).reshape(height, width)
+    """(height, width) int32: how many triangles contain each texel centre (strictly inside): ``rasterize``'s
+    strict samples, counted as they are found (no hits stored)."""
+    tri = np.ascontiguousarray(tri, np.float64)
+    k0, span = _sample_ranges(tri, width, height, 1, 0.0)
+    counts = np.zeros(width * height, np.int32)
+    _count_pass(tri, k0, span, width, counts)
+    return counts.reshape(height, width)

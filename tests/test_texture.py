@@ -506,3 +506,19 @@ def test_nearest_covered_texel_is_scipys_feature_transform(seed):
     assert covered[iy, ix].all()
     yy, xx = np.indices(shape)
     assert np.array_equal((yy - iy) ** 2 + (xx - ix) ** 2, d2)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_coverage_counts_are_the_strict_samples_counted(seed):
+    from aobake.raster import coverage_counts, rasterize
+
+    # overlapping random triangles, some on texel-centre edges (x.5), a degenerate one, one off the image
+    rng = np.random.default_rng(seed)
+    tri = rng.uniform(-2, 34, size=(60, 3, 2))
+    tri[:10] = np.floor(tri[:10]) + 0.5
+    tri[10] = [[3, 3], [6, 6], [9, 9]]
+    tri[11] += 100
+    counts = coverage_counts(tri, 32, 24)
+    hits = rasterize(tri, 32, 24, strict=True)
+    assert counts.shape == (24, 32) and (counts > 1).any()
+    assert np.array_equal(counts.ravel(), np.bincount(hits.sample, minlength=32 * 24))
