@@ -21,9 +21,11 @@ def encode_png(values: np.ndarray, bits: int = 8) -> bytes:
     """PNG bytes of a (H, W) or (H, W, C) array in [0, 1], 8- or 16-bit, linear values."""
     import OpenImageIO as oiio
 
-    arr = np.clip(np.asarray(values, np.float64), 0, 1)
     dtype, fmt = (np.uint8, oiio.UINT8) if bits == 8 else (np.uint16, oiio.UINT16)
-    return _encode(np.round(arr * np.iinfo(dtype).max).astype(dtype), fmt, ".png")
+    arr = np.array(values, np.float64)  # one copy, then in place: round(clip(v, 0, 1) * max)
+    np.clip(arr, 0, 1, out=arr)
+    arr *= np.iinfo(dtype).max
+    return _encode(np.rint(arr, out=arr).astype(dtype), fmt, ".png")
 
 
 def encode_exr(values: np.ndarray) -> bytes:

@@ -36,7 +36,7 @@ class BakeReport:
 
 def make_report(scene, samples, occlusion, result, written, settings, radius, times, plan) -> BakeReport:
     active = samples.active
-    values = result.ao[active] if active.any() else np.ones(1)
+    values = result.ao if active.all() and len(active) else result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
               "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
               "early_stops": int(result.stopped), **occlusion.counts()}
