@@ -30,15 +30,16 @@ STRICT = 1e-9  # barycentrics a strictly inside sample exceeds (``strict``: an e
 class Hits:
     """Samples near triangles.
 
-    tri:    (M,) int64 triangle index.
+    tri:    (M,) int64 triangle index (non-decreasing: each triangle's hits in a run).
     sample: (M,) int64 flat sample index, y * (W * N) + x on the N-times-finer grid.
-    bary:   (M, 3) float64 barycentrics of the sample (or of its nearest point on the triangle).
     dist:   (M,) float64 distance in texels from the sample to the triangle (0 inside).
+
+    A hit's barycentrics (of the sample, or of its nearest point on the triangle) are not stored:
+    ``hit_barycentrics`` recomputes them, with the same arithmetic, for the hits that are used.
     """
 
     tri: np.ndarray
     sample: np.ndarray
-    bary: np.ndarray
     dist: np.ndarray
 
 
@@ -64,7 +65,7 @@ def rasterize(tri: np.ndarray, width: int, height: int, supersample: int = 1, re
     _raster_pass(*args, counts, False, *_NO_OUTPUT)
     offsets = np.concatenate([[0], np.cumsum(counts)])
     total = int(offsets[-1])
-    out = (np.empty(total, np.int64), np.empty(total, np.int64), np.empty((total, 3)), np.empty(total))
+    out = (np.empty(total, np.int64), np.empty(total, np.int64), np.empty(total))
     _raster_pass(*args, offsets, True, *out)
     return Hits(*out)
 
@@ -82,12 +83,11 @@ def _sample_ranges(tri: np.ndarray, width: int, height: int, n: int, reach: floa
     return k0, np.maximum(k1 - k0 + 1, 0)
 
 
-_NO_OUTPUT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+_NO_OUTPUT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
 
 
 @njit(cache=True, parallel=True)
-def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fill, out_tri, out_sample, out_bary,
-                 out_dist):
+def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fill, out_tri, out_sample, out_dist):
     """Count (``fill`` False: into ``counts``) or write (``counts`` = offsets) the kept samples per triangle.
     ``covered`` (empty: none): samples inside some triangle, which take no near-miss hits.
     ``mark`` (empty: none): set True at every kept sample (parallel races only ever write True)."""
@@ -111,7 +111,7 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
                 elif reach > 0:
                     if len(covered) and covered[ky * row + kx]:
                         continue
-                    dist, l0, l1, l2 = _nearest_edge(px, py, e0x, e0y, e1x, e1y)
+                    dist = _nearest_edge(px, py, e0x, e0y, e1x, e1y)[0]
                     if dist > reach:
                         continue
                 else:
@@ -121,9 +121,6 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
                 if fill:
                     out_tri[at + kept] = t
                     out_sample[at + kept] = ky * row + kx
-                    out_bary[at + kept, 0] = l0
-                    out_bary[at + kept, 1] = l1
-                    out_bary[at + kept, 2] = l2
                     out_dist[at + kept] = dist
                 kept += 1
         if not fill:
@@ -146,6 +143,19 @@ def _count_pass(tri, k0, span, row, counts):
                 l0, l1, l2 = _barycentric(kx + 0.5 - ax, py, e0x, e0y, e1x, e1y, den)
                 if l0 > STRICT and l1 > STRICT and l2 > STRICT:
                     counts[ky * row + kx] += 1
+
+
+@njit(cache=True, inline="always")
+def hit_barycentrics(tri, t, kx, ky, n):
+    """(b0, b1, b2) of a non-strict hit of triangle ``t`` at sample (kx, ky) (``n`` a texel): the sample's
+    own inside the triangle, else those of its nearest point on it, as ``_raster_pass`` found them."""
+    ax, ay, e0x, e0y, e1x, e1y, den = _edges(tri, t)
+    px, py = (kx + 0.5) / n - ax, (ky + 0.5) / n - ay
+    l0, l1, l2 = _barycentric(px, py, e0x, e0y, e1x, e1y, den)
+    if l0 >= 0 and l1 >= 0 and l2 >= 0:
+        return l0, l1, l2
+    _, b0, b1, b2 = _nearest_edge(px, py, e0x, e0y, e1x, e1y)
+    return b0, b1, b2
 
 
 @njit(cache=True, inline="always")

@@ -25,7 +25,7 @@ import numpy as np
 from . import budget
 from .jit import njit, prange
 from .load import Scene
-from .raster import CONSERVATIVE_REACH, rasterize
+from .raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
 from .samples import Samples
 from .uv import UvPlan
 
@@ -69,31 +69,34 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
     out = []  # per image: (points, normals, active, image, texel, weight, part)
     for g, group in enumerate(plan.groups):
-        n, row = supersample, group.width * supersample
-        hits = [rasterize(plan.layouts[i].tri_uv * (group.width, group.height), group.width, group.height, n,
-                          CONSERVATIVE_REACH) for i in group.parts]
-        if not hits:
+        if not group.parts:
             continue
-        keep, share = _nearest(_join([h.sample for h in hits]), _join([h.dist for h in hits]))
+        n, row = supersample, group.width * supersample
+        # One raster pass over every part's triangles: its hits run part by part (triangle order).
+        first = np.cumsum([0] + [len(plan.layouts[i].tri_uv) for i in group.parts])
+        tri = np.concatenate([plan.layouts[i].tri_uv for i in group.parts]) * (group.width, group.height)
+        hits = rasterize(tri, group.width, group.height, n, CONSERVATIVE_REACH)
+        keep, share = _nearest(hits.sample, hits.dist)
+        ends = np.searchsorted(hits.tri, first)  # each part's first hit
         # The image's arrays are allocated once, and each part's kept hits written into its slice.
-        kept = int(keep.sum())
+        rows = np.flatnonzero(keep)
+        starts = np.searchsorted(rows, ends)
+        kept = len(rows)
         points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
-        texel, weight, part_of = np.empty(kept, np.int64), np.empty(kept), np.empty(kept, np.int64)
-        at = done = 0
+        part_of = np.empty(kept, np.int64)
         for k, i in enumerate(group.parts):
-            h, part, layout = hits[k], scene.parts[i], plan.layouts[i]
-            hits[k] = None  # this part's hits are freed once read
-            rows = np.flatnonzero(keep[at: at + len(h.sample)])
-            mine = slice(done, done + len(rows))
-            # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
+            part, layout = scene.parts[i], plan.layouts[i]
+            mine = slice(starts[k], starts[k + 1])
             flat = face_normals[part.face_offset: part.face_offset + part.face_count]
-            _surface_at(rows, h.tri, h.bary, layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces],
-                        scene.vertices, vertex_normals, flat, points[mine], normals[mine], active[mine])
-            sample = h.sample[rows]
-            texel[mine] = (sample // row // n) * group.width + (sample % row) // n
-            weight[mine] = 1.0 / share[at: at + len(h.sample)][rows]  # each kept sub-sample is 1/share of its sample
+            # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
+            _surface_at(rows[mine], hits.tri, hits.sample, tri, n, row, first[k], layout.tri_face,
+                        part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices, vertex_normals, flat,
+                        points[mine], normals[mine], active[mine])
             part_of[mine] = i
-            at, done = at + len(h.sample), done + len(rows)
+        sample = hits.sample[rows]
+        texel = (sample // row // n) * group.width + (sample % row) // n
+        weight = 1.0 / share[rows]  # each kept sub-sample is 1/share of its sample
+        del hits, sample, keep, share, rows
         weight /= np.bincount(texel, weights=weight, minlength=group.width * group.height)[texel]  # texel means
         out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
     if not out:
@@ -156,25 +159,30 @@ def _nearest_kernel(sample, dist, size, keep, share):
 
 
 @njit(cache=True, parallel=True)
-def _surface_at(rows, hit_tri, bary, tri_face, corner, vertices, vertex_normals, flat, p, n, active):
-    """Position ``p``, unit probe normal ``n`` and ``active`` of hits ``rows``: barycentric sums over the
-    corners of their triangle's face, sum_k bary[m, k] * X[corner[face, k]]; a normal that cancels (opposed
-    vertex normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
+def _surface_at(rows, hit_tri, hit_sample, tri, n, row, first, tri_face, corner, vertices, vertex_normals, flat, p,
+                normal, active):
+    """Position ``p``, unit probe ``normal`` and ``active`` of hits ``rows`` (of triangles ``first`` on, in
+    ``tri``, the texel-space triangles rasterised at ``n`` samples a texel, ``row`` to a sample row):
+    barycentric sums over the corners of their triangle's face, sum_k b[k] * X[corner[face, k]], with the
+    barycentrics the raster pass found (``raster.hit_barycentrics``); a normal that cancels (opposed vertex
+    normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
     for r in prange(len(rows)):
         h = rows[r]
-        face = tri_face[hit_tri[h]]
+        t = hit_tri[h]
+        b = hit_barycentrics(tri, t, hit_sample[h] % row, hit_sample[h] // row, n)
+        face = tri_face[t - first]
         for a in range(3):
             pa = 0.0
             na = 0.0
             for k in range(3):
-                pa += bary[h, k] * vertices[corner[face, k], a]
-                na += bary[h, k] * vertex_normals[corner[face, k], a]
+                pa += b[k] * vertices[corner[face, k], a]
+                na += b[k] * vertex_normals[corner[face, k], a]
             p[r, a] = pa
-            n[r, a] = na
-        length = np.sqrt(n[r, 0] * n[r, 0] + n[r, 1] * n[r, 1] + n[r, 2] * n[r, 2])
+            normal[r, a] = na
+        length = np.sqrt(normal[r, 0] * normal[r, 0] + normal[r, 1] * normal[r, 1] + normal[r, 2] * normal[r, 2])
         for a in range(3):
-            n[r, a] = n[r, a] / length if length > 1e-6 else flat[face, a]
-        active[r] = n[r, 0] * n[r, 0] + n[r, 1] * n[r, 1] + n[r, 2] * n[r, 2] > 0.25
+            normal[r, a] = normal[r, a] / length if length > 1e-6 else flat[face, a]
+        active[r] = normal[r, 0] * normal[r, 0] + normal[r, 1] * normal[r, 1] + normal[r, 2] * normal[r, 2] > 0.25
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
