@@ -308,13 +308,13 @@ _stage_queue = None
 
 
 def _init_worker(queue, threads: int) -> None:
-    """Worker-process set-up: where stage messages go, malloc keeping freed memory (as the command's own
-    process does), and a fair share of the cores for numba."""
+    """Worker-process set-up: where stage messages go, the command line's memory settings (as its own
+    process has them), and a fair share of the cores for numba."""
     global _stage_queue
     _stage_queue = queue
-    from .budget import keep_freed_memory
+    from .budget import tune_command_line
 
-    keep_freed_memory()
+    tune_command_line()
     try:
         import numba
 

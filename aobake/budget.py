@@ -66,3 +66,31 @@ def keep_freed_memory() -> bool:
     trim_threshold, top_pad, mmap_threshold = -1, -2, -3  # glibc's M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD
     settings = ((mmap_threshold, 1 << 30), (trim_threshold, 1 << 30), (top_pad, 256 << 20))
     return all(mallopt(key, value) == 1 for key, value in settings)
+
+
+def small_pages() -> bool:
+    """Stop numpy advising transparent huge pages for its large arrays: for the command line, as
+    ``keep_freed_memory`` (a library caller's process is never changed), unless NUMPY_MADVISE_HUGEPAGE says.
+
+    numpy asks the kernel for 2 MiB pages for every array of 4 MiB and more.  In a virtual machine whose
+    host backs guest memory lazily (Firecracker here, with free page reporting), a huge page's first touch
+    costs the host a fault per 2 MiB block it has reclaimed: a fresh 500 MiB array took 2.4-3.6 ms per MiB
+    to touch with huge pages and 0.36-0.43 with 4 KiB ones (six interleaved processes each).  A texture
+    bake touches its heap once (the truck's 2048^2: 620 MB), so this was most of the stage-to-stage
+    variance of a whole process.  False where numpy has no such switch or the variable is set.
+    """
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return False
+    import numpy as np
+
+    switch = getattr(getattr(getattr(np, "_core", None), "multiarray", None), "_set_madvise_hugepage", None)
+    if switch is None:
+        return False
+    switch(False)
+    return True
+
+
+def tune_command_line() -> None:
+    """The command line's process settings: malloc keeps freed memory, numpy's arrays take small pages."""
+    keep_freed_memory()
+    small_pages()

@@ -440,11 +440,12 @@ def run() -> None:
     Tearing down the libraries a bake loads (numba, llvmlite, scipy, trimesh) took 0.2 s after every
     command (of the 69k bunny's 1.8 s bake).  Nothing is left for it to do: a command returns only after
     every output is committed (renamed into place) and its worker pools and cluster client are closed.
-    The process's malloc keeps freed memory for reuse (``budget.keep_freed_memory``).
+    The process's malloc keeps freed memory for reuse and numpy's arrays take small pages
+    (``budget.tune_command_line``).
     """
-    from .budget import keep_freed_memory
+    from .budget import tune_command_line
 
-    keep_freed_memory()
+    tune_command_line()
     try:
         main()
         code = 0

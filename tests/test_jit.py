@@ -4,6 +4,7 @@ kernels' results bit for bit."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -94,6 +95,46 @@ def test_the_command_lines_malloc_reuses_freed_memory():
     assert faults("default")[1] >= 32              # a fresh mmap: every page faults (32 even as 2 MiB pages)
     kept, count = faults("keep")
     assert kept == "True" and count < 8              # the freed pages again
+
+
+HUGE = """
+import sys
+import numpy as np
+from aobake.budget import small_pages
+def huge_kib():
+    with open("/proc/self/smaps_rollup") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("AnonHugePages:"))
+switched = small_pages() if sys.argv[1] == "small" else None
+before = huge_kib()
+a = np.ones(1 << 24)                      # 128 MiB, touched
+print(switched, huge_kib() - before)
+"""
+
+
+def _transparent_huge_pages() -> str:
+    try:
+        with open("/sys/kernel/mm/transparent_hugepage/enabled") as fh:
+            return fh.read()
+    except OSError:
+        return ""
+
+
+@pytest.mark.skipif("[madvise]" not in _transparent_huge_pages(), reason="huge pages only where numpy asks")
+def test_the_command_lines_arrays_take_small_pages():
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+
+    def huge(mode):
+        done = subprocess.run([sys.executable, "-c", HUGE, mode], capture_output=True, text=True, check=True,
+                              env=env)
+        switched, kib = done.stdout.split()
+        return switched, int(kib)
+
+    if huge("default")[1] == 0:
+        pytest.skip("the kernel had no huge page to give numpy's array")
+    assert huge("small") == ("True", 0)           # no huge page under the array
+    env["NUMPY_MADVISE_HUGEPAGE"] = "1"            # the user's own choice stands
+    switched, kib = huge("small")
+    assert switched == "False" and kib > 0
 
 
 THREADS = """
