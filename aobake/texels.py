@@ -76,28 +76,24 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         first = np.cumsum([0] + [len(plan.layouts[i].tri_uv) for i in group.parts])
         tri = np.concatenate([plan.layouts[i].tri_uv for i in group.parts]) * (group.width, group.height)
         hits = rasterize(tri, group.width, group.height, n, CONSERVATIVE_REACH)
-        keep, share = _nearest(hits.sample, hits.dist)
+        keep, hit_weight = _nearest(hits.sample, hits.dist, row, n, group.width)
         ends = np.searchsorted(hits.tri, first)  # each part's first hit
         # The image's arrays are allocated once, and each part's kept hits written into its slice.
         rows = np.flatnonzero(keep)
         starts = np.searchsorted(rows, ends)
         kept = len(rows)
         points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
-        part_of = np.empty(kept, np.int64)
+        part_of, texel, weight = np.empty(kept, np.int64), np.empty(kept, np.int64), np.empty(kept)
         for k, i in enumerate(group.parts):
             part, layout = scene.parts[i], plan.layouts[i]
             mine = slice(starts[k], starts[k + 1])
             flat = face_normals[part.face_offset: part.face_offset + part.face_count]
             # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
-            _surface_at(rows[mine], hits.tri, hits.sample, tri, n, row, first[k], layout.tri_face,
-                        part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices, vertex_normals, flat,
-                        points[mine], normals[mine], active[mine])
+            _surface_at(rows[mine], hits.tri, hits.sample, hit_weight, tri, n, row, group.width, first[k],
+                        layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
+                        vertex_normals, flat, points[mine], normals[mine], active[mine], texel[mine], weight[mine])
             part_of[mine] = i
-        sample = hits.sample[rows]
-        texel = (sample // row // n) * group.width + (sample % row) // n
-        weight = 1.0 / share[rows]  # each kept sub-sample is 1/share of its sample
-        del hits, sample, keep, share, rows
-        weight /= np.bincount(texel, weights=weight, minlength=group.width * group.height)[texel]  # texel means
+        del hits, keep, hit_weight, rows
         out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
     if not out:
         empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
@@ -132,43 +128,58 @@ def check_texture_memory(plan: UvPlan, supersample: int) -> None:
     budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)
 
 
-def _nearest(sample: np.ndarray, dist: np.ndarray):
-    """(keep mask, count of kept rows for the same sample): rows at their sample's minimum distance."""
+def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int):
+    """(keep mask, weight) of hits at flat ``sample`` indices (``row`` to a sample row, ``n`` x ``n`` to a
+    texel ``width`` texels wide): the rows at their sample's minimum distance are kept, and weigh
+    1 / (kept rows of their sample x covered samples of their texel), so a texel's weights sum to 1."""
     if not len(sample):
         return np.zeros(0, bool), np.zeros(0)
     keep = np.empty(len(sample), np.bool_)
-    share = np.empty(len(sample))
-    _nearest_kernel(sample, dist, int(sample.max()) + 1, keep, share)
-    return keep, share
+    weight = np.empty(len(sample))
+    _nearest_kernel(sample, dist, int(sample.max()) + 1, row, n, width, keep, weight)
+    return keep, weight
 
 
 @njit(cache=True)
-def _nearest_kernel(sample, dist, size, keep, share):
-    """Two passes over a dense per-sample array (a lexsort of 10M rows cost 0.5 s at 2048^2)."""
+def _nearest_kernel(sample, dist, size, row, n, width, keep, weight):
+    """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2)."""
     best = np.full(size, np.inf)
     for i in range(len(sample)):
         if dist[i] < best[sample[i]]:
             best[sample[i]] = dist[i]
-    count = np.zeros(size)
+    count = np.zeros(size, np.int32)
     for i in range(len(sample)):
         keep[i] = dist[i] <= best[sample[i]] + 1e-9
         if keep[i]:
-            count[sample[i]] += 1.0
+            count[sample[i]] += 1
+    covered = np.zeros(_texel(size - 1, row, n, width) + 1, np.int32)
+    for s in range(size):
+        if count[s]:
+            covered[_texel(s, row, n, width)] += 1
     for i in range(len(sample)):
-        share[i] = count[sample[i]]
+        weight[i] = 1.0 / (count[sample[i]] * covered[_texel(sample[i], row, n, width)]) if keep[i] else 0.0
+
+
+@njit(cache=True, inline="always")
+def _texel(sample, row, n, width):
+    """The texel (y * width + x) of flat sample index ``sample`` (y * row + x on the n-times-finer grid)."""
+    return (sample // row // n) * width + (sample % row) // n
 
 
 @njit(cache=True, parallel=True)
-def _surface_at(rows, hit_tri, hit_sample, tri, n, row, first, tri_face, corner, vertices, vertex_normals, flat, p,
-                normal, active):
-    """Position ``p``, unit probe ``normal`` and ``active`` of hits ``rows`` (of triangles ``first`` on, in
-    ``tri``, the texel-space triangles rasterised at ``n`` samples a texel, ``row`` to a sample row):
-    barycentric sums over the corners of their triangle's face, sum_k b[k] * X[corner[face, k]], with the
-    barycentrics the raster pass found (``raster.hit_barycentrics``); a normal that cancels (opposed vertex
-    normals, under 1e-6) takes the face's ``flat`` normal (zero for a degenerate face: inactive)."""
+def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first, tri_face, corner, vertices,
+                vertex_normals, flat, p, normal, active, texel, weight):
+    """Position ``p``, unit probe ``normal``, ``active``, ``texel`` and ``weight`` of hits ``rows`` (of
+    triangles ``first`` on, in ``tri``, the texel-space triangles rasterised at ``n`` samples a texel,
+    ``row`` to a sample row, ``width`` texels to an image row): barycentric sums over the corners of their
+    triangle's face, sum_k b[k] * X[corner[face, k]], with the barycentrics the raster pass found
+    (``raster.hit_barycentrics``); a normal that cancels (opposed vertex normals, under 1e-6) takes the
+    face's ``flat`` normal (zero for a degenerate face: inactive)."""
     for r in prange(len(rows)):
         h = rows[r]
         t = hit_tri[h]
+        texel[r] = _texel(hit_sample[h], row, n, width)
+        weight[r] = hit_weight[h]
         b = hit_barycentrics(tri, t, hit_sample[h] % row, hit_sample[h] // row, n)
         face = tri_face[t - first]
         for a in range(3):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from aobake.jit import SMALL
-from aobake.load import _cross_kernel
+from aobake.load import _cross_kernel, row_bounds
 from aobake.sdf import _cells_of_taps, _mark_cells_of_taps, _tap_keys
 
 from conftest import ROOT, asset
@@ -70,6 +70,21 @@ def test_numpy_tap_cells_equal_the_kernels():
     _mark_cells_of_taps(np.tile(points, (many, 1)), np.tile(normals, (many, 1)), heights, center, origin, cell,
                         shape, mark)
     assert np.array_equal(np.flatnonzero(mark), np.unique(keys))
+
+
+@pytest.mark.parametrize("odd", [None, np.nan, np.inf, -np.inf])
+def test_row_bounds_equal_numpys_min_and_max(odd):
+    rng = np.random.default_rng(11)
+    for rows in (SMALL + 7, 1000):  # the kernel's path, and numpy's
+        points = rng.normal(size=(rows, 3)) * [1.0, 1e6, 1e-6] + [0.0, -3e5, 7.0]
+        if odd is not None:
+            points[rows // 3, 1] = odd
+        want = np.stack([points.min(axis=0), points.max(axis=0)])
+        assert np.array_equal(row_bounds(points), want, equal_nan=True)
+    # a column's extremes in the last rows of the last block
+    points = np.zeros((SMALL * 3 + 1, 3))
+    points[-1] = [-1.0, 2.0, 3.0]
+    assert np.array_equal(row_bounds(points), [[-1, 0, 0], [0, 2, 3]])
 
 
 FAULTS = """
@@ -141,7 +156,7 @@ THREADS = """
 import threading
 import numpy as np
 from aobake.jit import SMALL
-from aobake.load import _cross_kernel
+from aobake.load import _cross_kernel, row_bounds
 from aobake.texels import nearest_covered
 rng = np.random.default_rng(5)
 v, f = rng.normal(size=(300, 3)), rng.integers(0, 300, size=(5000, 3))
