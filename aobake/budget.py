@@ -76,8 +76,9 @@ def small_pages() -> bool:
     host backs guest memory lazily (Firecracker here, with free page reporting), a huge page's first touch
     costs the host a fault per 2 MiB block it has reclaimed: a fresh 500 MiB array took 2.4-3.6 ms per MiB
     to touch with huge pages and 0.36-0.43 with 4 KiB ones (six interleaved processes each).  A texture
-    bake touches its heap once (the truck's 2048^2: 620 MB), so this was most of the stage-to-stage
-    variance of a whole process.  False where numpy has no such switch or the variable is set.
+    bake touches most of its heap once (the truck's 2048^2: 620 MB), so this was most of its run-to-run
+    spread: 3.44 -> 2.46 s (median of 5, interleaved).  False where numpy has no such switch or the
+    variable is set.
     """
     if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
         return False
