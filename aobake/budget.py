@@ -84,7 +84,8 @@ def small_pages() -> bool:
         return False
     import numpy as np
 
-    switch = getattr(getattr(getattr(np, "_core", None), "multiarray", None), "_set_madvise_hugepage", None)
+    core = getattr(np, "_core", None) or np.core  # numpy 2's name, else numpy 1's
+    switch = getattr(getattr(core, "multiarray", None), "_set_madvise_hugepage", None)
     if switch is None:
         return False
     switch(False)

@@ -184,16 +184,15 @@ def row_bounds(points: np.ndarray) -> np.ndarray:
     """(2, C) min and max of each column of ``points`` (N, C), N > 0, as numpy's min and max give them.
 
     From ``SMALL`` float64 (N, 3) rows on, one compiled pass over the rows in parallel blocks (the truck
-    2048^2 bake's 2.2M texel points: 30 -> 3 ms), numpy's for a column holding a NaN or an infinity; under
+    2048^2 bake's 2.2M texel points: 30 -> 5 ms), numpy's for a column holding a NaN or an infinity; under
     it one strided numpy pass per column, 4x faster than ``min(axis=0)`` on millions of rows.
     """
     if len(points) >= SMALL and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3:
         blocks = np.empty((BOUNDS_BLOCKS, 3, 3))
         _bounds_kernel(points, blocks)
         out = np.stack([blocks[:, 0].min(axis=0), blocks[:, 1].max(axis=0)])
-        odd = ~np.isfinite(blocks[:, 2].sum(axis=0))  # (a column holding NaN or an infinity)
-        out[:, odd] = [[points[:, k].min() for k in np.flatnonzero(odd)],
-                       [points[:, k].max() for k in np.flatnonzero(odd)]]
+        for k in np.flatnonzero(~np.isfinite(blocks[:, 2].sum(axis=0))):  # a column holding NaN or an infinity
+            out[:, k] = points[:, k].min(), points[:, k].max()
         return out
     return np.array([[points[:, k].min() for k in range(points.shape[1])],
                      [points[:, k].max() for k in range(points.shape[1])]])

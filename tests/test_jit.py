@@ -156,7 +156,7 @@ THREADS = """
 import threading
 import numpy as np
 from aobake.jit import SMALL
-from aobake.load import _cross_kernel, row_bounds
+from aobake.load import _cross_kernel
 from aobake.texels import nearest_covered
 rng = np.random.default_rng(5)
 v, f = rng.normal(size=(300, 3)), rng.integers(0, 300, size=(5000, 3))
