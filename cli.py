@@ -1,3 +1,3 @@
-from aobake.cli import run
+from aobake.tools.cli import run
 
 run()

@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import __version__
+from aobake.core.version import __version__
 
 Progress = Callable[[str, str], None]  # (stage, message)
 

@@ -22,7 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from aobake.study import STEP, _Samples, evaluate, plot, study, table  # noqa: E402
+from aobake.tools.study import STEP, _Samples, evaluate, plot, study, table# noqa: E402
 
 STUDY = [  # (file, kind, texture)
     ("stanford-bunny.obj", "scan", None),
@@ -38,12 +38,12 @@ DOCS = ROOT / "docs"
 
 def crops(path: Path, size: int, rays: int) -> list[tuple[str, str]]:
     """Side-by-side crops (default | exact | ray-traced) around the largest errors of the default bake."""
-    from aobake.image import encode_png
-    from aobake.load import load_scene
+    from aobake.io.image import encode_png
+    from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.raytrace import raytrace_ao
-    from aobake.settings import DEFAULTS
-    from aobake.texels import ao_images
+    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.core.settings import DEFAULTS
+    from aobake.sampling.texels import ao_images
 
     base = DEFAULTS.replace(texture=size)
     scene = load_scene(path)

@@ -26,13 +26,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from aobake.load import load_scene  # noqa: E402
-from aobake.pipeline import resolve_radius  # noqa: E402
-from aobake.samples import vertex_samples  # noqa: E402
-from aobake.raster import CONSERVATIVE_REACH, rasterize  # noqa: E402
-from aobake.sdf import ExactSdf, build_field  # noqa: E402
-from aobake.uv import CHUNK_FACES, HALF_GRID_FACES, generate_layout  # noqa: E402
-from aobake.settings import DEFAULTS  # noqa: E402
+from aobake.io.load import load_scene# noqa: E402
+from aobake.pipeline import resolve_radius# noqa: E402
+from aobake.sampling.vertices import vertex_samples# noqa: E402
+from aobake.sampling.raster import CONSERVATIVE_REACH, rasterize# noqa: E402
+from aobake.fields.build import build_field
+from aobake.fields.exact import ExactSdf# noqa: E402
+from aobake.sampling.uv import CHUNK_FACES, HALF_GRID_FACES, generate_layout# noqa: E402
+from aobake.core.settings import DEFAULTS# noqa: E402
 
 FIELD_WORKLOADS = [("stanford-bunny.obj", None), ("derived/stanford-bunny_subdiv2_1.1M.ply", None),
                    ("CesiumMilkTruck.glb", 2048)]
@@ -43,8 +44,8 @@ def grid_nodes(scene, size):
     settings = DEFAULTS.replace(texture=size)
     samples = vertex_samples(scene)
     if size:
-        from aobake.texels import texel_samples
-        from aobake.uv import plan_uvs
+        from aobake.sampling.texels import texel_samples
+        from aobake.sampling.uv import plan_uvs
 
         samples = texel_samples(scene, plan_uvs(scene, settings), samples.normals).samples
     captured = []

@@ -1,4 +1,4 @@
-"""Grid cell size against error and time (the README's cell-size table).
+"""Grid cell size against error and time (the cell-size table of docs/how-it-works.md).
 
     python benchmarks/grid_error.py [--assets ../shared/assets]
 
@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from aobake.accuracy import grid_errors
-from aobake.load import load_scene
+from aobake.tools.accuracy import grid_errors
+from aobake.io.load import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ["stanford-bunny.obj", "CesiumMilkTruck.glb", "spot/spot_triangulated.obj", "fandisk.obj", "ogre.obj"]

@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from aobake.study import machine, run_process  # noqa: E402
+from aobake.tools.study import machine, run_process# noqa: E402
 
 WORKLOADS = [
     {"key": "bunny-vertex", "file": "stanford-bunny.obj", "args": [], "target": "under 1.5 s",
@@ -53,7 +53,8 @@ NOISE_LIMIT = 1 / 255
 def ours(path: Path, args: list[str], runs: int, tmp: Path, src: Path | None = None) -> dict:
     """Median whole-process figures of ``aobake bake path out.glb args`` (``src``: another checkout)."""
     out, report = tmp / "out.glb", tmp / "report.json"
-    cmd = [sys.executable, "-m", "aobake.cli", "bake", str(path), str(out), *args, "--report", str(report), "-q"]
+    cmd = [sys.executable, "-m", entry_module(src or ROOT), "bake", str(path), str(out), *args, "--report", str(report),
+           "-q"]
     records = []
     for _ in range(runs):
         if src is not None:
@@ -78,6 +79,12 @@ def ours(path: Path, args: list[str], runs: int, tmp: Path, src: Path | None = N
     return result
 
 
+def entry_module(src: Path) -> str:
+    """The module that runs the command line in checkout ``src`` (``aobake.cli`` before the layout of
+    issue 16)."""
+    return "aobake" if (src / "aobake" / "__main__.py").exists() else "aobake.cli"
+
+
 def _in(src: Path, cmd: list[str]):
     import os
 
@@ -89,14 +96,14 @@ def _in(src: Path, cmd: list[str]):
 
 def peer(path: Path, size: int, rays: int, seed: int = 0) -> dict:
     """Embree AO on the samples aobake bakes (vertices, or the texels of its layout at ``size``)."""
-    from aobake.image import encode_png
-    from aobake.load import load_scene
+    from aobake.io.image import encode_png
+    from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.raytrace import raytrace_ao
-    from aobake.samples import vertex_samples
-    from aobake.settings import DEFAULTS
-    from aobake.texels import ao_images, texel_samples
-    from aobake.uv import plan_uvs
+    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.core.settings import DEFAULTS
+    from aobake.sampling.texels import ao_images, texel_samples
+    from aobake.sampling.uv import plan_uvs
 
     settings = DEFAULTS.replace(texture=size or None)
     scene = load_scene(path)
@@ -127,11 +134,11 @@ def noise_free_rays(path: Path, limit: float = NOISE_LIMIT) -> dict:
     deviation of a vertex's estimate (stratified cosine rays), sqrt(mean (a - b)^2 / 2) over the vertices
     for two seeds a, b.  (Up to session 4 this was mean |a - b| / sqrt 2, which reads 0.8 of the standard
     deviation for Gaussian noise: it understated the noise; both are recorded.)"""
-    from aobake.load import load_scene
+    from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.raytrace import raytrace_ao
-    from aobake.samples import vertex_samples
-    from aobake.settings import DEFAULTS
+    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.core.settings import DEFAULTS
 
     scene = load_scene(path)
     s = vertex_samples(scene)
@@ -153,7 +160,7 @@ def blender(baked: Path, size: int, radius: float, samples: int = 64) -> dict | 
     exe = shutil.which("blender")
     if exe is None:
         return None
-    from aobake.gltf import open_document
+    from aobake.io.gltf import open_document
 
     doc = open_document(baked)
     sets = [m.occlusionTexture.texCoord or 0 for m in doc.gltf.materials if m.occlusionTexture is not None]
@@ -298,6 +305,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1 run, no scaling")
     ap.add_argument("--igea", action="store_true", help="also igea.ply at 4096^2 (minutes)")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the scaling runs (and the doc and plot)")
     ap.add_argument("--baseline", type=Path, default=None, help="an older checkout: its 'before' figures")
     ap.add_argument("--assets", type=Path, default=ASSETS)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "perf.json")
@@ -338,7 +346,7 @@ def main() -> None:
                                                                             f"(noise < 1/255)", aim="at least 10x"))
                 if size and w["key"].startswith("truck"):
                     bake_args = w["args"]
-                    subprocess.run([sys.executable, "-m", "aobake.cli", "bake", str(path), str(tmp / "for_blender.glb"),
+                    subprocess.run([sys.executable, "-m", "aobake", "bake", str(path), str(tmp / "for_blender.glb"),
                                     *bake_args, "-q"], check=True)
                     b = blender(tmp / "for_blender.glb", size, r["radius"])
                     if b:
@@ -349,14 +357,14 @@ def main() -> None:
                     print(f"{'':16s} {p['name']}: {p['wall']:.2f} s ({p['wall'] / r['wall']:.2f}x)", flush=True)
             record["workloads"].append(entry)
         record["noise"] = noise
-        if not args.quick:
+        if not (args.quick or args.no_scaling):
             record["scaling"] = scaling(tmp, args.assets)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(record, indent=1))
-    if not args.quick:
+    if not (args.quick or args.no_scaling):
         write_doc(record, args.doc)
         plot(record, args.doc.with_name("performance_scaling.png"))
-    print(f"wrote {args.json}" + ("" if args.quick else f", {args.doc}"))
+    print(f"wrote {args.json}" + ("" if args.quick or args.no_scaling else f", {args.doc}"))
 
 
 if __name__ == "__main__":

@@ -23,6 +23,37 @@ MESH_FILES = sorted(
 GLTF_FILES = [p for p in MESH_FILES if p.lower().endswith((".gltf", ".glb"))]
 
 
+def pytest_sessionstart(session):
+    """The pinned glTF validator is installed by the test run itself where node and npm are (once)."""
+    ensure_validator()
+
+
+def ensure_validator() -> str | None:
+    """Install tools/validator's pinned gltf-validator (``npm ci``) if it is missing; None when it is
+    there, else why not (the validator tests skip with that reason, or fail in CI)."""
+    if (VALIDATOR / "node_modules" / "gltf-validator").is_dir():
+        return None
+    npm, node = shutil.which("npm"), shutil.which("node")
+    if npm is None or node is None:
+        return "node and npm are not installed: the glTF validator can't run"
+    done = subprocess.run([npm, "ci", "--prefix", str(VALIDATOR), "--no-audit", "--no-fund"], capture_output=True,
+                          text=True, timeout=600)
+    if done.returncode:
+        return f"npm ci --prefix tools/validator failed: {done.stderr.strip().splitlines()[-1:]}"
+    return None
+
+
+def pytest_terminal_summary(terminalreporter):
+    """What skipped, and why, in one line (pytest's own -rs lists every test)."""
+    reasons: dict[str, int] = {}
+    for report in terminalreporter.stats.get("skipped", []):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        reason = reason.removeprefix("Skipped: ")
+        reasons[reason] = reasons.get(reason, 0) + 1
+    if reasons:
+        terminalreporter.write_line("skipped: " + "; ".join(f"{n} x {why}" for why, n in sorted(reasons.items())))
+
+
 def asset(name: str) -> Path:
     path = ASSETS / name
     if not path.exists():
@@ -35,8 +66,9 @@ def asset(name: str) -> Path:
 def validate(*paths: Path) -> list[dict]:
     """Run the official Khronos glTF validator; returns one report per file."""
     node = shutil.which("node")
-    if node is None or not (VALIDATOR / "node_modules" / "gltf-validator").is_dir():
-        message = "gltf-validator not installed (npm ci --prefix tools/validator)"
+    missing = ensure_validator()
+    if node is None or missing:
+        message = f"gltf-validator not installed ({missing})"
         if IN_CI:
             pytest.fail(message)
         pytest.skip(message)

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from aobake.ao import calc_ao, tap_heights
-from aobake.sdf import ExactSdf, build_grid
+from aobake.estimators.calcao import calc_ao
+from aobake.geometry.taps import tap_heights
+from aobake.fields.exact import ExactSdf
+from aobake.fields.grid import build_grid
 
 from conftest import ASSETS, box_mesh
 
@@ -158,9 +160,9 @@ def test_translation_far_from_origin():
 def test_fused_grid_kernel_equals_the_generic_loop():
     """calcAO through an SdfGrid runs one compiled pass; it must equal, bit for bit, the per-tap loop
     over the grid's own ``__call__`` (the arithmetic of the tap keys), early stops and counts included."""
-    from aobake.load import load_scene
-    from aobake.samples import vertex_samples
-    from aobake.sdf import GridPair, sample_grid
+    from aobake.io.load import load_scene
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.fields.grid import GridPair, sample_grid
 
     scene = load_scene(ASSETS / "spot" / "spot_triangulated.obj")
     s = vertex_samples(scene)

@@ -7,12 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from aobake import sdf
-from aobake.accuracy import grid_errors
-from aobake.gltf import open_document
-from aobake.load import load_scene
+from aobake.fields import grid as grid_module
+from aobake.fields.signs import NEAR_CELLS
+from aobake.tools.accuracy import grid_errors
+from aobake.io.gltf import open_document
+from aobake.io.load import load_scene
 from aobake.pipeline import bake
-from aobake.settings import DEFAULTS
+from aobake.core.settings import DEFAULTS
 
 from conftest import MESH_FILES, asset, errors_of, validate
 
@@ -33,12 +34,15 @@ def test_every_asset_bakes(name, tmp_path):
 def test_auto_reads_the_taps_exactly_where_they_are_fewer_than_nodes():
     """method auto: spot's 3k vertices have fewer taps than their grid would have nodes, so the taps are
     read exactly (AO = method exact's, up to float32 distances); its 512^2 texels have more: the grid."""
-    from aobake.ao import evaluate_ao
+    from aobake.backends import estimator_for
+    from aobake.estimators.base import evaluate
     from aobake.pipeline import resolve_radius
-    from aobake.samples import vertex_samples
-    from aobake.sdf import SdfGrid, TapField, build_field
-    from aobake.texels import texel_samples
-    from aobake.uv import plan_uvs
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.fields.build import build_field
+    from aobake.fields.grid import SdfGrid
+    from aobake.fields.tapfield import TapField
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
 
     scene = load_scene(asset("spot/spot_triangulated.obj"))
     samples = vertex_samples(scene)
@@ -47,7 +51,7 @@ def test_auto_reads_the_taps_exactly_where_they_are_fewer_than_nodes():
     for method in ("auto", "exact", "grid"):
         settings = DEFAULTS.replace(method=method)
         occlusion = build_field(scene, samples, radius, settings)
-        ao[method] = evaluate_ao(occlusion, scene, samples, radius, settings).ao
+        ao[method] = evaluate(estimator_for(settings), occlusion, samples, radius, settings).ao
         if method == "auto":
             assert isinstance(occlusion.field, TapField)
             assert occlusion.counts()["sdf_values_computed"] <= 5 * len(samples.points) < occlusion.field.nodes
@@ -73,7 +77,7 @@ def test_grid_converges_to_exact(name):
 def spy_on_grid_signs(monkeypatch):
     """Record, for every grid the bake builds: (its signs, the winding number's signs at its nodes, the
     share of nodes that were interpolated, the share whose winding number was computed)."""
-    calls, real = [], sdf.grid_signs
+    calls, real = [], grid_module.grid_signs
 
     def spy(exact, ijk, distance, origin, cell):
         computed, winding = [0], exact.winding_number
@@ -85,17 +89,17 @@ def spy_on_grid_signs(monkeypatch):
         monkeypatch.setattr(exact, "winding_number", counting)
         signs = real(exact, ijk, distance, origin, cell)
         monkeypatch.setattr(exact, "winding_number", winding)
-        free = (distance >= sdf.NEAR_CELLS * cell) & (ijk % 2 == 1).any(axis=1)
+        free = (distance >= NEAR_CELLS * cell) & (ijk % 2 == 1).any(axis=1)
         calls.append((signs, exact.sign(ijk * cell + origin), free.mean(), computed[0] / max(len(ijk), 1)))
         return signs
 
-    monkeypatch.setattr(sdf, "grid_signs", spy)
+    monkeypatch.setattr(grid_module, "grid_signs", spy)
     return calls
 
 
 @pytest.mark.parametrize("name", MESH_FILES)
 def test_grid_signs_are_the_winding_numbers(name, tmp_path, monkeypatch):
-    # the grid interpolates the winding number away from surfaces (sdf.grid_signs): the same signs as
+    # the grid interpolates the winding number away from surfaces (fields.signs.grid_signs): the same signs as
     # computing it at every node, on every asset (open meshes, soups, inside-out shells, overlapping parts)
     calls = spy_on_grid_signs(monkeypatch)
     bake(asset(name), tmp_path / "out.glb", DEFAULTS.replace(method="grid"))

@@ -14,10 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from aobake.batch import (MANIFEST_NAME, Job, companions, discover, glob_regex, payload_of, plan,
-                          remove_stale_temporaries, run_batch)
+from aobake.tools.batch import MANIFEST_NAME, Job, companions, discover, glob_regex, payload_of, plan, remove_stale_temporaries, run_batch
 from aobake.pipeline import bake
-from aobake.settings import DEFAULTS, resolve_settings
+from aobake.core.settings import DEFAULTS, resolve_settings
 
 from conftest import asset
 
@@ -25,7 +24,7 @@ GOOD = ["Duck.glb", "TestScene.gltf", "capsule.obj", "teapot.obj", "sub/spot/spo
 
 
 def aobake(*args, check_rc=None, **kw):
-    run = subprocess.run([sys.executable, "-m", "aobake.cli", "bake", *map(str, args)], capture_output=True,
+    run = subprocess.run([sys.executable, "-m", "aobake", "bake", *map(str, args)], capture_output=True,
                          text=True, **kw)
     if check_rc is not None:
         assert run.returncode == check_rc, run.stderr + run.stdout
@@ -90,7 +89,7 @@ def test_companions_and_payload(folder, tmp_path):
 
 
 def test_output_on_input_is_refused(folder):
-    from aobake.errors import OutputError
+    from aobake.core.errors import OutputError
 
     with pytest.raises(OutputError, match="output folder is the input folder"):
         plan(folder, folder)
@@ -167,7 +166,7 @@ def test_killed_batch_resumes_to_the_same_outputs(folder, tmp_path):
     clean = tmp_path / "clean"
     aobake(folder, "-o", clean, "--exclude", "wip/**", "-j", "1", check_rc=0)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "aobake.cli", "bake", str(folder), "-o", str(out), "--exclude",
+    proc = subprocess.Popen([sys.executable, "-m", "aobake", "bake", str(folder), "-o", str(out), "--exclude",
                              "wip/**", "-j", "1", "-q"], start_new_session=True)
     manifest = out / MANIFEST_NAME
     deadline = time.time() + 120
@@ -230,8 +229,8 @@ def test_flags_override_folder_configs(folder, tmp_path):
 
 def test_terminal_progress_bar_and_plain_lines(capsys):
     """The bar (a terminal) shows done/total and the files in flight with their stage; plain lines otherwise."""
-    from aobake.batch import Outcome
-    from aobake.batch_cli import Display, summary
+    from aobake.tools.batch import Outcome
+    from aobake.tools.batch_cli import Display, summary
 
     for terminal in (True, False):
         display = Display(quiet=False, verbose=True, terminal=terminal)

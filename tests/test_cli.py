@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from aobake.cli import main
+from aobake.tools.cli import main
 
 from conftest import ROOT, asset
 
@@ -127,7 +127,7 @@ def test_installed_command_end_to_end(tmp_path):
                              (["bake", str(SAMPLE), str(out), "--rays", "5"], 2, "--rays")):
         proc = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300)
         assert proc.returncode == code and text in proc.stderr, (proc.returncode, proc.stderr)
-    proc = subprocess.run([sys.executable, "-m", "aobake.cli", "info", str(SAMPLE)], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "aobake", "info", str(SAMPLE)], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout == run("info", SAMPLE).output  # every line reached the pipe
 
 

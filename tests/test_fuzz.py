@@ -19,7 +19,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aobake.cli import main
+from aobake.tools.cli import main
 
 from conftest import write_gltf
 

@@ -10,14 +10,14 @@ import numpy as np
 import pygltflib
 import pytest
 
-from aobake.ao import calc_ao
-from aobake.gltf import open_document
-from aobake.load import load_scene
+from aobake.estimators.calcao import calc_ao
+from aobake.io.gltf import open_document
+from aobake.io.load import load_scene
 from aobake.pipeline import resolve_radius
-from aobake.samples import vertex_samples
-from aobake.sdf import ExactSdf
-from aobake.settings import DEFAULTS
-from aobake.write import RAMP_WIDTH, write_output
+from aobake.sampling.vertices import vertex_samples
+from aobake.fields.exact import ExactSdf
+from aobake.core.settings import DEFAULTS
+from aobake.output.vertex import RAMP_WIDTH, write_output
 
 from conftest import GLTF_FILES, asset, errors_of, validate
 
@@ -148,7 +148,7 @@ def test_existing_color_is_kept(tmp_path):
     first = src_doc.accessor(src_doc.gltf.meshes[0].primitives[0].attributes.COLOR_0)
     assert np.allclose(doc2.accessor(prim.attributes.COLOR_1), first)
     assert np.allclose(doc2.accessor(prim.attributes.COLOR_0), first * 0.5, atol=1e-6)
-    from aobake.errors import OutputError
+    from aobake.core.errors import OutputError
     with pytest.raises(OutputError, match="COLOR_0"):
         write_output(scene2, np.ones(len(scene2.vertices)), tmp_path / "x.glb",
                      DEFAULTS.replace(existing_color="error"))

@@ -8,13 +8,13 @@ import pygltflib
 import pytest
 from click.testing import CliRunner
 
-from aobake.cli import main
-from aobake.errors import OutputError
-from aobake.gltf import open_document
-from aobake.load import load_scene
+from aobake.tools.cli import main
+from aobake.core.errors import OutputError
+from aobake.io.gltf import open_document
+from aobake.io.load import load_scene
 from aobake.pipeline import bake
-from aobake.settings import DEFAULTS
-from aobake.write import check_folder
+from aobake.core.settings import DEFAULTS
+from aobake.io.files import check_folder
 
 from conftest import ROOT, asset, box_mesh, write_gltf
 
@@ -89,15 +89,16 @@ def test_normals_pointing_into_a_solid_are_turned(tmp_path):
 
 def test_inconsistent_winding_on_a_real_scan():
     """bunny.ply: 125 non-manifold edges, 87 duplicate faces, inconsistent winding."""
-    from aobake.ao import evaluate_ao
-    from aobake.samples import vertex_samples
-    from aobake.sdf import build_field
+    from aobake.backends import estimator_for
+    from aobake.estimators.base import evaluate
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.fields.build import build_field
 
     scene = load_scene(asset("bunny.ply"))
     samples = vertex_samples(scene)
     radius = 0.1 * scene.diagonal
     occlusion = build_field(scene, samples, radius, DEFAULTS)
-    ao = evaluate_ao(occlusion, scene, samples, radius, DEFAULTS).ao
+    ao = evaluate(estimator_for(DEFAULTS), occlusion, samples, radius, DEFAULTS).ao
     assert occlusion.flipped > 0
     assert np.isfinite(ao).all() and ao.min() >= 0 and ao.max() <= 1
     assert (ao[samples.active] < 0.05).mean() < 0.001  # black vertices: 9 before, 2 after (of 8,171)
@@ -105,9 +106,10 @@ def test_inconsistent_winding_on_a_real_scan():
 
 def test_flat_sheet_has_no_black_side():
     """alligator.obj: an exactly flat single-sided sheet, 1000 units wide; nothing occludes it."""
-    from aobake.ao import evaluate_ao
-    from aobake.samples import vertex_samples
-    from aobake.sdf import build_field
+    from aobake.backends import estimator_for
+    from aobake.estimators.base import evaluate
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.fields.build import build_field
 
     scene = load_scene(asset("alligator.obj"))
     samples = vertex_samples(scene)
@@ -116,7 +118,7 @@ def test_flat_sheet_has_no_black_side():
         settings = DEFAULTS.replace(two_sided=mode)
         occlusion = build_field(scene, samples, radius, settings)
         assert occlusion.sheets == ((0,) if mode == "on" else ())  # a lone single-sided part is not tested
-        ao = evaluate_ao(occlusion, scene, samples, radius, settings).ao
+        ao = evaluate(estimator_for(settings), occlusion, samples, radius, settings).ao
         assert ao[samples.active].min() > 0.99, mode
 
 

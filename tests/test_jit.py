@@ -11,17 +11,18 @@ import sys
 import numpy as np
 import pytest
 
-from aobake.jit import SMALL
-from aobake.load import _cross_kernel, row_bounds
-from aobake.sdf import _cells_of_taps, _mark_cells_of_taps, _tap_keys
+from aobake.core.jit import SMALL
+from aobake.geometry.bounds import row_bounds
+from aobake.io.scene import _cross_kernel
+from aobake.fields.grid import _cells_of_taps, _mark_cells_of_taps, _tap_keys
 
 from conftest import ROOT, asset
 
 
 def test_a_small_vertex_bake_never_imports_numba(tmp_path):
     out = tmp_path / "spot.glb"
-    code = ("import json, sys; from aobake.pipeline import bake; "
-            f"r = bake({str(asset('spot/spot_triangulated.obj'))!r}, {str(out)!r}); "
+    code = ("import json, sys, aobake; "
+            f"r = aobake.bake({str(asset('spot/spot_triangulated.obj'))!r}, {str(out)!r}); "
             "print(json.dumps([('numba' in sys.modules), r.counts['samples']]))")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     numba_loaded, samples = json.loads(done.stdout.strip().splitlines()[-1])
@@ -30,8 +31,8 @@ def test_a_small_vertex_bake_never_imports_numba(tmp_path):
 
 
 def test_a_texture_bake_does_import_it(tmp_path):
-    code = ("import sys; from aobake.pipeline import bake; from aobake.settings import DEFAULTS; "
-            f"bake({str(asset('Duck.glb'))!r}, {str(tmp_path / 'duck.glb')!r}, DEFAULTS.replace(texture=64)); "
+    code = ("import sys, aobake; "
+            f"aobake.bake({str(asset('Duck.glb'))!r}, {str(tmp_path / 'duck.glb')!r}, texture=64); "
             "print('numba' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert done.stdout.strip().splitlines()[-1] == "True"  # the check above can fail
@@ -91,7 +92,7 @@ FAULTS = """
 import resource, sys
 import numpy as np
 import pytest
-from aobake.budget import keep_freed_memory
+from aobake.core.budget import keep_freed_memory
 kept = keep_freed_memory() if sys.argv[1] == "keep" else None
 a = np.ones(1 << 23); del a               # 64 MiB, touched, freed
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -115,7 +116,7 @@ def test_the_command_lines_malloc_reuses_freed_memory():
 HUGE = """
 import sys
 import numpy as np
-from aobake.budget import small_pages
+from aobake.core.budget import small_pages
 def huge_kib():
     with open("/proc/self/smaps_rollup") as fh:
         return next(int(line.split()[1]) for line in fh if line.startswith("AnonHugePages:"))
@@ -155,9 +156,9 @@ def test_the_command_lines_arrays_take_small_pages():
 THREADS = """
 import threading
 import numpy as np
-from aobake.jit import SMALL
-from aobake.load import _cross_kernel
-from aobake.texels import nearest_covered
+from aobake.core.jit import SMALL
+from aobake.io.scene import _cross_kernel
+from aobake.sampling.texels import nearest_covered
 rng = np.random.default_rng(5)
 v, f = rng.normal(size=(300, 3)), rng.integers(0, 300, size=(5000, 3))
 mask = rng.random((64, 64)) < 0.05

@@ -9,8 +9,8 @@ import pygltflib
 import pytest
 import trimesh
 
-from aobake.errors import InvalidMeshError, LoadError
-from aobake.load import load_scene, triangulate_mode
+from aobake.core.errors import InvalidMeshError, LoadError
+from aobake.io.load import load_scene, triangulate_mode
 
 from conftest import asset, box_mesh
 
@@ -147,7 +147,7 @@ def test_unsupported_suffix(tmp_path):
 def test_obj_vertices_read_as_2d_are_refused(tmp_path):
     """Found by the fuzz run: a carriage return inside a 'v' line made trimesh read (V, 2) positions,
     which crashed the baker ("internal error")."""
-    from aobake.errors import LoadError
+    from aobake.core.errors import LoadError
 
     bad = tmp_path / "cr.obj"
     bad.write_bytes(b"v -0.5 -0.\r5 -0.5\nv 0.5 -0.5 -0.5\nv 0.5 0.5 -0.5\nv -0.5 0.5 -0.5\nf 1 2 3\nf 1 3 4\n")

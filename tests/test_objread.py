@@ -10,9 +10,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aobake import load
-from aobake.load import load_scene
-from aobake.objread import read_plain_obj
+from aobake.io import load
+from aobake.io.load import load_scene
+from aobake.io.objread import read_plain_obj
 
 from conftest import ASSETS, asset
 

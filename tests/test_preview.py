@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from aobake.pipeline import bake
-from aobake.preview import SKY_COLOR, _linear_to_srgb, panels, preview, read_look, render
-from aobake.settings import DEFAULTS
+from aobake.tools.preview import SKY_COLOR, _linear_to_srgb, panels, preview, read_look, render
+from aobake.core.settings import DEFAULTS
 
 from conftest import GLTF_FILES, asset, read_image, write_gltf
 from test_texture import A, H, floor_and_wall_scene
@@ -115,19 +115,19 @@ def test_compare_with_itself_and_with_another_bake(tmp_path):
 
 def test_preview_cli_and_bake_preview(tmp_path):
     out, png = tmp_path / "duck.glb", tmp_path / "duck.png"
-    run = subprocess.run([sys.executable, "-m", "aobake.cli", "bake", str(asset("Duck.glb")), str(out),
+    run = subprocess.run([sys.executable, "-m", "aobake", "bake", str(asset("Duck.glb")), str(out),
                           "--preview", str(png)], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert read_image(png).shape[1] == 5 * 512 + 6 * 8
-    run = subprocess.run([sys.executable, "-m", "aobake.cli", "preview", str(out), "-o", str(tmp_path / "c.png"),
+    run = subprocess.run([sys.executable, "-m", "aobake", "preview", str(out), "-o", str(tmp_path / "c.png"),
                           "--compare", str(asset("Duck.glb")), "--size", "96", "--views", "front", "--json"],
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout)["mean_abs_difference"] > 0  # the input has no AO: all white
-    bad = subprocess.run([sys.executable, "-m", "aobake.cli", "preview", str(tmp_path / "missing.glb"), "-o",
+    bad = subprocess.run([sys.executable, "-m", "aobake", "preview", str(tmp_path / "missing.glb"), "-o",
                           str(tmp_path / "m.png")], capture_output=True, text=True)
     assert bad.returncode == 3 and "missing.glb" in bad.stderr and not (tmp_path / "m.png").exists()
-    bad = subprocess.run([sys.executable, "-m", "aobake.cli", "preview", str(out), "-o", str(tmp_path / "m.jpg")],
+    bad = subprocess.run([sys.executable, "-m", "aobake", "preview", str(out), "-o", str(tmp_path / "m.jpg")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "PNG" in bad.stderr
 

@@ -13,12 +13,13 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aobake.ao import calc_ao
-from aobake.load import Scene
+from aobake.estimators.calcao import calc_ao
+from aobake.io.scene import Scene
 from aobake.pipeline import bake
-from aobake.samples import vertex_samples
-from aobake.sdf import ExactSdf, sample_grid
-from aobake.settings import DEFAULTS
+from aobake.sampling.vertices import vertex_samples
+from aobake.fields.exact import ExactSdf
+from aobake.fields.grid import sample_grid
+from aobake.core.settings import DEFAULTS
 
 from conftest import ROOT
 
@@ -115,8 +116,8 @@ def test_same_texture_bake_gives_the_same_bytes(tmp_path):
 
 
 def test_a_texture_too_big_for_memory_is_refused_first(tmp_path, monkeypatch):
-    from aobake import budget
-    from aobake.errors import ResourceError
+    from aobake.core import budget
+    from aobake.core.errors import ResourceError
 
     monkeypatch.setattr(budget, "available_bytes", lambda: 64 << 20)  # a 64 MiB machine
     out = tmp_path / "o.glb"
@@ -144,7 +145,7 @@ def _room_scene(tmp_path, with_content=True):
 
 
 def test_an_inside_out_shell_around_geometry_is_a_room(tmp_path):
-    from aobake.gltf import open_document
+    from aobake.io.gltf import open_document
 
     src = _room_scene(tmp_path)
     settings = DEFAULTS.replace(radius=0.3, encoding="attribute", method="exact")
@@ -166,7 +167,7 @@ def test_an_inside_out_shell_around_geometry_is_a_room(tmp_path):
 
 def test_an_empty_inside_out_shell_stays_solid_and_is_probed_outward(tmp_path):
     """Its normals (from its winding) point into it: probed along them it came out black (AO 0)."""
-    from aobake.gltf import open_document
+    from aobake.io.gltf import open_document
 
     out = tmp_path / "o.glb"
     report = bake(_room_scene(tmp_path, with_content=False), out, DEFAULTS.replace(encoding="attribute"))

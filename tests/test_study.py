@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from aobake.ao import calc_ao, probe_directions, tap_heights
-from aobake.cli import main
-from aobake.errors import SettingsError
+from aobake.estimators.calcao import calc_ao
+from aobake.geometry.taps import probe_directions, tap_heights
+from aobake.tools.cli import main
+from aobake.core.errors import SettingsError
 from aobake.pipeline import bake
-from aobake.raytrace import cosine_directions, raytrace_ao
-from aobake.settings import DEFAULTS, PRESETS, settings_from_mapping
-from aobake.study import discretisation_error, model_error, reference_noise
+from aobake.estimators.raytrace import cosine_directions, raytrace_ao
+from aobake.core.settings import DEFAULTS, PRESETS, settings_from_mapping
+from aobake.tools.study import discretisation_error, model_error, reference_noise
 
 from conftest import ROOT, box_mesh
 

@@ -7,17 +7,17 @@ import pygltflib
 import pytest
 import trimesh
 
-from aobake.ao import calc_ao
-from aobake.errors import OutputError, SettingsError
-from aobake.gltf import open_document
-from aobake.load import load_scene
+from aobake.estimators.calcao import calc_ao
+from aobake.core.errors import OutputError, SettingsError
+from aobake.io.gltf import open_document
+from aobake.io.load import load_scene
 from aobake.pipeline import bake, resolve_radius
-from aobake.samples import Samples, vertex_samples
-from aobake.sdf import ExactSdf
-from aobake.settings import DEFAULTS
-from aobake.texels import TexelSamples, ao_images, texel_samples
-from aobake.uv import MapGroup, UvPlan, plan_uvs
-from aobake.write_texture import write_texture_output
+from aobake.sampling.vertices import Samples, vertex_samples
+from aobake.fields.exact import ExactSdf
+from aobake.core.settings import DEFAULTS
+from aobake.sampling.texels import TexelSamples, ao_images, texel_samples
+from aobake.sampling.uv import MapGroup, UvPlan, plan_uvs
+from aobake.output.texture import write_texture_output
 
 from conftest import ROOT, asset, box_mesh, errors_of, read_image, validate, write_gltf
 
@@ -163,7 +163,7 @@ def test_seams_match_when_rendered_from_both_sides(tmp_path):
     pos, uv, faces = _primitive_arrays(doc, prim, k)
     pairs = seam_pairs(pos, uv, faces)
     assert len(pairs) > 20  # xatlas cut the capsule into charts
-    from aobake.image import image_bytes, decode
+    from aobake.io.image import image_bytes, decode
 
     blob, _ = image_bytes(doc, doc.gltf.materials[prim.material].occlusionTexture.index)
     image = decode(blob)[:, :, 0]
@@ -240,7 +240,7 @@ def test_generated_layout_keeps_every_attribute(tmp_path, name):
     out = tmp_path / "o.glb"
     bake(src, out, DEFAULTS.replace(texture=128, uv="generate"))
     before, after = open_document(src), open_document(out)
-    from aobake.load import triangulate_mode
+    from aobake.io.load import triangulate_mode
 
     checked = 0
     for m, (old_mesh, new_mesh) in enumerate(zip(before.gltf.meshes, after.gltf.meshes)):
@@ -286,7 +286,7 @@ def test_morph_targets_skins_and_colours_survive_a_new_layout(tmp_path):
     prim.attributes.WEIGHTS_0 = doc.add_accessor(w / w.sum(axis=1, keepdims=True))
     prim.targets = [{"POSITION": doc.add_accessor((sphere.vertex_normals * 0.1).astype(np.float32), minmax=True)}]
     gltf.meshes[0].weights = [0.5]
-    from aobake.write import gltf_files
+    from aobake.io.gltf_write import gltf_files
 
     files, _ = gltf_files(doc, src, tmp_path / "rich.glb")
     (tmp_path / "rich.glb").write_bytes(files[tmp_path / "rich.glb"])
@@ -452,8 +452,8 @@ def test_generated_charts_are_as_far_apart_as_reported(name, size):
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    from aobake.raster import rasterize
-    from aobake.uv import generate_layout
+    from aobake.sampling.raster import rasterize
+    from aobake.sampling.uv import generate_layout
 
     scene = load_scene(asset(name))
     members = [i for i, p in enumerate(scene.parts) if p.face_count]
@@ -494,7 +494,7 @@ def test_nearest_covered_texel_is_scipys_feature_transform(seed):
     it picks is covered and at that distance (ties may pick another)."""
     from scipy.ndimage import distance_transform_edt
 
-    from aobake.texels import nearest_covered
+    from aobake.sampling.texels import nearest_covered
 
     rng = np.random.default_rng(seed)
     shape = [(64, 64), (97, 33), (1, 50), (300, 7)][seed]
@@ -510,7 +510,7 @@ def test_nearest_covered_texel_is_scipys_feature_transform(seed):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_coverage_counts_are_the_strict_samples_counted(seed):
-    from aobake.raster import coverage_counts, rasterize
+    from aobake.sampling.raster import coverage_counts, rasterize
 
     # overlapping random triangles, some on texel-centre edges (x.5), a degenerate one, one off the image
     rng = np.random.default_rng(seed)

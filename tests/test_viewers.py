@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aobake.gltf import open_document
+from aobake.io.gltf import open_document
 from aobake.pipeline import bake
-from aobake.settings import DEFAULTS
+from aobake.core.settings import DEFAULTS
 
 from conftest import IN_CI, asset, read_image
 

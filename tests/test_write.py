@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from aobake.errors import OutputError
+from aobake.core.errors import OutputError
 from aobake.pipeline import bake
 
 from conftest import ROOT, asset
@@ -80,7 +80,7 @@ def test_input_is_never_modified(tmp_path):
 
 
 def test_commit_refuses_to_overwrite_protected_inputs(tmp_path):
-    from aobake.write import commit_files
+    from aobake.io.files import commit_files
 
     src = tmp_path / "in.bin"
     src.write_bytes(b"input")
@@ -94,7 +94,7 @@ def test_outputs_get_the_usual_permissions(tmp_path):
     """mkstemp makes 0600 files; an output must get 0666 less the umask like any file a tool writes."""
     import os
 
-    from aobake.write import commit_files
+    from aobake.io.files import commit_files
 
     old = os.umask(0o022)
     try:

@@ -1,0 +1,40 @@
+"""Backends: where a bake's field is built and its estimator runs (``registry.BACKENDS``).
+
+A backend (``Backend``) builds the SDF stage's ``Occlusion`` and hands out estimators by name.  The CPU
+backend (``cpu.py``) is the reference; another one (CUDA) is one more module and one registry line, and
+says why it can't run on a machine (``unavailable``) instead of failing halfway through a bake.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from aobake.core import registry
+from aobake.core.errors import SettingsError
+
+
+class Backend(Protocol):
+    name: str
+
+    def unavailable(self) -> str | None:
+        """Why this backend can't run here (a missing driver or package), or None."""
+
+    def build_field(self, scene, samples, radius: float, settings):
+        """The SDF stage: what occludes ``scene`` and the field for ``samples`` (an ``Occlusion``)."""
+
+    def estimator(self, name: str):
+        """The ``Estimator`` registered as ``name`` (registry.ESTIMATORS)."""
+
+
+def backend(name: str) -> Backend:
+    """The backend ``name``, ready to run (``SettingsError`` naming the reason where it can't)."""
+    chosen = registry.load(registry.BACKENDS, name)()
+    reason = chosen.unavailable()
+    if reason:
+        raise SettingsError(f"backend {name!r} can't run here: {reason}")
+    return chosen
+
+
+def estimator_for(settings):
+    """The estimator ``settings.method`` names, from ``settings.backend``."""
+    return backend(settings.backend).estimator(registry.METHODS[settings.method].estimator)

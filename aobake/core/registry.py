@@ -1,0 +1,49 @@
+"""Where each plug-in lives: a new field, estimator or backend is one module and one line here.
+
+Entries are ``"module:attribute"`` strings, imported on first use (``load``): this table sits at the
+bottom of the house, so ``settings`` can validate names against it without importing what they name.
+
+- ``FIELDS``: builders ``build(exact, points, normals, radius, settings) -> Field`` (``aobake.fields``).
+- ``ESTIMATORS``: classes whose instances are ``Estimator``s (``aobake.estimators``).
+- ``BACKENDS``: classes whose instances are ``Backend``s (``aobake.backends``).
+- ``METHODS``: what ``--method`` names: an estimator, and the field it reads (None: it reads none).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import NamedTuple
+
+FIELDS = {
+    "auto": "aobake.fields.grid:auto_field",     # the grid, or the exact SDF at the taps where they are fewer
+    "grid": "aobake.fields.grid:grid_field",     # the sparse trilinear grid over the taps' cells
+    "exact": "aobake.fields.exact:exact_field",  # the exact SDF at every tap (the grid's reference)
+}
+
+ESTIMATORS = {
+    "calcao": "aobake.estimators.calcao:CalcAo",         # calcAO through a field (calcao.md)
+    "raytrace": "aobake.estimators.raytrace:RayTraced",  # Embree hemisphere visibility (calcAO's reference)
+}
+
+BACKENDS = {
+    "cpu": "aobake.backends.cpu:CpuBackend",
+}
+
+
+class Method(NamedTuple):
+    estimator: str
+    field: str | None
+
+
+METHODS = {
+    "auto": Method("calcao", "auto"),
+    "grid": Method("calcao", "grid"),
+    "exact": Method("calcao", "exact"),
+    "raytrace": Method("raytrace", None),
+}
+
+
+def load(table: dict[str, str], name: str):
+    """The object ``table[name]`` names, imported."""
+    module, _, attribute = table[name].partition(":")
+    return getattr(importlib.import_module(module), attribute)

@@ -1,0 +1,275 @@
+"""Every bake setting, with the one set of defaults the library and CLI share.
+
+``BakeSettings`` is frozen and validated when built.  A TOML config file uses
+exactly the field names below (``radius_fraction = 0.05``); unknown keys are
+errors.  The CLI builds its option defaults from ``DEFAULTS``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from aobake.core import registry
+from aobake.core.errors import SettingsError
+
+METHODS = tuple(registry.METHODS)  # "auto", "grid", "exact", "raytrace"
+ENCODINGS = ("color", "uv", "attribute")
+EXISTING_COLOR = ("multiply", "replace", "error")
+UP_AXES = ("+x", "+y", "+z", "-x", "-y", "-z")
+UP_CHOICES = UP_AXES + ("x", "y", "z")  # a bare axis means its + direction
+UV_MODES = ("auto", "existing", "generate")  # or a set index, "0", "1", ...
+IMAGE_FORMATS = ("png", "exr")
+INVERTED = ("room", "solid")
+TWO_SIDED = ("auto", "on", "off")
+BIT_DEPTHS = (8, 16)
+
+# Ranges, stated once: (low, high), both inclusive.
+RANGES: dict[str, tuple[float, float]] = {
+    "radius": (1e-9, 1e12),
+    "radius_fraction": (1e-4, 10.0),
+    "taps": (2, 64),
+    "falloff": (0.01, 1.0),
+    "strength": (0.01, 100.0),
+    "cell_ratio": (1 / 64, 1.0),
+    "texture": (8, 16384),
+    "supersample": (1, 8),
+    "padding": (0, 512),
+    "rays": (1, 1 << 16),
+}
+INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes")
+PROBE_COUNTS = (1, 5, 9)
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """What to bake and how.
+
+    radius:          AO radius R in world units (distance of the last tap).
+                     ``None``: use ``radius_fraction`` of the scene's bbox diagonal.
+    radius_fraction: R as a fraction of the scene's bounding-box diagonal,
+                     used when ``radius`` is ``None``.
+    taps:            K samples along the normal, at h_i = (0.01 + 0.12 i/(K-1)) R/0.13.
+    falloff:         weight factor per tap (0.95 in the original).
+    strength:        ao = clamp(1 - strength * occ, 0, 1) (3 in the original).
+    sky:             multiply by the sky term 0.5 + 0.5 n.up (a lighting choice).
+    up:              the up axis of the sky term; glTF is +y, many OBJ/STL are +z.
+    method:          "auto": the grid, or, where the bake has no more taps than
+                     the grid would have nodes (small vertex bakes), the exact
+                     SDF at the taps themselves (fewer values, and exact);
+                     "grid": sparse trilinear SDF grid; "exact": exact mesh SDF
+                     at every tap, double precision (the reference for the
+                     grid); "raytrace": not calcAO but ray-traced AO
+                     (cosine-weighted hemisphere within R, Embree), the
+                     reference for calcAO itself.
+    rays:            rays per sample with method "raytrace".
+    probes:          calcAO probes per sample: 1 (along the normal, the
+                     original), 5 or 9 (spread over the hemisphere, cosine-weighted).
+    cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
+                     largest cell whose mean error against the exact SDF stays
+                     under one 8-bit step on the five assets measured (docs/how-it-works.md).
+    encoding:        vertex AO in glTF: "color" (COLOR_0), "uv" (spare TEXCOORD
+                     + grey-ramp occlusionTexture) or "attribute" (_OCCLUSION).
+    existing_color:  when a primitive already has COLOR_0 and encoding is "color":
+                     "multiply" it by AO, "replace" it, or "error".  The original
+                     is kept in the next free COLOR_n either way.
+    texture:         AO texture size in texels (square); ``None``: a vertex bake.
+    uv:              the texture bake's UV layout: "auto" (the first existing set
+                     that can carry a bake, else a generated one), "existing"
+                     (TEXCOORD_0 as it is), "generate" (a new xatlas layout), or
+                     a set index "0", "1", ... used as it is.
+    image_format:    "png" or "exr" (EXR beside the output; glTF refers to a
+                     16-bit PNG copy, since glTF images are PNG or JPEG).
+    bit_depth:       PNG bits per channel, 8 or 16.
+    supersample:     N: average N x N sub-samples per texel.
+    padding:         texels of dilation around every chart (and xatlas's gap
+                     between charts); ``None``: max(2, texture / 128).
+    pack_orm:        write AO into R of the material's metallicRoughness image
+                     (when it shares the UV set), keeping G and B.
+    include_unlit:   bake maps for KHR_materials_unlit materials too (they
+                     ignore occlusion, so they get none by default).
+    blend_occludes:  alpha-blended (BLEND) primitives occlude too; by default
+                     they receive AO but cast none (glass, decals).
+    inverted:        a closed part wound inside-out (normals into it: a room,
+                     a sky box): "room" bounds empty space (it occludes but is
+                     not solid); "solid" keeps it solid, as the winding number says.
+    two_sided:       open sheets (cards, leaves, panes: parts whose winding number
+                     just behind their faces is near 1/2, not 1) seen from both
+                     sides: their AO is the mean of calcAO along +n and -n.
+                     "auto": sheets whose glTF material is doubleSided; "on":
+                     every sheet; "off": none (along +n only).
+    backend:         where the field is built and the estimator runs
+                     (``registry.BACKENDS``): "cpu".
+    """
+
+    radius: float | None = None
+    radius_fraction: float = 0.1
+    taps: int = 5
+    falloff: float = 0.95
+    strength: float = 3.0
+    sky: bool = False
+    up: str = "+y"
+    method: str = "auto"
+    cell_ratio: float = 1 / 12
+    rays: int = 256
+    probes: int = 1
+    encoding: str = "color"
+    existing_color: str = "multiply"
+    texture: int | None = None
+    uv: str = "auto"
+    image_format: str = "png"
+    bit_depth: int = 8
+    supersample: int = 1
+    padding: int | None = None
+    pack_orm: bool = False
+    include_unlit: bool = False
+    blend_occludes: bool = False
+    inverted: str = "room"
+    two_sided: str = "auto"
+    backend: str = "cpu"
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in RANGES.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            kind = int if name in INTEGERS else float
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise SettingsError(f"setting {name!r} must be a number, got {value!r}")
+            if kind is int and int(value) != value:
+                raise SettingsError(f"setting {name!r} must be a whole number, got {value!r}")
+            if not (math.isfinite(value) and low <= value <= high):
+                raise SettingsError(
+                    f"setting {name!r} = {value!r} is out of range: pick a value in [{low:g}, {high:g}]"
+                )
+        if self.up in ("x", "y", "z"):
+            object.__setattr__(self, "up", "+" + self.up)
+        _choice("up", self.up, UP_AXES)
+        _choice("method", self.method, METHODS)
+        _choice("encoding", self.encoding, ENCODINGS)
+        _choice("existing_color", self.existing_color, EXISTING_COLOR)
+        for name in ("sky", "pack_orm", "include_unlit", "blend_occludes"):
+            if not isinstance(getattr(self, name), bool):
+                raise SettingsError(f"setting {name!r} must be true or false, got {getattr(self, name)!r}")
+        if isinstance(self.uv, int) and not isinstance(self.uv, bool):
+            object.__setattr__(self, "uv", str(self.uv))
+        if not (isinstance(self.uv, str) and (self.uv in UV_MODES or (self.uv.isdigit() and int(self.uv) < 8))):
+            raise SettingsError(f"setting 'uv' = {self.uv!r} is not valid: pick one of {', '.join(UV_MODES)} "
+                                f"or a UV set index 0..7")
+        _choice("image_format", self.image_format, IMAGE_FORMATS)
+        _choice("inverted", self.inverted, INVERTED)
+        _choice("two_sided", self.two_sided, TWO_SIDED)
+        _choice("backend", self.backend, tuple(registry.BACKENDS))
+        if self.probes not in PROBE_COUNTS:
+            raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
+                                f"{', '.join(map(str, PROBE_COUNTS))}")
+        if self.bit_depth not in BIT_DEPTHS:
+            raise SettingsError(f"setting 'bit_depth' = {self.bit_depth!r} is not valid: pick 8 or 16")
+        for name in INTEGERS:
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, int(getattr(self, name)))
+
+    @property
+    def texture_padding(self) -> int:
+        """Dilation in texels: ``padding``, or max(2, texture / 128) (16 at 2048: four clean mip levels)."""
+        if self.padding is not None:
+            return self.padding
+        return max(2, round((self.texture or 0) / 128))
+
+    @property
+    def up_vector(self) -> tuple[float, float, float]:
+        """The up axis as a unit vector."""
+        axis = "xyz".index(self.up[1])
+        vec = [0.0, 0.0, 0.0]
+        vec[axis] = 1.0 if self.up[0] == "+" else -1.0
+        return tuple(vec)  # type: ignore[return-value]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> "BakeSettings":
+        return dataclasses.replace(self, **changes)
+
+
+def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise SettingsError(f"setting {name!r} = {value!r} is not valid: pick one of {', '.join(choices)}")
+
+
+DEFAULTS = BakeSettings()
+FIELDS = tuple(f.name for f in dataclasses.fields(BakeSettings))
+
+# Quality presets, chosen from the accuracy study (docs/accuracy.md): each is
+# a set of settings applied over the defaults; explicit settings override them.
+PRESETS: dict[str, dict[str, Any]] = {
+    "draft": {"cell_ratio": 1 / 6},
+    "default": {},
+    "high": {"cell_ratio": 1 / 24},
+    "exact": {"method": "exact"},
+}
+
+
+def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAULTS, where: str = "settings") -> BakeSettings:
+    """Apply ``values`` (field name -> value) over ``base``; unknown keys are errors.
+
+    ``quality`` names a preset (``PRESETS``), applied first; the other keys override it.
+    """
+    values = dict(values)
+    if "quality" in values:
+        quality = values.pop("quality")
+        if quality not in PRESETS:
+            raise SettingsError(f"{where}: quality {quality!r} is not valid: pick one of {', '.join(PRESETS)}")
+        values = {**PRESETS[quality], **values}
+    unknown = sorted(set(values) - set(FIELDS))
+    if unknown:
+        raise SettingsError(
+            f"{where}: unknown setting(s) {', '.join(map(repr, unknown))}; known settings are {', '.join(FIELDS)}"
+        )
+    if "radius" in values and "radius_fraction" in values:
+        raise SettingsError(f"{where}: 'radius' and 'radius_fraction' can not be used together: pick one")
+    changes = dict(values)
+    if "radius_fraction" in changes:
+        changes["radius"] = None
+    try:
+        return dataclasses.replace(base, **changes)
+    except SettingsError as exc:
+        raise SettingsError(f"{where}: {exc}") from None
+
+
+def resolve_settings(layers: Sequence[tuple[str, Mapping[str, Any]]] = (), quality: str | None = None,
+                     flags: Mapping[str, Any] | None = None) -> BakeSettings:
+    """Settings from config ``layers`` ((where, values), general first, each overriding the last), then the
+    ``quality`` preset named on the command line, then explicit ``flags`` (a flag always wins)."""
+    settings = DEFAULTS
+    for where, values in layers:
+        settings = settings_from_mapping(values, base=settings, where=where)
+    if quality:
+        settings = settings_from_mapping({"quality": quality}, base=settings)
+    flags = dict(flags or {})
+    if "radius_fraction" in flags:  # a flag beats a config file's radius
+        flags["radius"] = None
+    return settings.replace(**flags) if flags else settings
+
+
+BATCH_OUTPUT_TYPES = ("glb", "gltf", "ply")  # what a folder batch may write
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML settings file into a mapping (validated by ``settings_from_mapping``)."""
+    import tomllib  # here: most commands read no config file
+
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise SettingsError(f"{path}: config file not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SettingsError(f"{path}: not a valid TOML file: {exc}") from None
+    nested = [k for k, v in data.items() if isinstance(v, dict)]
+    if nested:
+        raise SettingsError(f"{path}: tables are not settings ({', '.join(nested)}); use top-level keys")
+    return data

@@ -1,0 +1,95 @@
+"""The ray-traced reference: cosine-weighted hemisphere visibility within the AO radius (Embree).
+
+For a point p with unit normal n, ``rays`` directions are drawn from the
+cosine-weighted hemisphere around n (stratified: one per cell of a
+sqrt(rays) x sqrt(rays) grid over the unit square when rays is a square, else
+plain random), each traced from p for at most the radius R.  AO is the share
+that escapes: 1 = unoccluded, as calcAO's convention.  This is what Blender,
+Substance or Embree-based bakers compute (with a distance limit R), up to
+their sampling; the Monte Carlo standard error of one sample is
+sqrt(ao (1 - ao) / rays) (lower with stratification).
+
+Embree comes through embreex (a dependency; it also renders ``aobake preview``).
+Deterministic: the directions come from a fixed seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aobake.core.errors import SettingsError
+from aobake.estimators.base import AoResult
+
+CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
+OFFSET = 1e-4         # origins start this fraction of R off the surface (no self-hits)
+
+
+class RayTraced:
+    """The estimator "raytrace" (registry.ESTIMATORS): ``settings.rays`` rays per sample against the
+    occluding triangles."""
+
+    name = "raytrace"
+
+    def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
+        return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
+                           settings.rays, samples.active)
+
+
+def embree_scene(vertices: np.ndarray, faces: np.ndarray):
+    """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center)."""
+    try:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+    except ImportError:
+        raise SettingsError("ray tracing (--method raytrace, bench, preview) needs Embree through embreex, "
+                            "which aobake depends on: pip install embreex") \
+            from None
+    center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2 if len(vertices) else np.zeros(3)
+    scene = rtcore_scene.EmbreeScene()
+    if len(faces):
+        TriangleMesh(scene, (vertices - center).astype(np.float32), faces.astype(np.int32))
+    return scene, center
+
+
+def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
+                rays: int = 256, active: np.ndarray | None = None, seed: int = 0) -> AoResult:
+    """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces)."""
+    scene, center = embree_scene(vertices, faces)
+    n = len(points)
+    on = np.flatnonzero(np.ones(n, bool) if active is None else active)
+    ao = np.ones(n)
+    rng = np.random.default_rng(seed)
+    chunk = max(1, CHUNK_RAYS // rays)
+    for start in range(0, len(on), chunk):
+        idx = on[start:start + chunk]
+        if len(faces):
+            ao[idx] = _visible(scene, points[idx] - center, normals[idx], radius, rays, rng)
+    return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0)
+
+
+def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator) -> np.ndarray:
+    """(m, rays, 3) unit directions, cosine-distributed about each normal, stratified when rays is a square."""
+    m = len(normals)
+    side = int(round(np.sqrt(rays)))
+    if side * side == rays:
+        cells = np.arange(rays)
+        u1 = (cells // side + rng.random((m, rays))) / side
+        u2 = (cells % side + rng.random((m, rays))) / side
+    else:
+        u1, u2 = rng.random((m, rays)), rng.random((m, rays))
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    tangent = np.cross(normals, helper)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    bitangent = np.cross(normals, tangent)
+    z = np.sqrt(np.maximum(1 - u1, 0))
+    return ((r * np.cos(phi))[..., None] * tangent[:, None] + (r * np.sin(phi))[..., None] * bitangent[:, None]
+            + z[..., None] * normals[:, None])
+
+
+def _visible(scene, points, normals, radius, rays, rng):
+    dirs = cosine_directions(normals, rays, rng).reshape(-1, 3)
+    origins = np.repeat(points + normals * (OFFSET * radius), rays, axis=0)
+    hit = scene.run(origins.astype(np.float32), dirs.astype(np.float32),
+                    dists=np.full(len(origins), radius, np.float32), query="OCCLUDED")
+    return 1.0 - (np.asarray(hit).reshape(-1, rays) != -1).mean(axis=1)

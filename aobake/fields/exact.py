@@ -1,0 +1,171 @@
+"""The exact signed distance to a triangle mesh: the reference every other field is checked against.
+
+Sign convention (owned here): negative inside.  The sign comes from the generalized winding number
+(libigl's fast winding number): a point is inside where |w| > 1/2.  That stays right on open meshes,
+triangle soups, overlapping parts and inside-out shells (|w| ignores orientation), where ray parity and
+pseudo-normal signs break.  Distances are exact double precision point-mesh distances (libigl's AABB
+tree, or fcpw's bounded closest-point search where a bound is known).  Coordinates are shifted to the
+scene's centre first, so far-from-origin assets keep their precision.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import igl
+import numpy as np
+
+from aobake.geometry.bounds import row_bounds
+
+CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
+FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
+SIGN_MARGIN = 0.25  # |winding number| within this of 1/2 is re-evaluated (the cheap expansion's error < 0.24)
+
+
+class ExactSdf:
+    """The exact signed distance to a triangle mesh, callable on (N, 3) world points."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None,
+                 band: bool = False):
+        """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``).
+
+        ``band``: ``band`` will be called, so its closest-point tree is built now, in a thread beside the
+        winding number's (the two builds overlap: 1.1M faces 1.65 -> 1.4 s)."""
+        self.center = row_bounds(vertices).mean(axis=0) if len(vertices) else np.zeros(3)
+        self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
+        self.faces = np.ascontiguousarray(faces, np.int64)
+        self.solid = self.faces if solid_faces is None else np.ascontiguousarray(solid_faces, np.int64)
+        self.queries = 0
+        # Trees are built once (rebuilding per call cost ~1.3 s on 1.1M triangles), and only when used: a
+        # grid bake reads distances through ``band`` alone, and never builds libigl's AABB tree (1.1 s).
+        self._tree = self.winding = self._fcpw = None
+        building = None
+        if band and len(self.faces):
+            building = threading.Thread(target=self._closest_points, daemon=True)
+            building.start()
+        if len(self.solid):  # the winding number's tree, also built once
+            self.winding = igl.FastWindingNumberBVH()
+            self.winding.init(self.vertices, self.solid)
+        if building is not None:
+            building.join()
+
+    exact_at_taps = True  # the reference: exact at any point
+
+    def counts(self) -> dict:
+        """The report's figures of this field as a field (its queries are the Occlusion's own count)."""
+        return {}
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return self.local(np.asarray(points, np.float64) - self.center)
+
+    def band(self, points: np.ndarray, limit: float, ordered: bool = False) -> np.ndarray:
+        """Signed distance at points already shifted by ``-center``, exact where it is under ``limit`` and
+        +-``limit`` beyond: what a grid over calcAO's taps needs (a tap reads no value above its height).
+        The distance is ``unsigned_band``'s, the sign the winding number's, as in ``local``."""
+        points = np.asarray(points, np.float64)
+        return self.unsigned_band(points, limit, ordered) * self.sign(points)
+
+    def unsigned_band(self, points: np.ndarray, limit: float, ordered: bool = False) -> np.ndarray:
+        """The distance at points already shifted by ``-center``, exact under ``limit``, ``limit`` beyond.
+
+        The closest-point search is bounded by ``limit`` (fcpw, float32 on the centred coordinates, about
+        1.4x faster per query than libigl's unbounded AABB search, benchmarks/components.py).  Without fcpw
+        it is ``local``'s distance, clamped.  Points not ``ordered`` (near ones next to each other, as a
+        grid's nodes are) are searched in the order of coarse cells of ``limit`` / 4: neighbours share tree
+        paths (taps of the bunny's vertices: 2x faster).
+        """
+        points = np.asarray(points, np.float64)
+        scene = self._closest_points()
+        if scene is not None and not ordered and len(points) > 1:
+            cell = np.floor((points - points.min(axis=0)) / (limit / 4)).astype(np.int64)
+            order = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0]))
+            out = np.empty(len(points))
+            out[order] = self.unsigned_band(points[order], limit, ordered=True)
+            return out
+        self.queries += len(points)
+        if scene is not None:
+            import fcpw
+        out = np.full(len(points), limit)
+        for start in range(0, len(points) if len(self.faces) else 0, CHUNK):
+            q = points[start:start + CHUNK]
+            if scene is None:
+                d = self._distance(q)
+            else:
+                hits = fcpw.interaction_3D_list()
+                scene.find_closest_points(np.asfortranarray(q, np.float32),
+                                          np.full(len(q), limit * limit, np.float32), hits)
+                d = np.fromiter((h.d for h in hits), np.float64, len(q))
+            out[start:start + CHUNK] = np.minimum(np.where(np.isfinite(d), d, limit), limit)
+        return out
+
+    def tree(self):
+        """libigl's AABB tree of the faces, built on first use."""
+        if self._tree is None:
+            self._tree = igl.AABB()
+            self._tree.init(self.vertices, self.faces)
+        return self._tree
+
+    def sign(self, points: np.ndarray) -> np.ndarray:
+        """-1 inside (|winding number| > 1/2), +1 outside, at local points."""
+        return inside_sign(self.winding_number(points))
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """The generalized winding number of the solid at local points (0 everywhere without one).
+
+        The fast winding number's cheaper expansion (accuracy 1: 4x faster on the truck's large
+        triangles; its error there under 0.24) is re-evaluated at libigl's default accuracy wherever its
+        magnitude falls within ``SIGN_MARGIN`` of the 1/2 threshold, so only values that could flip the
+        sign pay the full cost.
+        """
+        if self.winding is None:
+            return np.zeros(len(points))
+        q = np.ascontiguousarray(points, np.float64)
+        w = self.winding.winding_number(q, 1.0)
+        near = np.abs(np.abs(w) - 0.5) < SIGN_MARGIN
+        if near.any():
+            w[near] = self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0)
+        return w
+
+    def _closest_points(self):
+        """fcpw's closest-point scene of the faces, built on first use; None without fcpw or faces."""
+        if self._fcpw is None and len(self.faces):
+            try:
+                import fcpw
+            except ImportError:
+                return None
+            scene = fcpw.scene_3D()
+            scene.set_object_count(1)
+            scene.set_object_vertices(np.asarray(self.vertices, np.float32), 0)
+            scene.set_object_triangles(np.asarray(self.faces, np.int32), 0)
+            scene.build(fcpw.aggregate_type.bvh_surface_area, True)
+            self._fcpw = scene
+        return self._fcpw
+
+    def local(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance at points already shifted by ``-center``."""
+        out = np.full(len(points), FAR)
+        if not len(self.faces):  # nothing occludes (every part alpha-blended)
+            self.queries += len(points)
+            return out
+        for start in range(0, len(points), CHUNK):
+            q = np.ascontiguousarray(points[start:start + CHUNK])
+            out[start:start + CHUNK] = self._distance(q) * self.sign(q)
+        self.queries += len(points)
+        return out
+
+    def _distance(self, points: np.ndarray) -> np.ndarray:
+        """The exact unbounded distance at (at most ``CHUNK``) local points: libigl's AABB tree."""
+        q = np.ascontiguousarray(points, np.float64)
+        d2, _, _ = self.tree().squared_distance(self.vertices, self.faces, q)
+        return np.sqrt(np.maximum(d2, 0.0))
+
+
+def inside_sign(w: np.ndarray) -> np.ndarray:
+    """-1 where |winding number| > 1/2 (inside), +1 elsewhere."""
+    return np.where(np.abs(w) > 0.5, -1.0, 1.0)
+
+
+
+def exact_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings) -> ExactSdf:
+    """The field "exact" (registry.FIELDS): the exact SDF itself, read at every tap."""
+    return exact

@@ -1,0 +1,327 @@
+"""The sparse SDF grid: exact values at the corners of the cells calcAO's taps land in, read trilinearly.
+
+``SdfGrid`` holds exact values (``ExactSdf``) only at the nodes of the cells that taps fall in (the band
+argument of design-notes.md: every tap lies within R of its surface, so nothing else is ever read) and
+interpolates trilinearly.  Its node signs come from ``signs.grid_signs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aobake.core.budget import DENSE_LIMIT
+from aobake.core.jit import SMALL, njit, prange
+from aobake.fields.exact import ExactSdf
+from aobake.fields.signs import grid_signs
+from aobake.fields.tapfield import TapField
+from aobake.geometry.bounds import row_bounds
+from aobake.geometry.taps import probe_directions, tap_heights
+
+# The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
+CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
+
+
+@dataclass(frozen=True)
+class SdfGrid:
+    """A sparse regular grid of exact SDF values, read by trilinear interpolation.
+
+    center:   (3,) world point subtracted from every query (precision).
+    origin:   (3,) local position of node (0, 0, 0).
+    cell:     cell edge length, world units.
+    shape:    (3,) nodes per axis of the (virtual) dense grid.
+    cells:    (C,) int64 sorted keys of the cells that hold samples.
+    corners:  (C, 8) int64 index into ``values`` of each cell's corner nodes.
+    values:   (M,) float64 SDF at the M computed nodes.
+    lookup:   dense int32 map from cell key to its row in ``cells`` (-1: none),
+              when the dense grid is small enough (``DENSE_LIMIT``); else None
+              and cells are found by binary search.
+    """
+
+    center: np.ndarray
+    origin: np.ndarray
+    cell: float
+    shape: tuple[int, int, int]
+    cells: np.ndarray
+    corners: np.ndarray
+    values: np.ndarray
+    lookup: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for arr in (self.center, self.origin, self.cells, self.corners, self.values):
+            arr.setflags(write=False)
+
+    exact_at_taps = False  # interpolated: turned normals need cells of their own, thin walls are checked
+
+    @property
+    def computed(self) -> int:
+        """How many node values were computed."""
+        return len(self.values)
+
+    def counts(self) -> dict:
+        """The report's figures of this field."""
+        return dict(grid_nodes_computed=self.computed, grid_nodes_dense=self.dense, grid_cell=self.cell,
+                    grid_shape=list(self.shape), sdf_values_computed=self.computed)
+
+    def extended(self, exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float,
+                 settings) -> "GridPair":
+        """This grid and one over the taps of ``points`` along ``normals`` (turned after this one was built)."""
+        return GridPair(self, grid_field(exact, points, normals, radius, settings))
+
+    @property
+    def dense(self) -> int:
+        """How many nodes a dense grid over the same box would hold."""
+        return int(np.prod(np.asarray(self.shape, np.int64)))
+
+    def read(self, points: np.ndarray) -> np.ndarray:
+        """Trilinear values at ``points``; NaN where no cell was built (values are never NaN)."""
+        local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
+        out = np.empty(len(local))
+        lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
+        _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
+        return out
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        out = self.read(points)
+        missed = np.isnan(out)
+        if missed.any():
+            local = (np.asarray(points, np.float64)[missed] - self.center - self.origin) / self.cell
+            ijk = np.floor(local)
+            if (ijk < 0).any() or (ijk >= np.asarray(self.shape) - 1).any():
+                raise ValueError("SdfGrid queried outside its box")
+            raise ValueError("SdfGrid queried outside the cells it was built for")
+        return out
+
+
+@dataclass(frozen=True)
+class GridPair:
+    """Two grids read as one: ``main``, and ``extra`` for the cells only it holds (the taps of samples whose
+    normals were turned after ``main`` was built)."""
+
+    main: SdfGrid
+    extra: SdfGrid
+
+    exact_at_taps = False
+    counts = SdfGrid.counts
+
+    @property
+    def cell(self) -> float:
+        return self.main.cell
+
+    @property
+    def computed(self) -> int:
+        return self.main.computed + self.extra.computed
+
+    @property
+    def dense(self) -> int:
+        return self.main.dense
+
+    @property
+    def shape(self):
+        return self.main.shape
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        out = self.main.read(points)
+        missed = np.isnan(out)
+        if missed.any():
+            out[missed] = self.extra(np.asarray(points)[missed])
+        return out
+
+
+
+def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights: np.ndarray,
+               cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+    """A grid holding exact values at the corners of every cell a tap p + h n falls in.
+
+    ``points`` and ``normals`` are (N, 3), ``heights`` the K tap distances; the
+    N x K taps are never stored, only the keys of their cells.  ``taps_if_fewer``:
+    a ``TapField`` instead where the N x K taps are no more than the grid's nodes.
+    """
+    points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    normals = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
+    heights = np.ascontiguousarray(heights, np.float64).ravel()
+    reach = float(np.abs(heights).max()) if len(heights) else 0.0
+    lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
+    origin = np.floor(lo / cell) * cell - cell
+    shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
+    dense = int(np.prod(np.asarray(shape, np.int64)))
+    taps = len(points) * len(heights)
+    offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
+    lookup = None
+    if dense <= DENSE_LIMIT:  # the taps' cells marked as they are found: no (N x K) keys array
+        mark = np.zeros(dense, bool)
+        _mark_cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape, mark)
+        cells = np.flatnonzero(mark)
+        del mark
+        node_mark = np.zeros(dense, bool)
+        node_keys = cells[:, None] + offsets[None, :]
+        node_mark[node_keys] = True
+        nodes = np.flatnonzero(node_mark)
+        slot = np.full(dense, -1, np.int32)
+        slot[nodes] = np.arange(len(nodes), dtype=np.int32)
+        corners = slot[node_keys].astype(np.int64)
+        lookup = np.full(dense, -1, np.int32)
+        lookup[cells] = np.arange(len(cells), dtype=np.int32)
+    else:
+        keys = _cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape)
+        keys.sort()  # (not np.unique: a hash table in numpy 2.4, 100x slower than a sort)
+        cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+        nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
+        corners = corners.reshape(-1, 8).astype(np.int64)
+    if taps_if_fewer and taps <= len(nodes):
+        return TapField(exact, reach, len(nodes), dense)
+    ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
+    node_pos = ijk * cell + origin
+    # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
+    distance = exact.unsigned_band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
+    values = distance * grid_signs(exact, ijk, distance, origin, cell)
+    return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
+                   cells=cells, corners=corners, values=values, lookup=lookup)
+
+
+def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
+                probes: int = 1, cell_ratio: float = 1 / 12, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+    """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell
+    (``taps_if_fewer``: see ``build_grid``)."""
+    dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
+    _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
+    points = np.tile(points, (len(dirs), 1)) if len(dirs) > 1 else points
+    return build_grid(exact, points, dirs.reshape(-1, 3), tap_heights(radius, taps),
+                      cell_ratio * radius, taps_if_fewer)
+
+
+def grid_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings,
+               taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+    """The field "grid" (registry.FIELDS): a sparse grid over the taps of ``points`` along ``normals``."""
+    return sample_grid(exact, points, normals, radius, settings.taps, settings.probes, settings.cell_ratio,
+                       taps_if_fewer)
+
+
+def auto_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float,
+               settings) -> "SdfGrid | TapField":
+    """The field "auto": the grid, or the exact SDF at the taps where they are fewer than its nodes."""
+    return grid_field(exact, points, normals, radius, settings, taps_if_fewer=True)
+
+
+def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndarray, normals: np.ndarray,
+                    heights: np.ndarray, limit: int = 4096) -> float:
+    """The share of (up to ``limit`` samples') taps where the grid reads the wrong side of a surface by
+    more than a quarter cell: walls thinner than a cell, whose inside the grid can't hold (near a
+    crease the grid may also flip a sign, but only by a hair)."""
+    if not len(points):
+        return 0.0
+    pick = np.linspace(0, len(points) - 1, min(len(points), limit)).astype(np.int64)
+    taps = (points[pick][None] + heights[:, None, None] * normals[pick][None]).reshape(-1, 3)
+    g = grid(taps)
+    e = exact.band(taps - exact.center, float(np.abs(heights).max()) + 2 * grid.cell)  # taps are within reach
+    wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4)
+    return float(wrong.mean())
+
+
+def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, cell_ratio: float) -> None:
+    """Refuse (``ResourceError``) a grid whose tap keys and dense index would not fit in memory."""
+    from aobake.core import budget
+
+    cell = cell_ratio * radius
+    extent = np.ptp(row_bounds(points), axis=0) + 2 * radius if len(points) else np.zeros(3)
+    dense = float(np.prod(np.floor(extent / cell) + 4))
+    taps = float(len(points)) * taps_per_point
+    needed = taps * budget.BYTES_PER_TAP + (dense * budget.BYTES_PER_DENSE_NODE if dense <= DENSE_LIMIT else 0)
+    factor = budget.fits_factor(needed)
+    budget.require(needed, f"the SDF grid ({taps:,.0f} taps, cell {cell:.3g})",
+                   f"use fewer samples (a smaller --texture) or --cell-ratio {min(1.0, cell_ratio * factor):.3g}")
+
+
+def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
+    nx, ny, _ = shape
+    return ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
+
+
+
+def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major): numpy's for fewer
+    than ``SMALL`` taps, else the kernel's (the same arithmetic, the same keys)."""
+    if len(points) * len(heights) < SMALL:
+        tap = points[:, None, :] + heights[None, :, None] * normals[:, None, :]
+        c = np.floor(((tap - center) - origin) / cell).astype(np.int64)
+        return (c[..., 0] + shape[0] * (c[..., 1] + shape[1] * c[..., 2])).ravel()
+    keys = np.empty(len(points) * len(heights), np.int64)
+    _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
+    return keys
+
+
+def _mark_cells_of_taps(points, normals, heights, center, origin, cell, shape, mark) -> None:
+    """mark[key] = True at the cell key of every tap (``_cells_of_taps``'s keys), without storing them."""
+    if len(points) * len(heights) < SMALL:
+        mark[_cells_of_taps(points, normals, heights, center, origin, cell, shape)] = True
+    else:
+        _tap_marks(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), mark)
+
+
+@njit(cache=True, parallel=True)
+def _tap_keys(points, normals, heights, center, origin, cell, shape, keys):
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major)."""
+    m = len(heights)
+    for p in prange(len(points)):
+        for k in range(m):
+            keys[p * m + k] = _tap_key(points, normals, heights, center, origin, cell, shape, p, k)
+
+
+@njit(cache=True, parallel=True)
+def _tap_marks(points, normals, heights, center, origin, cell, shape, mark):
+    """mark[key] = True at the cell of every tap (parallel races only ever write True)."""
+    for p in prange(len(points)):
+        for k in range(len(heights)):
+            mark[_tap_key(points, normals, heights, center, origin, cell, shape, p, k)] = True
+
+
+@njit(cache=True, inline="always")
+def _tap_key(points, normals, heights, center, origin, cell, shape, p, k):
+    """The cell key of tap points[p] + heights[k] * normals[p].
+
+    The arithmetic is the query's, operation for operation (``SdfGrid.__call__``:
+    tap, minus centre, minus origin, over cell), so a tap on a cell boundary is
+    marked in the very cell its query will read.
+    """
+    i = int(np.floor(((points[p, 0] + heights[k] * normals[p, 0] - center[0]) - origin[0]) / cell))
+    j = int(np.floor(((points[p, 1] + heights[k] * normals[p, 1] - center[1]) - origin[1]) / cell))
+    n = int(np.floor(((points[p, 2] + heights[k] * normals[p, 2] - center[2]) - origin[2]) / cell))
+    return i + shape[0] * (j + shape[1] * n)
+
+
+@njit(cache=True, parallel=True)
+def _trilinear(local, shape, cells, lookup, corners, values, out):
+    """Trilinear SDF at grid-unit points into ``out``; NaN where a point has no built cell.
+
+    (A flag set inside prange would not be seen after it: the NaN is the report.)
+    """
+    for p in prange(len(local)):
+        out[p] = trilinear_at(local[p, 0], local[p, 1], local[p, 2], shape, cells, lookup, corners, values)
+
+
+@njit(cache=True, inline="always")
+def trilinear_at(x, y, z, shape, cells, lookup, corners, values):
+    """The trilinear SDF at one grid-unit point (``SdfGrid``'s arrays; ``lookup`` empty: binary search
+    of ``cells``); NaN where the point has no built cell.  Also calcAO's fused kernel (ao.py) reads it."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    fx, fy, fz = np.floor(x), np.floor(y), np.floor(z)
+    i, j, k = int(fx), int(fy), int(fz)
+    if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
+        return np.nan
+    key = i + nx * (j + ny * k)
+    if len(lookup):
+        row = lookup[key]
+    else:
+        row = np.searchsorted(cells, key)
+        if row >= len(cells) or cells[row] != key:
+            row = -1
+    if row < 0:
+        return np.nan
+    tx, ty, tz = x - fx, y - fy, z - fz
+    c = corners[row]
+    x00 = values[c[0]] * (1 - tx) + values[c[1]] * tx
+    x10 = values[c[2]] * (1 - tx) + values[c[3]] * tx
+    x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
+    x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
+    return (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz

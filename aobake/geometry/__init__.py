@@ -1,0 +1,1 @@
+"""Array geometry every layer may use: bounds of point sets, and calcAO's tap geometry."""

@@ -1,0 +1,1 @@
+"""Files: reading meshes and scenes into a ``Scene``, glTF documents, images, and committing outputs."""

@@ -1,0 +1,178 @@
+"""Stage 5 of a texture bake: AO images into the glTF, wired as each material's occlusionTexture.
+
+- One image per ``uv.MapGroup`` (a material on its own UVs, or the generated
+  atlas), named ``<output stem>_ao.png`` when there is one, else
+  ``<output stem>_ao_<material>.png`` / ``<output stem>_ao_atlas.png``.  In a
+  .glb it is embedded; in a .gltf it is a file beside the output.  Values are linear.
+- ``image_format = "exr"``: a 32-bit float ``.exr`` is written beside the
+  output as well, and the glTF names a 16-bit PNG copy (core glTF images are
+  PNG or JPEG only).
+- Existing UVs: the material's occlusionTexture names that set.  A generated
+  layout goes into the next free TEXCOORD_n of each primitive; because xatlas
+  splits vertices at seams, every attribute (positions, normals, tangents,
+  other UV sets, colours, joints, weights), every morph-target delta and the
+  indices are rebuilt through its vertex map, so the asset renders, skins and
+  morphs as before.  A material needed on two different sets is copied.
+- ``pack_orm``: AO replaces R of the material's metallicRoughness image (G
+  roughness and B metallic kept) in a new image that both the
+  metallicRoughness and occlusion textures then name.
+- An occlusionTexture the material already had is replaced, with a warning.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from pathlib import Path
+
+import numpy as np
+import pygltflib
+
+from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
+from aobake.io.image import encode_exr, encode_png, read_texture_image
+from aobake.io.scene import Scene
+from aobake.core.settings import BakeSettings
+from aobake.sampling.texels import AoImage
+from aobake.sampling.uv import PartLayout, UvPlan
+from aobake.io.files import Written, commit_files, external_files
+from aobake.io.gltf_write import document_from_scene, gltf_files
+from aobake.output.vertex import occlusion_material
+
+# Linear filtering with mipmaps.  A generated atlas is clamped (it never repeats);
+# an image on the asset's own UVs repeats, as its UVs were read modulo the tile.
+LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
+
+
+def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path,
+                         settings: BakeSettings, normals: np.ndarray | None = None) -> Written:
+    """Write the AO ``images`` of ``plan`` into a copy of the scene's glTF at ``output``."""
+    output = Path(output)
+    if scene.document is not None:
+        doc, parts = copy.deepcopy(scene.document), scene.parts
+    else:
+        doc, parts = document_from_scene(scene, normals)
+    is_glb = output.suffix.lower() == ".glb"
+    changes: list[str] = []
+    warnings: list[str] = []
+    new_files: dict[Path, bytes] = {}
+    variants: dict = {}
+    rebuilt: dict = {}   # source primitive -> the TEXCOORD set its generated layout went to
+    names = image_names(output, plan)
+    samplers: dict[int, int] = {}
+    for group, image, name in zip(plan.groups, images, names):
+        if settings.image_format == "exr":
+            new_files[output.parent / f"{name}.exr"] = encode_exr(image.values)
+        bits = 16 if settings.image_format == "exr" else settings.bit_depth
+        pixels, orm = image.values, None
+        if group.pack_orm:
+            orm = doc.gltf.materials[group.material].pbrMetallicRoughness.metallicRoughnessTexture
+            pixels = _packed(doc, orm.index, image.values)
+        wrap = CLAMP_TO_EDGE if group.texcoord is None else REPEAT
+        if wrap not in samplers:
+            doc.gltf.samplers.append(pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR,
+                                                       wrapS=wrap, wrapT=wrap))
+            samplers[wrap] = len(doc.gltf.samplers) - 1
+        texture = _add_image(doc, encode_png(pixels, bits), f"{name}.png", is_glb, output, new_files,
+                             samplers[wrap])
+        done = set()
+        for i in group.parts:
+            part = parts[i]
+            key = (part.mesh, part.primitive)
+            if key in done:
+                continue  # another instance of a primitive already wired
+            done.add(key)
+            prim = doc.gltf.meshes[part.mesh].primitives[part.primitive]
+            if group.texcoord is not None:
+                k = group.texcoord
+            else:
+                k = rebuilt[key] = rebuild_primitive(doc, prim, plan.layouts[i])
+            if (prim.material, k) not in variants:
+                variants[(prim.material, k)] = occlusion_material(doc, prim.material, texture, k, variants,
+                                                                  changes, warnings)
+                if orm is not None:
+                    target = doc.gltf.materials[variants[(prim.material, k)]]
+                    target.pbrMetallicRoughness.metallicRoughnessTexture.index = texture
+            prim.material = variants[(prim.material, k)]
+        how = f"TEXCOORD_{group.texcoord}" if group.texcoord is not None else "a generated layout"
+        changes.append(f"{group.name}: {group.width}x{group.height} AO " +
+                       ("packed into R of its metallicRoughness image " if orm is not None else "image ") +
+                       f"{name}.png on {how} ({'; '.join(group.reasons)})")
+    for key, k in rebuilt.items():
+        changes.append(f"mesh {key[0]} primitive {key[1]}: vertices split at UV seams and every attribute "
+                       f"rebuilt; new UVs in TEXCOORD_{k}")
+    files, extra_warnings = gltf_files(doc, scene.source, output, new_files)
+    protected = [scene.source] + external_files(scene.document, scene.source)
+    return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
+
+
+def image_names(output: Path, plan: UvPlan) -> list[str]:
+    """File stems of the AO images: ``<stem>_ao`` for one image, else ``<stem>_ao_<material>``."""
+    stem = Path(output).stem
+    if len(plan.groups) == 1:
+        return [f"{stem}_ao"]
+    names, seen = [], set()
+    for g, group in enumerate(plan.groups):
+        if group.texcoord is None:
+            label = "atlas"
+        elif group.material is None:
+            label = "nomaterial"
+        else:
+            label = group.name.split(" ", 2)[-1].strip("'")
+        slug = re.sub(r"[^A-Za-z0-9_-]+", "_", label).strip("_") or f"material{group.material}"
+        name = f"{stem}_ao_{slug}"
+        if name in seen:
+            name = f"{name}_{g}"
+        seen.add(name)
+        names.append(name)
+    return names
+
+
+def rebuild_primitive(doc: Document, prim: pygltflib.Primitive, layout: PartLayout) -> int:
+    """Split ``prim``'s vertices as ``layout`` says, add its UVs as the next TEXCOORD set; returns that set."""
+    rows = layout.vertex_map
+    attrs = prim.attributes
+    for name, index in list(vars(attrs).items()):
+        if isinstance(index, int):
+            setattr(attrs, name, doc.gather_accessor(index, rows, minmax=name == "POSITION"))
+    for target in prim.targets or []:
+        items = target.items() if isinstance(target, dict) else vars(target).items()
+        for name, index in list(items):
+            if isinstance(index, int):
+                new = doc.gather_accessor(index, rows, minmax=name == "POSITION")
+                if isinstance(target, dict):
+                    target[name] = new
+                else:
+                    setattr(target, name, new)
+    k = 0
+    while getattr(attrs, f"TEXCOORD_{k}", None) is not None:
+        k += 1
+    setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(layout.uv.astype(np.float32)))
+    index_type = np.uint16 if len(rows) < 65535 else np.uint32
+    prim.indices = doc.add_accessor(layout.faces.astype(index_type).ravel(), target=ELEMENT_ARRAY_BUFFER)
+    prim.mode = None  # TRIANGLES (strips and fans were unrolled)
+    return k
+
+
+def _packed(doc: Document, texture: int, ao: np.ndarray) -> np.ndarray:
+    """The metallicRoughness image with AO in R, as (H, W, 3) in [0, 1]."""
+    pixels = read_texture_image(doc, texture)
+    out = np.zeros(pixels.shape[:2] + (3,))
+    c = pixels.shape[2]
+    out[:, :, 1] = pixels[:, :, 1] if c >= 2 else pixels[:, :, 0]
+    out[:, :, 2] = pixels[:, :, 2] if c >= 3 else pixels[:, :, 0]
+    out[:, :, 0] = ao
+    return out
+
+
+def _add_image(doc: Document, png: bytes, filename: str, is_glb: bool, output: Path, new_files, sampler) -> int:
+    """A new image + texture: embedded in a .glb, a file beside a .gltf; returns the texture index."""
+    gltf = doc.gltf
+    stem = Path(filename).stem
+    if is_glb:
+        image = pygltflib.Image(bufferView=doc.add_buffer_view(png), mimeType="image/png", name=stem)
+    else:
+        image = pygltflib.Image(uri=filename, name=stem)
+        new_files[output.parent / filename] = png
+    gltf.images.append(image)
+    gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=sampler, name=stem))
+    return len(gltf.textures) - 1

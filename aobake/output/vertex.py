@@ -1,0 +1,179 @@
+"""The write stage for vertex bakes: put per-vertex AO into the output file, atomically.
+
+glTF in -> glTF out (.glb or .gltf): the input document is edited, not
+re-exported.  Per-vertex AO encodings (``BakeSettings.encoding``):
+
+- ``color``: COLOR_0 = AO grey (float VEC3/VEC4).  Shown by every viewer, but it
+  multiplies base colour, so it also darkens direct light.  An existing
+  COLOR_0 is kept in the next free COLOR_n and, by default, multiplied by AO.
+- ``uv``: AO in a spare TEXCOORD_n as (u, 0.5), and the material's
+  occlusionTexture points at a 256x1 grey ramp with a linear, clamped sampler
+  on that set: standards-clean, indirect light only.  Replaces an existing
+  occlusionTexture of those materials (reported).
+- ``attribute``: ``_OCCLUSION`` float SCALAR: exact, for pipelines; viewers ignore it.
+
+A mesh used by several nodes gets one copy per extra node (the new mesh shares
+every accessor but the AO one), because each instance sees different
+surroundings.  New data goes into one new buffer (.gltf: ``<stem>.aobake.bin``
+beside the output; .glb: appended to the binary chunk).  Files are written to
+temporaries in the output folder and renamed only when all are complete.
+
+Other input -> .glb/.gltf built from the world-space scene, or .ply with vertex
+colours (uchar RGBA) and a float ``ao`` property.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pygltflib
+
+from aobake.core.errors import OutputError
+from aobake.core.settings import BakeSettings
+from aobake.io.files import Written, commit_files, external_files
+from aobake.io.gltf import Document
+from aobake.io.gltf_write import document_from_scene, gltf_files
+from aobake.io.scene import Scene
+
+RAMP_WIDTH = 256
+
+
+def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSettings,
+                 normals: np.ndarray | None = None) -> Written:
+    """Write per-vertex ``ao`` (V,) for ``scene`` to ``output``; returns what was written."""
+    output = Path(output)
+    suffix = output.suffix.lower()
+    if suffix == ".ply":
+        return commit_files({output: _ply_bytes(scene, ao)}, (), (), [scene.source])
+    if scene.document is not None:
+        doc, parts = copy.deepcopy(scene.document), scene.parts  # the loaded document stays as read
+    else:
+        doc, parts = document_from_scene(scene, normals)
+    changes, warnings = encode_vertex_ao(doc, parts, ao, settings)
+    files, extra_warnings = gltf_files(doc, scene.source, output)
+    protected = [scene.source] + external_files(scene.document, scene.source)
+    return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
+
+
+# -- glTF encodings ----------------------------------------------------------
+
+def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSettings):
+    """Add AO for every part (glTF node/mesh/primitive) to ``doc``; returns (changes, warnings)."""
+    gltf = doc.gltf
+    changes: list[str] = []
+    warnings: list[str] = []
+    mesh_owner: dict[int, int] = {}    # original mesh -> first node that keeps it
+    node_mesh: dict[int, int] = {}     # node -> mesh index it uses after instancing copies
+    for part in parts:
+        if part.node in node_mesh:
+            continue
+        if part.mesh not in mesh_owner:
+            mesh_owner[part.mesh] = part.node
+            node_mesh[part.node] = part.mesh
+        else:
+            clone = copy.deepcopy(gltf.meshes[part.mesh])
+            clone.name = f"{clone.name or 'mesh'}.ao{len(gltf.meshes)}"
+            gltf.meshes.append(clone)
+            gltf.nodes[part.node].mesh = len(gltf.meshes) - 1
+            node_mesh[part.node] = len(gltf.meshes) - 1
+            changes.append(f"node {part.node} now uses mesh {len(gltf.meshes) - 1}, a copy of instanced "
+                           f"mesh {part.mesh} (shares all accessors but AO)")
+    ramp = None
+    material_variants: dict[tuple[int | None, int], int] = {}
+    for part in parts:
+        values = np.clip(ao[part.vertex_offset: part.vertex_offset + part.vertex_count], 0, 1).astype(np.float32)
+        prim = gltf.meshes[node_mesh[part.node]].primitives[part.primitive]
+        attrs = prim.attributes
+        if settings.encoding == "attribute":
+            setattr(attrs, "_OCCLUSION", doc.add_accessor(values))
+        elif settings.encoding == "color":
+            _encode_color(doc, part, prim, values, settings, warnings)
+        else:
+            if ramp is None:
+                ramp = _add_ramp_texture(doc)
+            k = part.texcoords
+            u = (values * (RAMP_WIDTH - 1) + 0.5) / RAMP_WIDTH
+            uv = np.column_stack([u, np.full_like(u, 0.5)]).astype(np.float32)
+            setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(uv))
+            key = (prim.material, k)
+            if key not in material_variants:
+                material_variants[key] = occlusion_material(doc, prim.material, ramp, k, material_variants,
+                                                            changes, warnings)
+            prim.material = material_variants[key]
+    changes.append(f"vertex AO written as {settings.encoding} on {len(parts)} primitive instance(s)")
+    return changes, warnings
+
+
+def _encode_color(doc, part, prim, values, settings, warnings):
+    attrs = prim.attributes
+    existing = getattr(attrs, "COLOR_0", None)
+    if existing is None:
+        setattr(attrs, "COLOR_0", doc.add_accessor(np.repeat(values[:, None], 3, axis=1)))
+        return
+    if settings.existing_color == "error":
+        raise OutputError(f"{part.name} already has COLOR_0; set existing_color to 'multiply' or 'replace' "
+                          f"(--existing-color), or use another --encoding")
+    old = doc.accessor(existing).astype(np.float64)
+    free = 1
+    while getattr(attrs, f"COLOR_{free}", None) is not None:
+        free += 1
+    setattr(attrs, f"COLOR_{free}", existing)
+    rgb = old[:, :3] * values[:, None] if settings.existing_color == "multiply" else \
+        np.repeat(values[:, None], 3, axis=1)
+    new = np.column_stack([rgb, old[:, 3]]) if old.shape[1] == 4 else rgb
+    setattr(attrs, "COLOR_0", doc.add_accessor(new.astype(np.float32)))
+    warnings.append(f"{part.name}: existing COLOR_0 {settings.existing_color}d with AO; "
+                    f"the original is kept as COLOR_{free}")
+
+
+def _add_ramp_texture(doc: Document) -> int:
+    from aobake.io.image import encode_png
+
+    ramp = (np.arange(RAMP_WIDTH, dtype=np.float64) / (RAMP_WIDTH - 1))[None, :]
+    view = doc.add_buffer_view(encode_png(ramp, bits=8), target=None)
+    gltf = doc.gltf
+    gltf.images.append(pygltflib.Image(bufferView=view, mimeType="image/png", name="aobake_ao_ramp"))
+    gltf.samplers.append(pygltflib.Sampler(magFilter=9729, minFilter=9729, wrapS=33071, wrapT=33071))
+    gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=len(gltf.samplers) - 1,
+                                           name="aobake_ao_ramp"))
+    return len(gltf.textures) - 1
+
+
+def occlusion_material(doc, material, texture, texcoord, variants, changes, warnings) -> int:
+    """The material index whose occlusionTexture is ``texture`` on ``texcoord``, made from ``material``.
+
+    A material that primitives need on two different UV sets is copied for the second.
+    """
+    gltf = doc.gltf
+    if material is None:
+        base = pygltflib.Material(name="aobake_default", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness())
+    else:
+        base = gltf.materials[material]
+    used_by_other_set = any(m == material for (m, k) in variants if k != texcoord)
+    if material is not None and not used_by_other_set:
+        target_index, target = material, base
+    else:
+        target = copy.deepcopy(base)
+        target.name = f"{base.name or 'material'}.ao{texcoord}"
+        gltf.materials.append(target)
+        target_index = len(gltf.materials) - 1
+        if material is not None:
+            changes.append(f"material {material} copied to {target_index} for primitives whose AO is on "
+                           f"TEXCOORD_{texcoord}")
+    if target.occlusionTexture is not None and material is not None and not used_by_other_set:
+        warnings.append(f"material {material} {base.name or ''}: its occlusionTexture was replaced by the baked AO")
+    target.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=texcoord)
+    return target_index
+
+
+def _ply_bytes(scene: Scene, ao: np.ndarray) -> bytes:
+    import trimesh
+
+    grey = np.round(np.clip(ao, 0, 1) * 255).astype(np.uint8)
+    colours = np.column_stack([grey, grey, grey, np.full_like(grey, 255)])
+    mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
+    mesh.visual.vertex_colors = colours
+    mesh.vertex_attributes["ao"] = np.clip(ao, 0, 1).astype(np.float32)
+    return trimesh.exchange.ply.export_ply(mesh, encoding="binary")

@@ -1,0 +1,336 @@
+"""Stage 2b of a texture bake, texels: surface samples at texel centres, and AO images back from them.
+
+Every texel (or each of its N x N sub-samples with ``supersample``) within
+half a texel diagonal of a UV triangle gets a sample: world position and
+shading normal by barycentric interpolation at the sample, or at the nearest
+point of the triangle when the sample lies just outside it (conservative
+coverage: thin and tiny triangles still get texels, and chart edges read
+the surface at the edge itself, so both sides of a seam read the same
+points).  A sample near several triangles takes the nearest; triangles that
+all contain it (overlapping UVs, instances of one mesh) are averaged.
+
+Back from AO: a texel is the mean of its sub-samples.  Covered texels are then
+dilated ``padding`` texels outward (each uncovered texel within that distance
+copies its nearest covered texel), so bilinear filtering and the first mip
+levels never read uncovered texels; texels farther out hold the image's mean
+AO, so deeper mip levels average to the right brightness.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aobake.core import budget
+from aobake.core.jit import njit, prange
+from aobake.io.scene import Scene
+from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
+from aobake.sampling.vertices import Samples
+from aobake.sampling.uv import UvPlan
+
+
+@dataclass(frozen=True)
+class TexelSamples:
+    """Samples of every AO image.
+
+    samples: the surface points and probe normals (calcAO's input).
+    image:   (N,) int64 index into ``UvPlan.groups``.
+    texel:   (N,) int64 flat texel index (row * width + column) in that image.
+    weight:  (N,) float64 share of the texel; weights of one covered texel sum to 1.
+    """
+
+    samples: Samples
+    image: np.ndarray
+    texel: np.ndarray
+    weight: np.ndarray
+
+    def __post_init__(self) -> None:
+        for arr in (self.image, self.texel, self.weight):
+            arr.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class AoImage:
+    """One baked AO image: values (H, W) float32 in [0, 1] after padding, and which texels were baked."""
+
+    values: np.ndarray
+    covered: np.ndarray
+
+
+def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1) -> TexelSamples:
+    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3).
+
+    Refused (``ResourceError``) before rasterising when the samples would not fit in memory.
+    """
+    check_texture_memory(plan, supersample)
+    face_normals = scene.face_cross()
+    length = np.linalg.norm(face_normals, axis=1, keepdims=True)
+    face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
+    out = []  # per image: (points, normals, active, image, texel, weight, part)
+    for g, group in enumerate(plan.groups):
+        if not group.parts:
+            continue
+        n, row = supersample, group.width * supersample
+        # One raster pass over every part's triangles: its hits run part by part (triangle order).
+        first = np.cumsum([0] + [len(plan.layouts[i].tri_uv) for i in group.parts])
+        tri = np.concatenate([plan.layouts[i].tri_uv for i in group.parts]) * (group.width, group.height)
+        hits = rasterize(tri, group.width, group.height, n, CONSERVATIVE_REACH)
+        keep, hit_weight = _nearest(hits.sample, hits.dist, row, n, group.width)
+        ends = np.searchsorted(hits.tri, first)  # each part's first hit
+        # The image's arrays are allocated once, and each part's kept hits written into its slice.
+        rows = np.flatnonzero(keep)
+        starts = np.searchsorted(rows, ends)
+        kept = len(rows)
+        points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
+        part_of, texel, weight = np.empty(kept, np.int64), np.empty(kept, np.int64), np.empty(kept)
+        for k, i in enumerate(group.parts):
+            part, layout = scene.parts[i], plan.layouts[i]
+            mine = slice(starts[k], starts[k + 1])
+            flat = face_normals[part.face_offset: part.face_offset + part.face_count]
+            # Only the kept hits are interpolated, in one pass (no (M, 3) temporaries for the others).
+            _surface_at(rows[mine], hits.tri, hits.sample, hit_weight, tri, n, row, group.width, first[k],
+                        layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
+                        vertex_normals, flat, points[mine], normals[mine], active[mine], texel[mine], weight[mine])
+            part_of[mine] = i
+        del hits, keep, hit_weight, rows
+        out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
+    if not out:
+        empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
+        return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
+    points, normals, active, image, texel, weight, part_of = (_join(list(a)) for a in zip(*out))
+    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight)
+
+
+def _join(arrays: list) -> np.ndarray:
+    """``np.concatenate(arrays)``, without the copy for a single array."""
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+
+def check_texture_memory(plan: UvPlan, supersample: int) -> None:
+    """Estimate the texture stage's memory from the UV area each image's triangles cover; refuse if too much."""
+    texels = samples = 0.0
+    for group in plan.groups:
+        area = 0.0
+        for i in group.parts:
+            t = plan.layouts[i].tri_uv
+            e0, e1 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            area += 0.5 * float(np.nansum(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])))
+        size = group.width * group.height
+        texels += size
+        samples += min(1.0, 1.2 * area) * size * supersample ** 2  # +20%: conservative edges, overlaps
+    needed = samples * budget.BYTES_PER_TEXEL_SAMPLE + texels * budget.BYTES_PER_TEXEL
+    factor = budget.fits_factor(needed)
+    size = max(g.width for g in plan.groups) if plan.groups else 0
+    smaller = 1 << max(3, int(np.floor(np.log2(max(size / np.sqrt(factor), 1)))))
+    advice = (f"use --supersample {max(1, int(supersample / np.sqrt(factor)))}" if supersample > 1 else
+              f"use --texture {smaller} or smaller")
+    budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)
+
+
+def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int):
+    """(keep mask, weight) of hits at flat ``sample`` indices (``row`` to a sample row, ``n`` x ``n`` to a
+    texel ``width`` texels wide): the rows at their sample's minimum distance are kept, and weigh
+    1 / (kept rows of their sample x covered samples of their texel), so a texel's weights sum to 1."""
+    if not len(sample):
+        return np.zeros(0, bool), np.zeros(0)
+    keep = np.empty(len(sample), np.bool_)
+    weight = np.empty(len(sample))
+    _nearest_kernel(sample, dist, int(sample.max()) + 1, row, n, width, keep, weight)
+    return keep, weight
+
+
+@njit(cache=True)
+def _nearest_kernel(sample, dist, size, row, n, width, keep, weight):
+    """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2)."""
+    best = np.full(size, np.inf)
+    for i in range(len(sample)):
+        if dist[i] < best[sample[i]]:
+            best[sample[i]] = dist[i]
+    count = np.zeros(size, np.int32)
+    for i in range(len(sample)):
+        keep[i] = dist[i] <= best[sample[i]] + 1e-9
+        if keep[i]:
+            count[sample[i]] += 1
+    covered = np.zeros(_texel(size - 1, row, n, width) + 1, np.int32)
+    for s in range(size):
+        if count[s]:
+            covered[_texel(s, row, n, width)] += 1
+    for i in range(len(sample)):
+        weight[i] = 1.0 / (count[sample[i]] * covered[_texel(sample[i], row, n, width)]) if keep[i] else 0.0
+
+
+@njit(cache=True, inline="always")
+def _texel(sample, row, n, width):
+    """The texel (y * width + x) of flat sample index ``sample`` (y * row + x on the n-times-finer grid)."""
+    return (sample // row // n) * width + (sample % row) // n
+
+
+@njit(cache=True, parallel=True)
+def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first, tri_face, corner, vertices,
+                vertex_normals, flat, p, normal, active, texel, weight):
+    """Position ``p``, unit probe ``normal``, ``active``, ``texel`` and ``weight`` of hits ``rows`` (of
+    triangles ``first`` on, in ``tri``, the texel-space triangles rasterised at ``n`` samples a texel,
+    ``row`` to a sample row, ``width`` texels to an image row): barycentric sums over the corners of their
+    triangle's face, sum_k b[k] * X[corner[face, k]], with the barycentrics the raster pass found
+    (``raster.hit_barycentrics``); a normal that cancels (opposed vertex normals, under 1e-6) takes the
+    face's ``flat`` normal (zero for a degenerate face: inactive)."""
+    for r in prange(len(rows)):
+        h = rows[r]
+        t = hit_tri[h]
+        texel[r] = _texel(hit_sample[h], row, n, width)
+        weight[r] = hit_weight[h]
+        b = hit_barycentrics(tri, t, hit_sample[h] % row, hit_sample[h] // row, n)
+        face = tri_face[t - first]
+        for a in range(3):
+            pa = 0.0
+            na = 0.0
+            for k in range(3):
+                pa += b[k] * vertices[corner[face, k], a]
+                na += b[k] * vertex_normals[corner[face, k], a]
+            p[r, a] = pa
+            normal[r, a] = na
+        length = np.sqrt(normal[r, 0] * normal[r, 0] + normal[r, 1] * normal[r, 1] + normal[r, 2] * normal[r, 2])
+        for a in range(3):
+            normal[r, a] = normal[r, a] / length if length > 1e-6 else flat[face, a]
+        active[r] = normal[r, 0] * normal[r, 0] + normal[r, 1] * normal[r, 1] + normal[r, 2] * normal[r, 2] > 0.25
+
+
+def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
+    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels."""
+    out = []
+    for g, group in enumerate(plan.groups):
+        values = np.zeros((group.height, group.width))
+        weight = np.zeros((group.height, group.width))
+        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g, values, weight)
+        covered = weight > 0.5
+        if covered.any() and not covered.all():
+            d2, iy, ix = nearest_covered(covered)
+            image = np.empty((group.height, group.width), np.float32)
+            _dilate(values, weight, d2, iy, ix, padding * padding, image)
+        else:
+            image = _means(values, weight)
+        out.append(AoImage(image, covered))
+    return tuple(out)
+
+
+def _means(total: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """float32 weighted means clipped to [0, 1]; 1 where nothing was baked."""
+    values = np.divide(total, weight, out=np.ones_like(total), where=weight > 0.5)
+    return np.clip(values, 0, 1).astype(np.float32)
+
+
+@njit(cache=True)
+def _texel_sums(image, texel, weight, ao, g, total, weights):
+    """total[texel] += weight * ao and weights[texel] += weight over the samples of image ``g``."""
+    flat_total, flat_weight = total.reshape(-1), weights.reshape(-1)
+    for s in range(len(texel)):
+        if image[s] == g:
+            flat_total[texel[s]] += weight[s] * ao[s]
+            flat_weight[texel[s]] += weight[s]
+
+
+@njit(cache=True, parallel=True)
+def _dilate(total, weight, d2, iy, ix, reach2, image):
+    """image: each covered texel's mean; an uncovered one within sqrt(reach2) of its nearest covered
+    texel (iy, ix) copies that texel's mean; the others the mean over covered texels.  Clipped to [0, 1]."""
+    height, width = total.shape
+    row_sum = np.zeros(height)
+    row_count = np.zeros(height)
+    for y in prange(height):
+        for x in range(width):
+            if weight[y, x] > 0.5:
+                row_sum[y] += total[y, x] / weight[y, x]
+                row_count[y] += 1.0
+    mean = row_sum.sum() / max(row_count.sum(), 1.0)
+    for y in prange(height):
+        for x in range(width):
+            if weight[y, x] > 0.5:
+                v = total[y, x] / weight[y, x]
+            elif d2[y, x] <= reach2:
+                v = total[iy[y, x], ix[y, x]] / weight[iy[y, x], ix[y, x]]
+            else:
+                v = mean
+            image[y, x] = min(max(v, 0.0), 1.0)
+
+
+def nearest_covered(covered: np.ndarray):
+    """(squared distance, row, column) of the nearest True texel of ``covered`` (H, W) from every texel:
+    the exact Euclidean feature transform (scipy's ``distance_transform_edt(return_indices=True)``; ties may
+    pick another texel at the same distance), separable as in Felzenszwalb and Huttenlocher (2012), in two
+    compiled passes parallel over columns, then rows (about 15x faster than scipy's single thread at 2048^2)."""
+    covered = np.ascontiguousarray(covered, np.bool_)
+    height, width = covered.shape
+    # int32 throughout (half the memory traffic): squared distances up to 2 * 16384^2 fit
+    column = np.empty((height, width), np.int32)
+    _nearest_in_columns(covered, column)
+    d2 = np.empty((height, width), np.int32)
+    iy = np.empty((height, width), np.int32)
+    ix = np.empty((height, width), np.int32)
+    _nearest_in_rows(column, d2, iy, ix)
+    return d2, iy, ix
+
+
+@njit(cache=True, parallel=True)
+def _nearest_in_columns(covered, column):
+    """column[y, x]: the row of the nearest covered texel in column x (-1: none).  Sweeps down and up
+    rows, over blocks of 64 columns in parallel (row-major memory is read along rows)."""
+    height, width = covered.shape
+    for block in prange((width + 63) // 64):
+        x0, x1 = block * 64, min(width, block * 64 + 64)
+        last = np.full(x1 - x0, -1, np.int32)
+        for y in range(height):
+            for x in range(x0, x1):
+                if covered[y, x]:
+                    last[x - x0] = y
+                column[y, x] = last[x - x0]
+        last[:] = -1
+        for y in range(height - 1, -1, -1):
+            for x in range(x0, x1):
+                if covered[y, x]:
+                    last[x - x0] = y
+                up = last[x - x0]
+                if up >= 0 and (column[y, x] < 0 or up - y < y - column[y, x]):
+                    column[y, x] = up
+
+
+@njit(cache=True, parallel=True)
+def _nearest_in_rows(column, d2, iy, ix):
+    """Per row y, the lower envelope of the parabolas (x - q)^2 + (y - column[y, q])^2 over the columns q
+    that have a covered texel; its minimiser at every x is the nearest covered texel."""
+    height, width = column.shape
+    big = np.int32(2 ** 31 - 1)
+    for y in prange(height):
+        site = np.empty(width, np.int64)   # columns whose parabolas form the envelope
+        start = np.empty(width + 1)        # where each takes over
+        cost = np.empty(width, np.int64)   # (y - column)^2 of each column
+        k = -1
+        for q in range(width):
+            if column[y, q] < 0:
+                continue
+            cost[q] = (y - column[y, q]) ** 2
+            s = -np.inf  # where q's parabola drops below the envelope's last one
+            while k >= 0:
+                p = site[k]
+                s = ((cost[q] + q * q) - (cost[p] + p * p)) / (2.0 * (q - p))
+                if s > start[k]:
+                    break
+                k -= 1
+                s = -np.inf
+            k += 1
+            site[k] = q
+            start[k] = s
+        if k < 0:
+            for x in range(width):
+                d2[y, x] = big
+                iy[y, x] = 0
+                ix[y, x] = 0
+            continue
+        j = 0
+        for x in range(width):
+            while j < k and start[j + 1] <= x:
+                j += 1
+            q = site[j]
+            d2[y, x] = (x - q) ** 2 + cost[q]
+            iy[y, x] = column[y, q]
+            ix[y, x] = q

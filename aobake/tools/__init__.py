@@ -1,0 +1,1 @@
+"""What is built on the bake: the command line, batches (local or Dask), previews, the accuracy study."""

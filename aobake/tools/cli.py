@@ -1,0 +1,466 @@
+"""The ``aobake`` command line (click).  Defaults come from ``aobake.settings.DEFAULTS``.
+
+Exit codes: 0 ok, 1 bake failed, 2 usage or bad settings, 3 unreadable or invalid input.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import click
+from click.core import ParameterSource
+
+from aobake.core import registry
+from aobake.core.version import __version__
+from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
+from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS,
+                       INVERTED, METHODS, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES, UV_MODES, load_toml,
+                       resolve_settings)
+from aobake.tools.preview import VIEWS
+from aobake.io.files import check_folder, commit_files
+
+
+def _range(name):
+    low, high = RANGES[name]
+    return click.IntRange(int(low), int(high)) if name in INTEGERS else click.FloatRange(low, high)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="aobake")
+def main():
+    """Bake ambient occlusion into game assets (calcAO over a signed distance field).
+
+    \b
+    Examples:
+      aobake bake scene.glb scene_ao.glb
+      aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z --sky
+      aobake bake assets/ -o baked/ -j 2 --texture 1024
+      aobake preview scene_ao.glb -o scene_ao.png
+      aobake info scene.glb
+      aobake bench model.glb --texture 1024 --plot curve.png
+    """
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.argument("output", type=click.Path(path_type=Path), required=False)
+@click.option("-o", "--output", "output_option", type=click.Path(path_type=Path), default=None,
+              help="Output file, or the output folder of a folder batch (the same as OUTPUT).")
+@click.option("--radius", type=_range("radius"), default=None,
+              help="AO radius in world units (distance of the last tap). [default: --radius-fraction of the "
+                   "bbox diagonal]")
+@click.option("--radius-fraction", type=_range("radius_fraction"), default=DEFAULTS.radius_fraction,
+              show_default=True, help="AO radius as a fraction of the scene's bounding-box diagonal.")
+@click.option("--taps", type=_range("taps"), default=DEFAULTS.taps, show_default=True,
+              help="Samples along the normal (5 = the original calcAO).")
+@click.option("--falloff", type=_range("falloff"), default=DEFAULTS.falloff, show_default=True,
+              help="Weight factor from one tap to the next.")
+@click.option("--strength", type=_range("strength"), default=DEFAULTS.strength, show_default=True,
+              help="ao = clamp(1 - strength * occlusion).")
+@click.option("--sky/--no-sky", default=DEFAULTS.sky, show_default=True,
+              help="Multiply by the sky term 0.5 + 0.5 n.up (a lighting choice, off for plain AO).")
+@click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
+              help="Up axis of the sky term (+y is glTF's; many OBJ/STL files are +z).")
+@click.option("--quality", type=click.Choice(tuple(PRESETS)), default=None,
+              help="A preset from the accuracy study (docs/accuracy.md); explicit flags override it.")
+@click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
+              help="auto: the grid, or the exact SDF at the taps where they are fewer than the grid's nodes "
+                   "(small vertex bakes); grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap "
+                   "(reference for the grid); raytrace: ray-traced AO with Embree (reference for calcAO).")
+@click.option("--rays", type=_range("rays"), default=DEFAULTS.rays, show_default=True,
+              help="Rays per sample with --method raytrace.")
+@click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
+              show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
+                                      "hemisphere.")
+@click.option("--cell-ratio", type=_range("cell_ratio"), default=DEFAULTS.cell_ratio, show_default=True,
+              help="Grid cell size as a fraction of the radius (smaller: more accurate, slower).")
+@click.option("--encoding", type=click.Choice(ENCODINGS), default=DEFAULTS.encoding, show_default=True,
+              help="Vertex AO in glTF: color (COLOR_0), uv (TEXCOORD_n + grey-ramp occlusionTexture), "
+                   "attribute (_OCCLUSION).")
+@click.option("--existing-color", type=click.Choice(EXISTING_COLOR), default=DEFAULTS.existing_color,
+              show_default=True, help="With --encoding color, what to do with an existing COLOR_0 "
+                                      "(the original is kept as the next COLOR_n).")
+@click.option("--texture", type=_range("texture"), default=None, metavar="SIZE",
+              help="Bake AO textures of SIZE x SIZE texels (one per material) instead of vertex AO.")
+@click.option("--uv", type=click.Choice(UV_MODES + tuple(str(k) for k in range(8))), default=DEFAULTS.uv,
+              show_default=True, help="Texture layout: auto (the first existing UV set that can carry a bake, "
+                                      "else generated), existing (TEXCOORD_0 as it is), generate (xatlas), or a "
+                                      "set index.")
+@click.option("--format", "image_format", type=click.Choice(IMAGE_FORMATS), default=DEFAULTS.image_format,
+              show_default=True, help="Texture file format; exr also writes a 16-bit PNG the glTF refers to.")
+@click.option("--bit-depth", type=click.Choice([str(b) for b in BIT_DEPTHS]), default=str(DEFAULTS.bit_depth),
+              show_default=True, help="PNG bits per channel.")
+@click.option("--supersample", type=_range("supersample"), default=DEFAULTS.supersample, show_default=True,
+              help="Average N x N samples per texel.")
+@click.option("--padding", type=_range("padding"), default=None,
+              help="Texels of dilation around charts (and gap between generated charts). "
+                   "[default: max(2, SIZE / 128)]")
+@click.option("--pack-orm", is_flag=True, default=DEFAULTS.pack_orm,
+              help="Write AO into R of the material's metallicRoughness image (same UV set), keeping G and B.")
+@click.option("--include-unlit", is_flag=True, default=DEFAULTS.include_unlit,
+              help="Bake maps for unlit (KHR_materials_unlit) materials too.")
+@click.option("--blend-occludes", is_flag=True, default=DEFAULTS.blend_occludes,
+              help="Alpha-blended primitives (glass, decals) cast occlusion too (by default they only receive it).")
+@click.option("--inverted", type=click.Choice(INVERTED), default=DEFAULTS.inverted, show_default=True,
+              help="A closed shell wound inside-out around other geometry (a room, a sky box): room = empty "
+                   "inside; solid = solid, as its winding says.")
+@click.option("--two-sided", type=click.Choice(TWO_SIDED), default=DEFAULTS.two_sided, show_default=True,
+              help="Open sheets (cards, leaves, panes) get the mean AO of both sides: auto = those whose glTF "
+                   "material is doubleSided; on = every sheet; off = along the normal only.")
+@click.option("--backend", type=click.Choice(tuple(registry.BACKENDS)), default=DEFAULTS.backend,
+              show_default=True, help="Where the field is built and the estimator runs.")
+@click.option("--config", type=click.Path(path_type=Path), default=None,
+              help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
+                   "flags override it.")
+@click.option("--report", type=click.Path(path_type=Path), default=None,
+              help="Write a JSON report (settings, counts, timings, AO min/mean/max, warnings).")
+@click.option("--include", multiple=True, metavar="GLOB",
+              help="Batch: bake only files matching GLOB (repeatable; '*.glb' matches at any depth, 'a/**' "
+                   "under a/).")
+@click.option("--exclude", multiple=True, metavar="GLOB", help="Batch: skip files matching GLOB (repeatable).")
+@click.option("-j", "--jobs", type=click.IntRange(1, 256), default=None,
+              help="Batch: worker processes. [default: the cores]")
+@click.option("--force", is_flag=True, help="Batch: rebake files the manifest says are unchanged.")
+@click.option("--fail-fast", is_flag=True, help="Batch: stop at the first failed file.")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Batch: run the files as tasks on this Dask scheduler (tcp://host:8786; needs aobake[cluster]).")
+@click.option("--out-type", type=click.Choice(BATCH_OUTPUT_TYPES), default="glb", show_default=True,
+              help="Batch: the output file type of each baked file.")
+@click.option("--preview", "preview_png", type=click.Path(path_type=Path), default=None, metavar="PNG",
+              help="After the bake, render the output's preview contact sheet (see 'aobake preview').")
+@click.option("-v", "--verbose", is_flag=True, help="Show per-stage timings.")
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
+@click.pass_context
+def bake(ctx, input, output, output_option, config, report, verbose, quiet, quality, include, exclude, jobs, force,
+         fail_fast, scheduler, out_type, preview_png, **flags):
+    """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
+
+    glTF input keeps everything the bake does not touch; other formats become
+    a new .glb/.gltf, or a .ply with vertex colours.  A texture bake wires one
+    AO image per material in as its occlusionTexture.
+
+    \b
+    Examples:
+      aobake bake scene.glb scene_ao.glb
+      aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z
+      aobake bake model.ply model_ao.ply --method exact
+      aobake bake scene.gltf out.gltf --encoding uv --report out.json
+      aobake bake crate.glb crate_ao.glb --texture 2048
+      aobake bake crate.glb crate_ao.glb --texture 1024 --uv generate
+      aobake bake statue.obj statue_ao.glb --texture 2048 --format exr --supersample 2
+      aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
+      aobake bake model.glb out.glb --quality high
+      aobake bake model.glb out.glb --method raytrace --rays 256
+
+    INPUT may be a folder: every supported file under it is baked into the
+    OUTPUT folder, mirroring the tree, skipping what is unchanged since its
+    last bake (see docs/batches.md).
+
+    \b
+      aobake bake assets/ -o baked/
+      aobake bake assets/ -o baked/ --include '*.glb' --exclude 'wip/**' -j 2 --texture 1024
+      aobake bake assets/ -o baked/ --config aobake.toml
+      aobake bake assets/ -o baked/ --scheduler tcp://head:8786
+    """
+    if output is not None and output_option is not None and output != output_option:
+        raise click.UsageError("OUTPUT and -o/--output name different paths: give one")
+    output = output if output is not None else output_option
+    if output is None:
+        raise click.UsageError("missing the output: give OUTPUT or -o/--output")
+    batch_only = [name for name in ("include", "exclude", "jobs", "force", "fail_fast", "scheduler", "out_type")
+                  if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
+    if input.is_dir() and preview_png:
+        raise click.UsageError("--preview renders one file; for a batch, run 'aobake preview' on the outputs")
+    if not input.is_dir() and batch_only:
+        raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")
+    if scheduler and jobs:
+        raise click.UsageError("--scheduler and -j/--jobs can not be used together: the cluster's workers do the work")
+    explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
+    conflict = flag_conflict(explicit, flags)
+    if conflict:
+        raise click.UsageError(conflict)
+    try:
+        overrides = {name: flags[name] for name in explicit}
+        for name in ("bit_depth", "probes"):
+            if name in overrides:
+                overrides[name] = int(overrides[name])
+        if input.is_dir():
+            from aobake.tools.batch_cli import run_folder
+
+            sys.exit(run_folder(input, output, config=config, quality=quality, flags=overrides, include=include,
+                                exclude=exclude, workers=jobs, scheduler=scheduler, force=force,
+                                fail_fast=fail_fast, out_type=out_type, report=report, verbose=verbose,
+                                quiet=quiet))
+        settings = resolve_settings([(str(config), load_toml(config))] if config else [], quality, overrides)
+        for path in [p for p in (report, preview_png) if p]:
+            check_folder(path)  # before the bake: a bad --report must not leave a lone output
+    except AobakeError as exc:
+        _fail(exc)
+
+    from aobake import bake as run_bake  # the Python API: the command line is one of its callers
+
+    def progress(stage, message):
+        if verbose and not quiet:
+            click.echo(f"[{stage}] {message}", err=True)
+
+    started = time.perf_counter()
+    try:
+        result = run_bake(input, output, settings, progress=progress)
+    except AobakeError as exc:
+        _fail(exc)
+    except Exception as exc:  # a bug: say so, with the traceback under -v
+        if verbose:
+            traceback.print_exc()
+        click.echo(f"error: {input}: internal error ({type(exc).__name__}: {exc}); please report it", err=True)
+        sys.exit(EXIT_FAILED)
+    total = time.perf_counter() - started
+    if not quiet:
+        for warning in result.warnings:
+            click.echo(f"warning: {warning}", err=True)
+        if verbose:
+            for stage, seconds in result.timings.items():
+                click.echo(f"  {stage:<8} {seconds:8.3f} s", err=True)
+            if "grid_nodes_computed" in result.counts:
+                c = result.counts
+                click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
+                           f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
+            elif result.counts.get("tap_field"):
+                c = result.counts
+                click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
+                           f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
+        for group in result.uv:
+            click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
+                       "; ".join(m["reason"] for m in group["materials"]), err=True)
+        a = result.ao
+        what = "texel samples" if settings.texture else "vertices"
+        click.echo(f"wrote {output}: {result.counts['samples']:,} {what}, radius {result.radius:.4g}, "
+                   f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+    if preview_png:
+        from aobake.tools.preview import preview
+
+        try:
+            preview(output, preview_png, up=settings.up_vector)
+        except AobakeError as exc:
+            _fail(exc)
+        if not quiet:
+            click.echo(f"wrote {preview_png}", err=True)
+    if report:
+        data = result.to_dict()
+        data["timings"]["total"] = total
+        data["peak_mib"] = peak_memory_mib()
+        try:
+            commit_files({Path(report): json.dumps(data, indent=2).encode()}, protected=[input])
+        except OutputError as exc:
+            _fail(exc)
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("--texture", type=_range("texture"), default=None, metavar="SIZE",
+              help="Study a texture bake of SIZE^2 (errors per covered texel) instead of a vertex bake.")
+@click.option("--rays", "reference_rays", type=_range("rays"), default=1024, show_default=True,
+              help="Rays per sample of the ray-traced reference.")
+@click.option("--quick", is_flag=True, help="A reduced sweep (4 settings).")
+@click.option("--plot", type=click.Path(path_type=Path), default=None,
+              help="Write the error-versus-time plot (PNG; needs aobake[study]).")
+@click.option("--json", "json_out", type=click.Path(path_type=Path), default=None,
+              help="Write every figure as JSON.")
+def bench(input, texture, reference_rays, quick, plot, json_out):
+    """Measure what accuracy costs on INPUT: time, memory and error of each setting.
+
+    Errors against the exact-SDF evaluation of the same formula (the grid's
+    error) and against ray-traced AO with the same radius (calcAO's own), on
+    the same samples; cost in a fresh process per setting.
+
+    \b
+    Examples:
+      aobake bench model.glb
+      aobake bench model.glb --texture 1024 --plot curve.png
+    """
+    from aobake.tools.study import study, sweep, table
+
+    try:
+        for path in [p for p in (plot, json_out) if p]:
+            check_folder(path)
+        result = study(input, texture=texture, configs=sweep(bool(texture), quick), reference_rays=reference_rays,
+                       progress=lambda message: click.echo(message, err=True))
+        if plot:
+            from aobake.tools.study import plot as draw
+
+            draw([result], plot)
+        if json_out:
+            commit_files({Path(json_out): json.dumps(result, indent=2).encode()}, protected=[input])
+    except AobakeError as exc:
+        _fail(exc)
+    click.echo(table(result))
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="The contact sheet (PNG).")
+@click.option("--compare", type=click.Path(path_type=Path), default=None,
+              help="A reference file of the same model: AO side by side, with a difference panel.")
+@click.option("--size", type=click.IntRange(64, 4096), default=512, show_default=True, help="Pixels per panel side.")
+@click.option("--views", default="front,back,top", show_default=True,
+              help=f"Comma-separated views, from: {', '.join(VIEWS)}.")
+@click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
+              help="Up axis for the sky light and the framing.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was rendered as JSON.")
+def preview(input, output, compare, size, views, up, as_json):
+    """Render what a viewer shows of INPUT: AO alone, sky light and back light without and with AO.
+
+    AO is read as a viewer reads it: the material's occlusionTexture through its
+    UV set, or COLOR_0; the asset's base colour is applied.  Headless (Embree).
+
+    \b
+    Examples:
+      aobake preview baked.glb -o baked.png
+      aobake preview model.glb -o compare.png --compare reference.glb
+      aobake preview baked.glb -o big.png --size 1024 --views front,side
+    """
+    from aobake.tools.preview import preview as render_preview
+
+    names = [v.strip() for v in views.split(",") if v.strip()]
+    bad = [v for v in names if v not in VIEWS]
+    if bad or not 1 <= len(names) <= len(VIEWS):
+        raise click.UsageError(f"--views {views!r}: give 1 to {len(VIEWS)} of {', '.join(VIEWS)}")
+    try:
+        settings = DEFAULTS.replace(up=up)
+        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare)
+    except AobakeError as exc:
+        _fail(exc)
+    if as_json:
+        click.echo(json.dumps(stats, indent=2))
+    else:
+        line = f"wrote {output}: {len(names)} view(s) of {input}, AO from {', '.join(stats['ao_sources'])}"
+        if compare:
+            line += (f"; vs {compare}: mean |dAO| {stats['mean_abs_difference']:.4f}, "
+                     f"p99 {stats['p99_abs_difference']:.4f}")
+        click.echo(line)
+
+
+@main.command()
+@click.argument("input", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(input, as_json):
+    """Show what the baker sees in INPUT: nodes, primitives, triangles, bbox, UV sets, watertight, problems.
+
+    \b
+    Example:
+      aobake info scene.glb
+    """
+    from aobake.tools.info import describe
+    from aobake.sampling.uv import CHECK_RESOLUTION
+
+    try:
+        data = describe(input)
+    except AobakeError as exc:
+        _fail(exc)
+    if as_json:
+        click.echo(json.dumps(data, indent=2))
+        return
+    click.echo(f"{data['file']} ({data['format']})")
+    if data["nodes"] is not None:
+        click.echo(f"  nodes:       {data['nodes']}")
+    click.echo(f"  parts:       {len(data['parts'])}")
+    for p in data["parts"]:
+        flags = [f"{p['uv_sets']} UV set(s)"] + (["double-sided"] if p["double_sided"] else []) + \
+                (["mirrored transform"] if p["mirrored"] else [])
+        click.echo(f"    {p['name']}: {p['triangles']:,} triangles, {p['vertices']:,} vertices, {', '.join(flags)}")
+    click.echo(f"  triangles:   {data['triangles']:,}")
+    click.echo(f"  vertices:    {data['vertices']:,}")
+    lo, hi = data["bbox_min"], data["bbox_max"]
+    click.echo(f"  bbox:        [{', '.join(f'{x:.4g}' for x in lo)}] .. [{', '.join(f'{x:.4g}' for x in hi)}] "
+               f"(diagonal {data['bbox_diagonal']:.4g})")
+    click.echo(f"  watertight:  {'yes' if data['watertight'] else 'no'}; winding consistent: "
+               f"{'yes' if data['winding_consistent'] else 'no'}; bodies: {data['bodies']}")
+    click.echo(f"  texture bake (--uv auto, checked at {CHECK_RESOLUTION}^2):")
+    for group in data["texture_uv"]:
+        for m in group["materials"]:
+            label = "no material" if m["material"] is None else f"material {m['material']}"
+            click.echo(f"    {label}: {group['uv']}: {m['reason']}")
+    for note in data["texture_notes"]:
+        click.echo(f"    {note}")
+    click.echo("  problems:    " + ("none" if not data["problems"] else ""))
+    for problem in data["problems"]:
+        click.echo(f"    - {problem}")
+
+
+TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "include_unlit")
+VERTEX_ONLY = ("encoding", "existing_color")
+
+
+def flag_conflict(explicit: set[str], flags: dict) -> str | None:
+    """The first pair of command-line flags that contradict each other, in words naming both."""
+    def name(field):
+        return "--" + {"image_format": "format"}.get(field, field).replace("_", "-")
+
+    if {"radius", "radius_fraction"} <= explicit:
+        return "--radius and --radius-fraction can not be used together: pick one"
+    texture = flags.get("texture") is not None
+    for field in TEXTURE_ONLY:
+        if field in explicit and not texture:
+            return f"{name(field)} applies to texture bakes: add --texture SIZE, or drop {name(field)}"
+    for field in VERTEX_ONLY:
+        if field in explicit and texture:
+            return f"{name(field)} applies to vertex bakes, and --texture makes a texture bake: drop one of them"
+    if "rays" in explicit and flags.get("method") != "raytrace":
+        return "--rays applies to --method raytrace: add it, or drop --rays"
+    if "probes" in explicit and flags.get("method") == "raytrace":
+        return "--probes is calcAO's, and --method raytrace traces rays instead: drop one of them"
+    return None
+
+
+def peak_memory_mib() -> float:
+    """This process's peak resident memory in MiB: VmHWM (Linux; reset by exec, so a child started by a
+    large parent reports its own), else getrusage's ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
+
+
+def _fail(exc: AobakeError):
+    click.echo(f"error: {exc}", err=True)
+    sys.exit(exc.exit_code)
+
+
+
+def run() -> None:
+    """The console entry point: ``main``, then an exit that skips the interpreter's teardown.
+
+    Tearing down the libraries a bake loads (numba, llvmlite, scipy, trimesh) took 0.2 s after every
+    command (of the 69k bunny's 1.8 s bake).  Nothing is left for it to do: a command returns only after
+    every output is committed (renamed into place) and its worker pools and cluster client are closed.
+    The process's malloc keeps freed memory for reuse and numpy's arrays take small pages
+    (``budget.tune_command_line``).
+    """
+    from aobake.core.budget import tune_command_line
+
+    tune_command_line()
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is not None and not isinstance(code, int):
+        click.echo(code, err=True)
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
+if __name__ == "__main__":
+    run()
