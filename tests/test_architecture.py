@@ -114,10 +114,10 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 def test_the_graph_sees_the_imports():
     """The walker finds what the pipeline really imports (so the tests below can fail)."""
     g = graph()
-    assert {"aobake.io.load", "aobake.fields.occlusion", "aobake.estimators.base", "aobake.backends",
-            "aobake.core.registry"} & g["aobake.pipeline"] == {"aobake.io.load", "aobake.estimators.base",
-                                                               "aobake.backends", "aobake.core.registry"}
+    assert {"aobake.io.load", "aobake.estimators.base", "aobake.backends", "aobake.core.registry"} <= g["aobake.pipeline"]
+    assert "aobake.fields.occlusion" not in g["aobake.pipeline"]
     assert "aobake.core.budget" in g["aobake.fields.grid"]  # a lazy import inside a function counts
+    assert "aobake.core.registry" in g["aobake.core.settings"]  # "from aobake.core import registry": the module
 
 
 def test_no_import_cycles():
@@ -128,10 +128,18 @@ def test_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
+def upward(edges: dict[str, set[str]]) -> list[str]:
+    return [f"{m} ({LAYERS[layer_of(m)][0]}) imports {t} ({LAYERS[layer_of(t)][0]})"
+            for m, targets in sorted(edges.items()) for t in sorted(targets) if layer_of(t) > layer_of(m)]
+
+
 def test_imports_run_down_the_layers():
-    wrong = [f"{m} ({LAYERS[layer_of(m)][0]}) imports {t} ({LAYERS[layer_of(t)][0]})"
-             for m, targets in graph().items() for t in sorted(targets) if layer_of(t) > layer_of(m)]
-    assert wrong == []
+    assert upward(graph()) == []
+
+
+def test_an_import_up_a_layer_is_found():
+    assert upward({"aobake.fields.grid": {"aobake.estimators.calcao", "aobake.core.jit"}}) == [
+        "aobake.fields.grid (fields) imports aobake.estimators.calcao (estimators)"]
 
 
 def test_module_sizes():

@@ -60,4 +60,3 @@ def _doubtful_normals(scene, part) -> bool:
     cross = scene.face_cross()[part.face_offset + pick]
     known = np.isfinite(corner).all(axis=1) & (np.linalg.norm(cross, axis=1) > 0)
     return bool(known.any() and ((corner[known] * cross[known]).sum(axis=1) < 0).mean() > 0.01)
-

@@ -24,12 +24,12 @@ class Shells:
 
 
 def classify_parts(scene, settings) -> Shells:
+    """The scene's rooms, inside-out solids and open sheets, as ``settings.inverted`` and ``two_sided`` ask."""
     rooms, solids = inside_out_shells(scene)
     if settings.inverted == "solid":
         rooms, solids = (), tuple(sorted(rooms + solids))
     sheets = sheet_parts(scene, scene.occluder_faces(settings.blend_occludes, exclude=rooms), settings.two_sided)
     return Shells(rooms, solids, sheets)
-
 
 
 def sheet_parts(scene, solid_faces: np.ndarray, two_sided: str = "auto") -> tuple[int, ...]:
@@ -129,4 +129,3 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
         else:
             solids.append(i)
     return tuple(out), tuple(solids)
-

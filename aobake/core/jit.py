@@ -3,7 +3,7 @@
 Importing numba costs about 0.2 s, and its first call (loading a kernel from the cache) another 0.2 s:
 more than the rest of a small vertex bake, which calls no kernel at all (its two, the face cross products
 and the taps' cell keys, have numpy paths for inputs under ``SMALL``).  A module writes
-``from .jit import njit, prange`` and decorates its kernels as it would with numba's; the decorator only
+``from aobake.core.jit import njit, prange`` and decorates its kernels as it would with numba's; the decorator only
 records the options.  On a kernel's first call numba is imported and, in the kernel's module, ``prange``
 becomes numba's and every deferred kernel a numba dispatcher (so kernels that call kernels compile as
 one), then the kernel compiles, from numba's on-disk cache after the first run.
@@ -61,4 +61,3 @@ def _compile_module(names: dict) -> None:
 def njit(**options):
     """``numba.njit(**options)`` (always with ``cache=True``), deferred until the first call."""
     return lambda function: Deferred(function, {"cache": True, **options})
-

@@ -165,7 +165,6 @@ def inside_sign(w: np.ndarray) -> np.ndarray:
     return np.where(np.abs(w) > 0.5, -1.0, 1.0)
 
 
-
 def exact_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings) -> ExactSdf:
     """The field "exact" (registry.FIELDS): the exact SDF itself, read at every tap."""
     return exact

@@ -129,7 +129,6 @@ class GridPair:
         return out
 
 
-
 def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights: np.ndarray,
                cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
     """A grid holding exact values at the corners of every cell a tap p + h n falls in.
@@ -236,7 +235,6 @@ def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, c
 def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
     nx, ny, _ = shape
     return ijk[:, 0] + nx * (ijk[:, 1] + ny * ijk[:, 2])
-
 
 
 def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:

@@ -60,4 +60,3 @@ class Occlusion:
                        f"of walls thinner than a grid cell (or of open sheets) ({self.field.cell:.3g}): --cell-ratio "
                        f"{settings.cell_ratio / 2:.3g}, --quality high or --method exact resolves them")
         return out
-

@@ -87,4 +87,3 @@ def _interpolate_winding(ijk, free, span, slot, computed, margin, w, doubtful):
             count += 1
         w[n] = total / count
         doubtful[n] = abs(abs(w[n]) - 0.5) <= margin
-

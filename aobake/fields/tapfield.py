@@ -33,4 +33,3 @@ class TapField:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.exact.band(np.asarray(points, np.float64) - self.exact.center, self.reach)
-

@@ -436,7 +436,6 @@ def _fail(exc: AobakeError):
     sys.exit(exc.exit_code)
 
 
-
 def run() -> None:
     """The console entry point: ``main``, then an exit that skips the interpreter's teardown.
 
