@@ -39,6 +39,22 @@ def entry_module(src: Path) -> str:
     return "aobake" if (src / "aobake" / "__main__.py").exists() else "aobake.cli"
 
 
+def digest(path: Path) -> str:
+    """SHA-256 of the file; of an EXR's header attributes and pixels, without the DateTime that
+    OpenImageIO stamped into aobake's EXRs before they were made reproducible (a time, not a result)."""
+    if path.suffix.lower() != ".exr":
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(path))
+    spec = image.spec()
+    pixels = image.read_image(oiio.FLOAT)
+    image.close()
+    header = sorted((a.name, str(a.value)) for a in spec.extra_attribs if a.name != "DateTime")
+    head = repr((spec.width, spec.height, tuple(spec.channelnames), header)).encode()
+    return "exr:" + hashlib.sha256(head + pixels.tobytes()).hexdigest()
+
+
 def hashes(src: Path, assets: Path, bakes: list[str]) -> list[tuple[str, str, str, str]]:
     rows = []
     files = sorted(p for p in assets.rglob("*") if p.suffix.lower() in SUFFIXES)
@@ -55,8 +71,7 @@ def hashes(src: Path, assets: Path, bakes: list[str]) -> list[tuple[str, str, st
                     rows.append((name, bake, "(exit)", str(done.returncode)))
                     continue
                 for written in sorted(p for p in out.parent.rglob("*") if p.is_file()):
-                    rows.append((name, bake, written.relative_to(out.parent).as_posix(),
-                                 hashlib.sha256(written.read_bytes()).hexdigest()))
+                    rows.append((name, bake, written.relative_to(out.parent).as_posix(), digest(written)))
             print("\t".join(rows[-1]), file=sys.stderr, flush=True)
     return rows
 

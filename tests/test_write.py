@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from aobake.core.errors import OutputError
@@ -102,3 +103,16 @@ def test_outputs_get_the_usual_permissions(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "a.glb").stat().st_mode & 0o777 == 0o644
+
+
+def test_exr_bytes_are_reproducible():
+    """OpenEXR stamps the time into a file's header unless told not to: the same AO gave different EXR
+    bytes a second later (found comparing every output before and after issue 16's reshape)."""
+    import time
+
+    from aobake.io.image import encode_exr
+
+    values = np.linspace(0, 1, 64 * 32, dtype=np.float32).reshape(32, 64)
+    first = encode_exr(values)
+    time.sleep(1.1)  # past the header's one-second resolution
+    assert encode_exr(values) == first

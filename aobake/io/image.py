@@ -108,6 +108,7 @@ def _encode(data: np.ndarray, fmt, suffix: str) -> bytes:
             spec.attribute("png:filter", 128)
         if suffix == ".exr":
             spec.attribute("compression", "zip")
+            spec.attribute("DateTime", "")  # (OpenEXR's writer stamps the time otherwise: not reproducible)
             if c == 1:
                 spec.channelnames = ("Y",)
         out.open(path, spec)
