@@ -34,16 +34,20 @@ class BakeReport:
         return dict(self.__dict__)
 
 
-def make_report(scene, samples, occlusion, result, written, settings, radius, times, plan) -> BakeReport:
+def make_report(scene, samples, occlusions, result, written, settings, radius, times, plan, extra=None,
+                notes=()) -> BakeReport:
+    """What the bake did; ``occlusions``: the SDF stage's output (one, or one per bake group), ``extra``
+    counts and ``notes`` (warnings) of stages beside the usual ones (the projection)."""
+    occlusions = occlusions if isinstance(occlusions, (list, tuple)) else [occlusions]
     active = samples.active
     values = result.ao if active.all() and len(active) else result.ao[active] if active.any() else np.ones(1)
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
               "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
-              "early_stops": int(result.stopped), **occlusion.counts()}
+              "early_stops": int(result.stopped), **_summed([o.counts() for o in occlusions]), **(extra or {})}
     if plan is not None:
         counts["images"] = len(plan.groups)
     warnings = list(scene.warnings) + (list(plan.notes) if plan else []) + list(written.warnings)
-    warnings += occlusion.warnings(scene, settings)
+    warnings += [w for o in occlusions for w in o.warnings(scene, settings)] + list(notes)
     if samples.repaired:
         warnings.append(f"{samples.repaired} vertex normals were zero or not finite: recomputed from faces")
     if samples.unusable:
@@ -71,7 +75,17 @@ class Clock:
                 clock.say(stage, "start")
                 self.t0 = time.perf_counter()
 
-            def __exit__(self, *exc):
-                clock.times[stage] = time.perf_counter() - self.t0
+            def __exit__(self, *exc):  # (a stage run once a bake group adds up)
+                clock.times[stage] = clock.times.get(stage, 0.0) + time.perf_counter() - self.t0
 
         return _Stage()
+
+
+def _summed(counts: list[dict]) -> dict:
+    """The first dict, with every integer count added up over the others (bake groups' fields)."""
+    out = dict(counts[0])
+    for other in counts[1:]:
+        for key, value in other.items():
+            if isinstance(value, int) and not isinstance(value, bool) and isinstance(out.get(key), int):
+                out[key] += value
+    return out

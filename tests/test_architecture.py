@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "aobake"
 LAYERS = [
     ("floor", ["aobake.core"]),
     ("geometry and files", ["aobake.geometry", "aobake.io"]),
-    ("samples and hard cases", ["aobake.sampling", "aobake.analysis"]),
+    ("samples and hard cases", ["aobake.sampling", "aobake.analysis", "aobake.projection"]),
     ("fields", ["aobake.fields"]),
     ("estimators", ["aobake.estimators"]),
     ("backends and writers", ["aobake.backends", "aobake.output"]),

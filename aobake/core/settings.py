@@ -26,6 +26,10 @@ IMAGE_FORMATS = ("png", "exr")
 INVERTED = ("room", "solid")
 TWO_SIDED = ("auto", "on", "off")
 BIT_DEPTHS = (8, 16)
+OCCLUDERS = ("high", "low", "both")  # high-to-low bakes: what casts occlusion
+OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
+FLOORS = ("off", "auto")             # or a height along the up axis
+HIGH_TO_LOW = ("ray_front", "ray_back", "occluders", "occlusion", "low_suffix", "high_suffix")
 
 # Ranges, stated once: (low, high), both inclusive.
 RANGES: dict[str, tuple[float, float]] = {
@@ -39,6 +43,8 @@ RANGES: dict[str, tuple[float, float]] = {
     "supersample": (1, 8),
     "padding": (0, 512),
     "rays": (1, 1 << 16),
+    "ray_front": (0.0, 1e12),
+    "ray_back": (0.0, 1e12),
 }
 INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes")
 PROBE_COUNTS = (1, 5, 9)
@@ -103,6 +109,19 @@ class BakeSettings:
                      every sheet; "off": none (along +n only).
     backend:         where the field is built and the estimator runs
                      (``registry.BACKENDS``): "cpu".
+    ray_front:       high-to-low bakes: how far a low-poly sample's projection
+                     ray reaches out along its normal, world units (``None``:
+                     5% of the low-poly mesh's bounding-box diagonal).
+    ray_back:        the same, behind the sample (into the low-poly mesh).
+    occluders:       high-to-low bakes: what casts occlusion: "high" (the
+                     high-poly source), "low" or "both".
+    occlusion:       high-to-low bakes: "scene" (all of the occluders), or
+                     "group" (each bake group only its own: exploded assets).
+    low_suffix, high_suffix: high-to-low bakes: the name endings that pair
+                     parts into bake groups (``body_low`` with ``body_high``).
+    floor:           "off", "auto" (a floor plane under the scene's lowest
+                     point, along ``up``) or a height: the contact shadow of a
+                     prop standing on the ground, for every bake.
     """
 
     radius: float | None = None
@@ -130,6 +149,13 @@ class BakeSettings:
     inverted: str = "room"
     two_sided: str = "auto"
     backend: str = "cpu"
+    ray_front: float | None = None
+    ray_back: float | None = None
+    occluders: str = "high"
+    occlusion: str = "scene"
+    low_suffix: str = "_low"
+    high_suffix: str = "_high"
+    floor: str | float = "off"
 
     def __post_init__(self) -> None:
         for name, (low, high) in RANGES.items():
@@ -163,6 +189,12 @@ class BakeSettings:
         _choice("inverted", self.inverted, INVERTED)
         _choice("two_sided", self.two_sided, TWO_SIDED)
         _choice("backend", self.backend, tuple(registry.BACKENDS))
+        _choice("occluders", self.occluders, OCCLUDERS)
+        _choice("occlusion", self.occlusion, OCCLUSION)
+        for name in ("low_suffix", "high_suffix"):
+            if not isinstance(getattr(self, name), str):
+                raise SettingsError(f"setting {name!r} must be text, got {getattr(self, name)!r}")
+        object.__setattr__(self, "floor", _floor(self.floor))
         if self.probes not in PROBE_COUNTS:
             raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
                                 f"{', '.join(map(str, PROBE_COUNTS))}")
@@ -192,6 +224,19 @@ class BakeSettings:
 
     def replace(self, **changes: Any) -> "BakeSettings":
         return dataclasses.replace(self, **changes)
+
+
+def _floor(value: Any) -> str | float:
+    """``floor`` as "off", "auto" or a finite height (a number, or text that reads as one)."""
+    if value in FLOORS:
+        return value
+    try:
+        height = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        height = math.nan
+    if not math.isfinite(height):
+        raise SettingsError(f"setting 'floor' = {value!r} is not valid: pick off, auto or a height (a number)")
+    return height
 
 
 def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

@@ -58,3 +58,14 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
     return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped)
+
+
+def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
+    """One result of several (result, samples it was active for) over the same samples (bake groups)."""
+    if len(results) == 1:
+        return results[0][0]
+    ao = np.ones(len(results[0][0].ao))
+    for result, active in results:
+        ao[active] = result.ao[active]
+    return AoResult(ao=ao, evaluations=sum(r.evaluations for r, _ in results),
+                    stopped=sum(r.stopped for r, _ in results))

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.errors import SettingsError
 from aobake.estimators.base import AoResult
+from aobake.geometry.rays import embree_scene
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
 OFFSET = 1e-4         # origins start this fraction of R off the surface (no self-hits)
@@ -33,22 +33,6 @@ class RayTraced:
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                            settings.rays, samples.active)
-
-
-def embree_scene(vertices: np.ndarray, faces: np.ndarray):
-    """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center)."""
-    try:
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-    except ImportError:
-        raise SettingsError("ray tracing (--method raytrace, bench, preview) needs Embree through embreex, "
-                            "which aobake depends on: pip install embreex") \
-            from None
-    center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2 if len(vertices) else np.zeros(3)
-    scene = rtcore_scene.EmbreeScene()
-    if len(faces):
-        TriangleMesh(scene, (vertices - center).astype(np.float32), faces.astype(np.int32))
-    return scene, center
 
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,

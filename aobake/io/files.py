@@ -23,6 +23,9 @@ class Written:
     changes: tuple[str, ...]
     warnings: tuple[str, ...]
 
+    def plus(self, other: "Written") -> "Written":
+        return Written(self.files + other.files, self.changes + other.changes, self.warnings + other.warnings)
+
 
 def check_output(input_path: Path, output_path: Path, texture: bool = False) -> None:
     """Refuse bad output paths before any expensive stage."""

@@ -19,8 +19,8 @@ from aobake.core import registry
 from aobake.core.version import __version__
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS,
-                       INVERTED, METHODS, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES, UV_MODES, load_toml,
-                       resolve_settings)
+                       INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES,
+                       UV_MODES, load_toml, resolve_settings)
 from aobake.tools.preview import VIEWS
 from aobake.io.files import check_folder, commit_files
 
@@ -114,6 +114,29 @@ def main():
                    "material is doubleSided; on = every sheet; off = along the normal only.")
 @click.option("--backend", type=click.Choice(tuple(registry.BACKENDS)), default=DEFAULTS.backend,
               show_default=True, help="Where the field is built and the estimator runs.")
+@click.option("--high", multiple=True, type=click.Path(path_type=Path), metavar="HIGH",
+              help="Bake the AO of this high-poly source onto INPUT (a file, a folder of parts, or repeated: "
+                   "several files). Parts pair by name (body_low / body_high).")
+@click.option("--cage", type=click.Path(path_type=Path), default=None,
+              help="High-to-low: project from this cage (INPUT's topology, pushed out) instead of along the normals.")
+@click.option("--ray-front", type=click.FloatRange(0, None), default=None,
+              help="High-to-low: how far projection rays reach out along the normal, world units. "
+                   "[default: 5% of INPUT's bounding-box diagonal]")
+@click.option("--ray-back", type=click.FloatRange(0, None), default=None,
+              help="High-to-low: how far they reach behind the surface. [default: as --ray-front's]")
+@click.option("--occluders", type=click.Choice(OCCLUDERS), default=DEFAULTS.occluders, show_default=True,
+              help="High-to-low: what casts occlusion.")
+@click.option("--occlusion", type=click.Choice(OCCLUSION), default=DEFAULTS.occlusion, show_default=True,
+              help="High-to-low: from the whole scene, or each bake group from its own parts (exploded assets).")
+@click.option("--low-suffix", default=DEFAULTS.low_suffix, show_default=True,
+              help="High-to-low: the name ending of low-poly parts, for pairing.")
+@click.option("--high-suffix", default=DEFAULTS.high_suffix, show_default=True,
+              help="High-to-low: the name ending of high-poly parts, for pairing.")
+@click.option("--miss-map", type=click.Path(path_type=Path), default=None, metavar="PNG",
+              help="High-to-low texture bakes: write where the projection hit (grey), fell back (yellow) or "
+                   "missed (red).")
+@click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
+              help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
               help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
                    "flags override it.")
@@ -137,7 +160,7 @@ def main():
 @click.option("-q", "--quiet", is_flag=True, help="Print nothing but errors.")
 @click.pass_context
 def bake(ctx, input, output, output_option, config, report, verbose, quiet, quality, include, exclude, jobs, force,
-         fail_fast, scheduler, out_type, preview_png, **flags):
+         fail_fast, scheduler, out_type, preview_png, high, cage, miss_map, **flags):
     """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
@@ -156,6 +179,14 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
       aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
       aobake bake model.glb out.glb --quality high
       aobake bake model.glb out.glb --method raytrace --rays 256
+      aobake bake prop.glb prop_ao.glb --floor auto
+
+    High-to-low: the AO of a high-poly source (a sculpt, a scan), projected
+    onto INPUT's texels or vertices.
+
+    \b
+      aobake bake crate_low.glb crate_ao.glb --high crate_high.obj --texture 2048
+      aobake bake crate_low.glb crate_ao.glb --high parts/ --cage crate_cage.obj --texture 2048 --miss-map m.png
 
     INPUT may be a folder: every supported file under it is baked into the
     OUTPUT folder, mirroring the tree, skipping what is unchanged since its
@@ -176,6 +207,8 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
                   if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
     if input.is_dir() and preview_png:
         raise click.UsageError("--preview renders one file; for a batch, run 'aobake preview' on the outputs")
+    if input.is_dir() and (high or cage or miss_map):
+        raise click.UsageError("--high bakes one low-poly file: folder batches of high-to-low pairs are not supported")
     if not input.is_dir() and batch_only:
         raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")
     if scheduler and jobs:
@@ -197,7 +230,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
                                 fail_fast=fail_fast, out_type=out_type, report=report, verbose=verbose,
                                 quiet=quiet))
         settings = resolve_settings([(str(config), load_toml(config))] if config else [], quality, overrides)
-        for path in [p for p in (report, preview_png) if p]:
+        for path in [p for p in (report, preview_png, miss_map) if p]:
             check_folder(path)  # before the bake: a bad --report must not leave a lone output
     except AobakeError as exc:
         _fail(exc)
@@ -210,7 +243,8 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
 
     started = time.perf_counter()
     try:
-        result = run_bake(input, output, settings, progress=progress)
+        result = run_bake(input, output, settings, high=list(high) or None, cage=cage, miss_map=miss_map,
+                          progress=progress)
     except AobakeError as exc:
         _fail(exc)
     except Exception as exc:  # a bug: say so, with the traceback under -v

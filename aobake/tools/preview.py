@@ -222,7 +222,7 @@ def camera_rays(scene: Scene, view, size: int, up: np.ndarray):
 
 def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Frame:
     """Primary rays through Embree; AO, albedo and both lights at every pixel."""
-    from aobake.estimators.raytrace import embree_scene
+    from aobake.geometry.rays import embree_scene
 
     scene = look.scene
     up = np.asarray(up, np.float64) / np.linalg.norm(up)

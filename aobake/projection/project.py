@@ -1,0 +1,170 @@
+"""Projection: the high-poly point each low-poly sample stands for, and the high-poly normal there.
+
+Without a cage, a ray leaves each low-poly sample along its projection normal both ways, forward for at
+most ``front`` and backward for at most ``back``; the nearer hit wins.  The projection normal is the
+low-poly normal smoothed across hard edges (area-weighted over every vertex at the same position:
+``smooth_normals``), so a split edge does not tear the projection; the shading normals stay as they are.
+With a cage (LOW's topology, pushed out), the ray runs from the sample's cage point towards the sample,
+and on past it for at most ``back``: the first hit wins, as Substance, Marmoset and xNormal do.
+
+A sample whose ray hits nothing falls back to the nearest high-poly point within max(front, back); what
+still misses keeps AO 1.  Rays are Embree's (float32, on coordinates centred on the high mesh); the hit
+point is rebuilt in float64 from the hit triangle's barycentrics, so it lies on the high surface, and the
+normal there interpolates the high mesh's vertex normals.  Projection stays inside a bake group: each
+group's samples see only their group's high-poly faces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+
+from aobake.geometry.rays import embree_scene
+from aobake.io.scene import Scene
+from aobake.sampling.vertices import Samples, face_area_normals
+
+CHUNK = 1 << 21  # rays per Embree call (bounds temporaries to ~200 MB)
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Where each low-poly sample lands on the high-poly surface.
+
+    samples:  the high-poly points (N, 3), unit high-poly normals, ``active`` where found, and ``part``
+              (the HIGH part hit), in the low-poly samples' order: what calcAO evaluates.
+    hit:      (N,) bool, found along the ray (or the cage's ray).
+    fallback: (N,) bool, no ray hit: the nearest high-poly point within the ray distance.
+    missed:   (N,) bool, active low-poly samples with neither (AO 1).
+    """
+
+    samples: Samples
+    hit: np.ndarray
+    fallback: np.ndarray
+    missed: np.ndarray
+
+    def counts(self) -> dict:
+        return {"projected_hits": int(self.hit.sum()), "projected_fallbacks": int(self.fallback.sum()),
+                "projected_misses": int(self.missed.sum())}
+
+
+def smooth_normals(scene: Scene, shading: np.ndarray) -> np.ndarray:
+    """(V, 3) unit projection normals: area-weighted face normals summed over every vertex at the same
+    position within a part (smooth across hard edges and UV seams); ``shading`` where that sums to zero."""
+    summed = face_area_normals(scene, merge_positions=True)
+    length = np.linalg.norm(summed, axis=1, keepdims=True)
+    out = np.divide(summed, length, out=np.zeros_like(summed), where=length > 0)
+    flat = length[:, 0] <= 0
+    out[flat] = shading[flat]
+    return out
+
+
+def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, sample_group: np.ndarray,
+            high: Scene, high_normals: np.ndarray, face_group: np.ndarray, front: float, back: float,
+            cage: np.ndarray | None = None) -> Projection:
+    """Project low-poly samples (``points``, unit projection ``directions``, ``active``; ``sample_group``
+    the bake group of each, -1 for none) onto ``high`` (its vertex ``high_normals``; ``face_group`` the
+    group of each face), within ``front`` and ``back``; ``cage``: each sample's cage point."""
+    n = len(points)
+    face = np.full(n, -1, np.int64)
+    bary = np.zeros((n, 2))
+    hit = np.zeros(n, bool)
+    fallback = np.zeros(n, bool)
+    reach = max(front, back)
+    for g in np.unique(sample_group[active & (sample_group >= 0)]):
+        faces_g = np.flatnonzero(face_group == g)
+        todo = np.flatnonzero(active & (sample_group == g))
+        if not len(faces_g) or not len(todo):
+            continue
+        scene, center = embree_scene(high.vertices, high.faces[faces_g])
+        for start in range(0, len(todo), CHUNK):
+            rows = todo[start:start + CHUNK]
+            f, uv = _cast(scene, points[rows] - center, directions[rows], front, back,
+                          None if cage is None else cage[rows] - center)
+            found = f >= 0
+            face[rows[found]] = faces_g[f[found]]
+            bary[rows[found]] = uv[found]
+            hit[rows[found]] = True
+        lost = todo[~hit[todo]]
+        if len(lost):
+            f, uv, d = _nearest(high.vertices - center, high.faces[faces_g], points[lost] - center)
+            near = d <= reach
+            face[lost[near]] = faces_g[f[near]]
+            bary[lost[near]] = uv[near]
+            fallback[lost[near]] = True
+    found = hit | fallback
+    tri = high.faces[face[found]]
+    w = np.column_stack([1.0 - bary[found].sum(axis=1), bary[found]])
+    out_points = np.array(points, np.float64)
+    out_points[found] = np.einsum("nk,nkd->nd", w, high.vertices[tri])
+    normal = np.einsum("nk,nkd->nd", w, high_normals[tri])
+    length = np.linalg.norm(normal, axis=1)
+    bad = length <= 1e-12
+    if bad.any():  # no usable vertex normals there: the triangle's own
+        normal[bad] = high.face_cross()[face[found][bad]]
+        length[bad] = np.linalg.norm(normal[bad], axis=1)
+    out_normals = np.zeros((n, 3))
+    out_normals[found] = normal / np.maximum(length, 1e-300)[:, None]
+    usable = np.zeros(n, bool)
+    usable[found] = np.linalg.norm(out_normals[found], axis=1) > 0.5
+    out_normals[~usable] = 0.0
+    part_of_face = np.repeat(np.arange(len(high.parts)), [p.face_count for p in high.parts])
+    part = np.zeros(n, np.int64)
+    part[found] = part_of_face[face[found]]
+    samples = Samples(points=out_points, normals=out_normals, active=usable, part=part)
+    return Projection(samples, hit & usable, fallback & usable, active & ~usable)
+
+
+def _cast(scene, points, directions, front, back, cage):
+    """(face index or -1, (u, v) barycentrics) of each sample's ray hit."""
+    if cage is None:
+        ahead = _first_hit(scene, points, directions, front)
+        behind = _first_hit(scene, points, -directions, back)
+        use_behind = ((behind[2] < ahead[2]) & (behind[0] >= 0)) | (ahead[0] < 0)
+        face = np.where(use_behind, behind[0], ahead[0])
+        uv = np.where(use_behind[:, None], behind[1], ahead[1])
+        return face, uv
+    toward = points - cage
+    length = np.linalg.norm(toward, axis=1)
+    flat = length <= 1e-12 * max(1.0, float(np.abs(points).max(initial=0.0)))
+    origins = np.where(flat[:, None], points + front * directions, cage)
+    dirs = np.where(flat[:, None], -directions, toward / np.maximum(length, 1e-300)[:, None])
+    face, uv, _ = _first_hit(scene, origins, dirs, np.where(flat, front, length) + back)
+    return face, uv
+
+
+def _first_hit(scene, origins, directions, limit):
+    """(face or -1, (u, v), distance or inf) of rays from ``origins`` along unit ``directions``, at most
+    ``limit`` (a scalar or one per ray) long."""
+    limit = np.array(np.broadcast_to(np.asarray(limit, np.float32), (len(origins),)))  # (embreex writes into it)
+    res = scene.run(np.array(origins, np.float32), np.array(directions, np.float32), dists=limit, output=1)
+    face = np.asarray(res["primID"], np.int64)
+    uv = np.column_stack([res["u"], res["v"]]).astype(np.float64)
+    distance = np.where(face >= 0, np.asarray(res["tfar"], np.float64), np.inf)
+    return face, uv, distance
+
+
+def _nearest(vertices, faces, points):
+    """(face, (u, v) barycentrics of the closest point, distance) on the triangles, for each point."""
+    tree = igl.AABB()
+    v, f = np.ascontiguousarray(vertices, np.float64), np.ascontiguousarray(faces, np.int64)
+    tree.init(v, f)
+    d2, face, closest = tree.squared_distance(v, f, np.ascontiguousarray(points, np.float64))
+    face = np.asarray(face, np.int64).ravel()
+    a, b, c = v[f[face, 0]], v[f[face, 1]], v[f[face, 2]]
+    uv = _barycentric(np.asarray(closest), a, b, c)
+    return face, uv, np.sqrt(np.maximum(np.asarray(d2).ravel(), 0.0))
+
+
+def _barycentric(p, a, b, c):
+    """(u, v): the weights of b and c of points ``p`` on triangles (a, b, c) (degenerate ones: (0, 0))."""
+    e0, e1, e2 = b - a, c - a, p - a
+    d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+    d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
+    den = d00 * d11 - d01 * d01
+    ok = np.abs(den) > 0
+    safe = np.where(ok, den, 1.0)
+    u = np.where(ok, (d11 * d20 - d01 * d21) / safe, 0.0)
+    v = np.where(ok, (d00 * d21 - d01 * d20) / safe, 0.0)
+    return np.clip(np.column_stack([u, v]), 0.0, 1.0)

@@ -1,0 +1,270 @@
+"""High-to-low bakes (``--high``): closed forms, the projection, cages, bake groups, the floor, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+import aobake
+from aobake.core.settings import DEFAULTS
+from aobake.estimators.calcao import calc_ao
+from aobake.fields.exact import ExactSdf
+from aobake.geometry.taps import tap_heights
+from aobake.io.load import load_scene
+from aobake.projection.groups import Groups
+from aobake.projection.stage import groups_of, load_high, project_samples, vertex_directions
+from aobake.sampling.vertices import vertex_samples
+from aobake.tools.cli import main
+
+from conftest import validate, errors_of, write_gltf
+
+GROOVE = (-0.13, 0.21)  # the groove's x range (its edges on no texel centre)
+DEPTH = 0.2
+
+
+def boxes_mesh(boxes) -> trimesh.Trimesh:
+    """One mesh of axis-aligned boxes ((lo, hi) corners), merged."""
+    parts = []
+    for lo, hi in boxes:
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        b = trimesh.creation.box(extents=hi - lo)
+        b.apply_translation((lo + hi) / 2)
+        parts.append(b)
+    return trimesh.util.concatenate(parts)
+
+
+def grooved_slab(path):
+    """A slab under z = 0 (x, y in [-1, 1]) with a groove along y, DEPTH deep, x in GROOVE."""
+    g0, g1 = GROOVE
+    mesh = boxes_mesh([((-1, -1, -0.5), (g0, 1, 0)), ((g1, -1, -0.5), (1, 1, 0)), ((g0, -1, -0.5), (g1, 1, -DEPTH))])
+    mesh.unmerge_vertices()  # flat normals in the file: the projected points' normals are the faces' (+z there)
+    mesh.export(path, include_normals=True)
+    return path
+
+
+def low_plane(path, z=0.05, extent=0.6, name="plane"):
+    """A quad at height z over [-extent, extent]^2, UVs over the unit square (u = x, v = -y)."""
+    e = extent
+    v = np.array([[-e, -e, z], [e, -e, z], [e, e, z], [-e, e, z]])
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], float)
+    return write_gltf(path, [dict(vertices=v, faces=np.array([[0, 1, 2], [0, 2, 3]]), uv=uv,
+                                  normals=np.tile([0, 0, 1.0], (4, 1)))])
+
+
+def groove_oracle(high_path, size, extent, radius):
+    """calcAO through the exact field at the point straight below each texel centre, with normal +z."""
+    j, i = np.meshgrid(np.arange(size), np.arange(size))
+    x = ((j + 0.5) / size * 2 - 1) * extent
+    y = -((i + 0.5) / size * 2 - 1) * extent
+    inside = (x > GROOVE[0]) & (x < GROOVE[1])
+    points = np.column_stack([x.ravel(), y.ravel(), np.where(inside, -DEPTH, 0.0).ravel()])
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    scene = load_scene(high_path)
+    return calc_ao(ExactSdf(scene.vertices, scene.faces), points, normals, radius).ao.reshape(size, size)
+
+
+@pytest.mark.parametrize("method", ["exact", "grid"])
+def test_groove_texels_are_calcao_at_the_projected_high_point(tmp_path, method):
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb")
+    size, radius = 32, 0.3
+    baked = aobake.compute_ao(low, high=high, texture=size, uv="existing", radius=radius, method=method,
+                              ray_back=0.5, ray_front=0.1, padding=0)
+    got = baked.images[0].values
+    want = groove_oracle(high, size, 0.6, radius)
+    assert want.min() < 0.5  # the groove does darken (so the comparison can fail)
+    if method == "exact":
+        assert np.abs(got - want).max() < 1e-6  # float32 image values of the same arithmetic
+    else:
+        cell = DEFAULTS.cell_ratio * radius
+        s = radius / 0.13
+        bound = 3 * sum(0.95 ** k for k in range(5)) * (cell / 2) / s  # the grid's bound (test_ao_oracles)
+        assert np.abs(got - want).max() <= bound
+    counts = baked.report.counts  # (texels on the quad's diagonal hold a sample of each triangle)
+    assert counts["projected_misses"] == 0 and counts["projected_hits"] == counts["samples"] >= size * size
+
+
+def test_rays_that_miss_fall_back_or_stay_white(tmp_path):
+    """A low plane wider than the high one: beyond the high's edge rays miss; within the ray distance of
+    its edge they fall back to the nearest point (the edge), farther out they keep AO 1."""
+    high = write_gltf(tmp_path / "high.glb", [dict(vertices=np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0],
+                                                                     [-0.5, 0.5, 0]], float),
+                                                   faces=np.array([[0, 1, 2], [0, 2, 3]]))])
+    xs = np.linspace(-0.95, 0.95, 39)
+    gx, gy = np.meshgrid(xs, xs)
+    pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.02)])
+    tri = trimesh.Trimesh(pts, trimesh.Trimesh(pts[:, :2]).faces if False else _grid_faces(len(xs)), process=False)
+    low = tmp_path / "low.ply"
+    tri.export(low)
+    reach = 0.1
+    low_scene = load_scene(low)
+    source = load_high(high)
+    settings = DEFAULTS.replace(ray_front=reach, ray_back=reach)
+    samples = vertex_directions(low_scene, vertex_samples(low_scene))
+    projection = project_samples(low_scene, samples, source, groups_of(low_scene, source, settings), settings)
+    p = low_scene.vertices
+    outside = np.maximum(np.abs(p[:, 0]), np.abs(p[:, 1])) > 0.5
+    gap = np.hypot(np.maximum(np.abs(p[:, 0]) - 0.5, 0), np.maximum(np.abs(p[:, 1]) - 0.5, 0))
+    edge = np.hypot(gap, 0.02)
+    assert np.array_equal(projection.hit, ~outside)
+    assert np.array_equal(projection.fallback, outside & (edge <= reach))
+    assert np.array_equal(projection.missed, outside & (edge > reach))
+    assert projection.missed.any() and projection.fallback.any()
+    baked = aobake.compute_ao(low, high=high, ray_front=reach, ray_back=reach)
+    assert (baked.vertex_ao[projection.missed] == 1.0).all()
+    assert baked.report.counts["projected_misses"] == int(projection.missed.sum())
+    assert any("--miss-map" in w for w in baked.report.warnings)
+
+
+def _grid_faces(n):
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+
+
+def test_a_cage_finds_what_the_matching_ray_distance_finds_on_a_convex_case(tmp_path):
+    """Low: an icosphere of radius 1.05 around a finer sphere of radius 1; cage: the low pushed out to
+    1.1. The cage's rays run radially inward; the normal rays of the smooth low run (nearly) radially too."""
+    low_mesh = trimesh.creation.icosphere(subdivisions=2, radius=1.05)
+    low_path, cage_path, high_path = tmp_path / "low.ply", tmp_path / "cage.ply", tmp_path / "high.ply"
+    low_mesh.export(low_path)
+    trimesh.Trimesh(low_mesh.vertices * (1.1 / 1.05), low_mesh.faces, process=False).export(cage_path)
+    trimesh.creation.icosphere(subdivisions=5, radius=1.0).export(high_path)
+    from aobake.projection.stage import load_cage
+
+    low = load_scene(low_path)
+    source = load_high(high_path)
+    settings = DEFAULTS.replace(ray_front=0.1, ray_back=0.1)
+    samples = vertex_directions(low, vertex_samples(low))
+    groups = groups_of(low, source, settings)
+    by_rays = project_samples(low, samples, source, groups, settings)
+    by_cage = project_samples(low, samples, source, groups, settings, load_cage(cage_path, low).vertices)
+    assert by_rays.hit.all() and by_cage.hit.all()
+    gap = np.linalg.norm(by_rays.samples.points - by_cage.samples.points, axis=1)
+    assert gap.max() < 2e-3  # both land on the unit sphere below the vertex (its facets are ~0.04 wide)
+    assert np.abs(np.linalg.norm(by_cage.samples.points, axis=1) - 1).max() < 2e-3
+
+
+def flat_box(lo, hi, edge=None) -> dict:
+    """A box primitive with flat normals (every face its own vertices), tessellated to ``edge``."""
+    m = boxes_mesh([(lo, hi)])
+    if edge:
+        m = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=edge))
+    m.unmerge_vertices()
+    return dict(vertices=m.vertices, faces=m.faces, normals=m.face_normals[np.arange(len(m.faces)).repeat(3)])
+
+
+def exploded(tmp_path, gap):
+    """Two bake groups, a (a unit box) and b (one ``gap`` to its +x): the low boxes 0.02 larger, tessellated."""
+    import pygltflib
+
+    def write(path, suffix, grow, edge):
+        a = flat_box(np.full(3, -0.5 - grow), np.full(3, 0.5 + grow), edge)
+        b = flat_box(np.array([0.5 + gap - grow, -0.5 - grow, -0.5 - grow]),
+                     np.array([1.5 + gap + grow, 0.5 + grow, 0.5 + grow]), edge)
+        write_gltf(path, [a, b])
+        gltf = pygltflib.GLTF2().load(str(path))
+        gltf.nodes[0].name, gltf.nodes[1].name = f"a{suffix}", f"b{suffix}"
+        gltf.save(str(path))
+        return path
+    return write(tmp_path / "low.glb", "_low", 0.02, 0.1), write(tmp_path / "high.glb", "_high", 0.0, None)
+
+
+def test_projection_stays_in_its_group_and_occlusion_can_be_per_group(tmp_path):
+    low, high = exploded(tmp_path, gap=0.03)  # assembled: b 0.03 from a's +x face, nearer than a to a's low face
+    low_scene = load_scene(low)
+    source = load_high(high)
+    settings = DEFAULTS.replace(ray_front=0.1, ray_back=0.1)
+    groups = groups_of(low_scene, source, settings)
+    assert groups.names == ("a", "b") and list(groups.low) == [0, 1] and list(groups.high) == [0, 1]
+    samples = vertex_directions(low_scene, vertex_samples(low_scene))
+    projection = project_samples(low_scene, samples, source, groups, settings)
+    # every sample lands on its own group's high part ...
+    assert np.array_equal(projection.samples.part, samples.part)
+    one = Groups(("scene",), np.zeros(2, np.int64), np.zeros(2, np.int64))
+    crossing = project_samples(low_scene, samples, source, one, settings)
+    assert (crossing.samples.part != samples.part).any()  # ... where one group would let a's +x face reach b
+    p = low_scene.vertices
+    a_face = (samples.part == 0) & (p[:, 0] > 0.51) & (np.abs(p[:, 1]) < 0.4) & (np.abs(p[:, 2]) < 0.4)
+    assert a_face.sum() > 10
+    scene = aobake.compute_ao(low, high=high, ray_front=0.1, ray_back=0.1, occlusion="scene")
+    group = aobake.compute_ao(low, high=high, ray_front=0.1, ray_back=0.1, occlusion="group")
+    assert group.vertex_ao[a_face].min() > 0.99  # a box alone: its faces are unoccluded
+    assert scene.vertex_ao[a_face].max() < 0.5  # b's box, touching, occludes them
+
+
+def test_exploded_parts_do_not_darken_each_other_by_group(tmp_path):
+    low, high = exploded(tmp_path, gap=0.05)
+    group = aobake.compute_ao(low, high=high, ray_front=0.1, ray_back=0.1, occlusion="group")
+    assert group.vertex_ao.min() > 0.99
+
+
+def test_floor_beside_a_box_is_calcao_beside_a_plane(tmp_path):
+    """A tall box standing on the floor (+y up): a vertex on a side face at height z probes horizontally, and
+    its taps read min(h, z) (the face behind, the floor below): calcAO beside a plane, in closed form."""
+    box = trimesh.creation.box(extents=(1.0, 4.0, 1.0))
+    box.apply_translation((0, 2.0, 0))
+    v, f = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, max_edge=0.1)
+    path = tmp_path / "tower.ply"
+    trimesh.Trimesh(v, f).export(path)
+    radius = 0.4
+    baked = aobake.compute_ao(path, floor="auto", radius=radius, method="exact")
+    plain = aobake.compute_ao(path, radius=radius, method="exact")
+    p = baked.scene.vertices
+    side = (np.abs(p[:, 0] - 0.5) < 1e-9) & (np.abs(p[:, 2]) < 0.2) & (p[:, 1] > 1e-9) & (p[:, 1] < 1.0)
+    h = tap_heights(radius)
+    s = radius / 0.13
+    z = p[side, 1]
+    occ = (np.maximum(h[None] - z[:, None], 0) / s * 0.95 ** np.arange(5)).sum(axis=1)
+    want = np.clip(1 - 3 * occ, 0, 1)
+    assert np.abs(baked.vertex_ao[side] - want).max() < 1e-9
+    assert want.min() < 0.5 and (plain.vertex_ao[side] > 0.999).all()  # without --floor: unoccluded
+
+
+def test_bad_high_to_low_input(tmp_path):
+    low = low_plane(tmp_path / "low.glb")
+    out = tmp_path / "out.glb"
+    runner = CliRunner()
+    missing = runner.invoke(main, ["bake", str(low), str(out), "--high", str(tmp_path / "nope.obj")])
+    assert missing.exit_code == 3 and "nope.obj" in missing.output
+    far = grooved_slab(tmp_path / "far.obj")
+    moved = trimesh.load(far)
+    moved.apply_translation((100, 0, 0))
+    moved.export(tmp_path / "far.obj")
+    apart = runner.invoke(main, ["bake", str(low), str(out), "--high", str(tmp_path / "far.obj")])
+    assert apart.exit_code == 3 and "ray distance" in apart.output and "box" in apart.output
+    cage = tmp_path / "cage.ply"
+    trimesh.creation.icosphere(subdivisions=1).export(cage)
+    bad_cage = runner.invoke(main, ["bake", str(low), str(out), "--high", str(grooved_slab(tmp_path / "h.obj")),
+                                    "--cage", str(cage)])
+    assert bad_cage.exit_code == 3 and "topology" in bad_cage.output
+    folder = tmp_path / "parts"
+    folder.mkdir()
+    for name in ("wheel_high.obj", "door_high.obj"):
+        trimesh.creation.box().export(folder / name)
+    unpaired = runner.invoke(main, ["bake", str(low), str(out), "--high", str(folder)])
+    assert unpaired.exit_code == 3 and "pairs" in unpaired.output
+    lonely = runner.invoke(main, ["bake", str(low), str(out), "--ray-front", "0.1"])
+    assert lonely.exit_code == 2 and "--high" in lonely.output
+    assert not out.exists()
+
+
+def test_command_line_texture_bake_with_miss_map_is_valid_gltf(tmp_path):
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb", extent=1.3)
+    out, misses = tmp_path / "out.glb", tmp_path / "misses.png"
+    result = CliRunner().invoke(main, ["bake", str(low), str(out), "--high", str(high), "--texture", "64", "--uv",
+                                       "existing", "--ray-back", "0.3", "--miss-map", str(misses), "--report",
+                                       str(tmp_path / "r.json")])
+    assert result.exit_code == 0, result.output
+    assert "missed" in result.stderr or "nearest point" in result.stderr  # the low reaches past the high
+    from conftest import read_image
+
+    colours = read_image(misses)
+    assert colours.shape == (64, 64, 3)
+    red = (colours[:, :, 0] > 0.9) & (colours[:, :, 1] < 0.1)
+    yellow = (colours[:, :, 0] > 0.9) & (colours[:, :, 1] > 0.8) & (colours[:, :, 2] < 0.1)
+    grey = np.abs(colours - 0.35).max(axis=2) < 0.01
+    # the corners lie 0.43 from the slab, past the 0.3 reach: missed; the edge's fringe fell back; the middle hit
+    assert red[0, 0] and red[-1, -1] and yellow.any() and grey[32, 32] and grey.mean() > 0.4
+    assert errors_of(validate(out)[0]) == set()
