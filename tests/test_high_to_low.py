@@ -18,7 +18,7 @@ from aobake.projection.stage import groups_of, load_high, project_samples, verte
 from aobake.sampling.vertices import vertex_samples
 from aobake.tools.cli import main
 
-from conftest import validate, errors_of, write_gltf
+from conftest import ROOT, errors_of, validate, write_gltf
 
 GROOVE = (-0.13, 0.21)  # the groove's x range (its edges on no texel centre)
 DEPTH = 0.2
@@ -268,3 +268,45 @@ def test_command_line_texture_bake_with_miss_map_is_valid_gltf(tmp_path):
     # the corners lie 0.43 from the slab, past the 0.3 reach: missed; the edge's fringe fell back; the middle hit
     assert red[0, 0] and red[-1, -1] and yellow.any() and grey[32, 32] and grey.mean() > 0.4
     assert errors_of(validate(out)[0]) == set()
+
+
+def test_blender_selected_to_active_agrees_with_the_ray_traced_bake(tmp_path):
+    """The peer: Blender's selected-to-active Cycles AO bake of the grooved slab onto the plane above it,
+    and aobake's --method raytrace high-to-low bake of the same pair, agree within Monte Carlo noise on the
+    texels both bake (an independent check of the projection: both land straight below each texel)."""
+    import shutil
+    import subprocess
+
+    from conftest import IN_CI
+
+    blender = shutil.which("blender")
+    if blender is None:
+        if IN_CI:
+            pytest.fail("blender is not installed in CI (.ci/run installs Debian's package)")
+        pytest.skip("blender not installed (apt-get install blender python3-numpy)")
+    slab = boxes_mesh([((-1, -1, -0.5), (GROOVE[0], 1, 0)), ((GROOVE[1], -1, -0.5), (1, 1, 0)),
+                       ((GROOVE[0], -1, -0.5), (GROOVE[1], 1, -DEPTH))])
+    slab.unmerge_vertices()
+    high = write_gltf(tmp_path / "high.glb", [dict(vertices=slab.vertices, faces=slab.faces,
+                                                   normals=slab.face_normals.repeat(3, axis=0))])
+    low = low_plane(tmp_path / "low.glb")
+    size, radius, samples = 32, 0.3, 256
+    out = tmp_path / "blender.npy"
+    script = ROOT / "tests" / "blender" / "bake_selected_to_active.py"
+    run = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "9", "--python", str(script), "--",
+                          str(low), str(high), "UVMap", str(size), str(samples), str(radius), "0.1", "0.5", str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and out.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
+    theirs = np.load(out)
+    ours = aobake.compute_ao(low, high=high, texture=size, uv="existing", radius=radius, method="raytrace",
+                             rays=samples, ray_front=0.1, ray_back=0.5, padding=0).images[0].values
+    both = np.zeros((size, size), bool)
+    both[1:-1, 1:-1] = True  # (the image's border texels: each rasteriser's own edge rule)
+    assert np.abs(ours - theirs)[both & (ours > 0.999)].max() < 0.02  # the open top: white in both
+    both &= (ours < 0.999) | (theirs < 0.999)  # the groove, where the noise and the projection matter
+    assert both.sum() > 150
+    diff = (ours - theirs)[both]
+    noise = np.sqrt(np.clip(ours * (1 - ours), 0, None) / samples)[both]  # each bake's standard error
+    assert theirs[both].min() < 0.6  # the groove shows in Blender's bake too (so the comparison can fail)
+    assert abs(diff.mean()) < 3 * np.sqrt(2) * noise.mean() / np.sqrt(both.sum()) + 0.01
+    assert np.abs(diff).mean() < 2 * np.sqrt(2) * noise.mean() + 0.01

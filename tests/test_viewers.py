@@ -19,6 +19,7 @@ from aobake.core.settings import DEFAULTS
 from conftest import IN_CI, asset, read_image
 
 SCRIPT = Path(__file__).parent / "blender" / "inspect_import.py"
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
 
 def blender_import(path: Path, tmp_path: Path) -> dict:
@@ -52,6 +53,17 @@ def occlusion_of(doc, material_name):
 def test_blender_finds_the_occlusion_map(tmp_path, name, suffix):
     out = tmp_path / f"baked{suffix}"
     bake(asset(name), out, DEFAULTS.replace(texture=256))
+    check_occlusion_map(out, tmp_path)
+
+
+def test_blender_finds_a_high_to_low_bakes_map(tmp_path):
+    out = tmp_path / "crate.glb"
+    bake(SAMPLES / "crate_low.glb", out, DEFAULTS.replace(texture=256), high=SAMPLES / "crate_high.glb")
+    check_occlusion_map(out, tmp_path)
+
+
+def check_occlusion_map(out: Path, tmp_path: Path) -> None:
+    """Blender finds every baked material's occlusion image, at its size and mean, on the right UV map."""
     doc = open_document(out)
     found = blender_import(out, tmp_path)
     baked = [m.name for m in doc.gltf.materials if m.occlusionTexture is not None]

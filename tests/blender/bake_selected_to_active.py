@@ -1,0 +1,64 @@
+"""Blender's selected-to-active AO bake of a high-poly source onto a low-poly glTF, headless: the peer of
+aobake's high-to-low bakes (tests/test_high_to_low.py).
+
+    blender -b --factory-startup --python tests/blender/bake_selected_to_active.py -- \\
+        LOW.glb HIGH.glb UVMAP SIZE SAMPLES DISTANCE EXTRUSION RAY OUT.npy
+
+Imports LOW (aobake's output, so both bake the same UV layout, on the UV map UVMAP) and HIGH, bakes Cycles'
+ambient occlusion (CPU, SAMPLES samples, AO distance DISTANCE) of HIGH's selected objects onto LOW (the
+active one) with the cage extrusion EXTRUSION and max ray distance RAY, into a SIZE x SIZE float image
+without margin, and saves its red channel as a (SIZE, SIZE) array, row 0 at the image's top (as aobake's
+images): raw linear values, no colour management. The low-poly object is hidden from rays (it is the
+target, not an occluder, as aobake's default --occluders high).
+"""
+
+import sys
+
+import bpy
+import numpy
+
+if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 importer still uses numpy.bool
+    numpy.bool = bool
+
+low, high, uv_map, size, samples, distance, extrusion, ray, out = sys.argv[sys.argv.index("--") + 1:][:9]
+size, samples, distance, extrusion, ray = int(size), int(samples), float(distance), float(extrusion), float(ray)
+
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=low)
+lows = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+bpy.ops.import_scene.gltf(filepath=high)
+highs = [o for o in bpy.context.scene.objects if o.type == "MESH" and o not in lows]
+scene = bpy.context.scene
+scene.render.engine = "CYCLES"
+scene.cycles.device = "CPU"
+scene.cycles.samples = samples
+scene.cycles.use_denoising = False
+if scene.world is None:
+    scene.world = bpy.data.worlds.new("World")
+scene.world.light_settings.distance = distance
+
+target = lows[0]
+target.visible_camera = target.visible_diffuse = target.visible_glossy = False
+target.visible_transmission = target.visible_volume_scatter = target.visible_shadow = False
+target.data.uv_layers.active = target.data.uv_layers[uv_map]
+image = bpy.data.images.new("ao_bake", size, size, float_buffer=True)
+if not any(slot.material for slot in target.material_slots):
+    target.data.materials.append(bpy.data.materials.new("ao_target"))
+for slot in target.material_slots:
+    mat = slot.material
+    if mat is None:
+        continue
+    mat.use_nodes = True
+    node = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    mat.node_tree.nodes.active = node
+
+bpy.ops.object.select_all(action="DESELECT")
+for obj in highs:
+    obj.select_set(True)
+target.select_set(True)
+bpy.context.view_layer.objects.active = target
+bpy.ops.object.bake(type="AO", use_selected_to_active=True, cage_extrusion=extrusion, max_ray_distance=ray,
+                    margin=0, use_clear=True)
+pixels = numpy.array(image.pixels[:], dtype=numpy.float32).reshape(size, size, 4)[::-1, :, 0]
+numpy.save(out, numpy.ascontiguousarray(pixels))
