@@ -61,7 +61,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     clock = Clock(progress or (lambda stage, message: None))
     with clock("load"):
         scene = load_scene(input_path)
-        source, cage_scene = (load_high(high), load_cage(cage, scene) if cage else None) if high else (None, None)
+        source, cage_scene = _sources(scene, high, cage)
     baked = _compute(scene, settings, clock, source, cage_scene)
     with clock("write"):
         if baked.plan:
@@ -84,7 +84,7 @@ def compute_ao(source: str | Path | Scene, settings: BakeSettings | None = None,
     clock = Clock(progress or (lambda stage, message: None))
     with clock("load"):
         scene = source if isinstance(source, Scene) else load_scene(source)
-        high_source, cage_scene = (load_high(high), load_cage(cage, scene) if cage else None) if high else (None, None)
+        high_source, cage_scene = _sources(scene, high, cage)
     baked = _compute(scene, settings, clock, high_source, cage_scene)
     return Baked(scene, baked.vertex_ao, baked.images, baked.report(Written((), (), ()), clock))
 
@@ -109,7 +109,7 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     if high:
         with clock("project"):
             groups = groups_of(scene, high, settings)
-            at_cage = cage_points(cage, plan, samples.normals, settings) if cage else None
+            at_cage = cage_points(cage, plan, settings) if cage else None
             projection = project_samples(scene, samples, high, groups, settings, at_cage)
             probes = projection.samples
     occlusions, results = [], []
@@ -125,7 +125,14 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
                      high, groups, projection)
 
 
-def cage_points(cage: Scene, plan: UvPlan | None, directions: np.ndarray, settings) -> np.ndarray:
+def _sources(scene: Scene, high, cage) -> tuple[HighSource | None, Scene | None]:
+    """The high-poly source and the cage of a high-to-low bake (None, None for a self-bake)."""
+    if not high:
+        return None, None
+    return load_high(high), (load_cage(cage, scene) if cage else None)
+
+
+def cage_points(cage: Scene, plan: UvPlan | None, settings) -> np.ndarray:
     """Each sample's point on the cage: the cage's vertices, or its surface at the same texels."""
     if plan is None:
         return cage.vertices

@@ -3,12 +3,16 @@ and igea onto a 10,000-triangle one at 4096^2.
 
     python benchmarks/high_to_low.py                 # bunny pair, 3 runs
     python benchmarks/high_to_low.py --igea --runs 1
+    python benchmarks/high_to_low.py --blender      # also Blender's selected-to-active Cycles AO bake
 
 The low-poly meshes are decimations made here with fast-simplification (``pip install
 fast-simplification``; a benchmark need, not aobake's), written once under ``benchmarks/results/pairs``
 (not committed: made again where missing).  Every figure is a fresh whole process (``python -m aobake bake
 LOW OUT --high HIGH --texture SIZE --report``): wall seconds, peak resident memory, per-stage seconds and
-the projection's counts, median of ``--runs``.
+the projection's counts, median of ``--runs``.  With ``--blender``, the peer in the same run: Blender's
+selected-to-active Cycles AO bake (tests/blender/bake_selected_to_active.py: 64 samples, AO distance =
+aobake's radius, cage extrusion = aobake's front ray distance, max ray distance = front + back) of the
+same pair onto aobake's own layout (its output), one whole Blender process.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -52,7 +57,7 @@ def decimated(high: Path, faces: int) -> Path:
     return out
 
 
-def bake(low: Path, high: Path, size: int, runs: int) -> dict:
+def bake(low: Path, high: Path, size: int, runs: int, peer: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out, report = Path(tmp) / "out.glb", Path(tmp) / "report.json"
         cmd = [sys.executable, "-m", "aobake", "bake", str(low), str(out), "--high", str(high), "--texture",
@@ -62,17 +67,43 @@ def bake(low: Path, high: Path, size: int, runs: int) -> dict:
             wall, _, _ = run_process(cmd)
             data = json.loads(report.read_text())
             records.append((wall, data))
+        blender_s = blender(out, high, size, records[-1][1]) if peer else None
     walls = [w for w, _ in records]
     stages = {k: statistics.median(d["timings"][k] for _, d in records) for k in records[0][1]["timings"]}
     counts = records[-1][1]["counts"]
     return {"walls": walls, "wall": statistics.median(walls), "peak_mib": max(d["peak_mib"] for _, d in records),
-            "stages": stages, "counts": counts}
+            "stages": stages, "counts": counts, "blender_s": blender_s}
+
+
+def blender(baked: Path, high: Path, size: int, report: dict, samples: int = 64) -> float | None:
+    """Whole-process seconds of Blender's selected-to-active AO bake onto ``baked``'s layout."""
+    import shutil
+    import time
+
+    from aobake.io.gltf import open_document
+    from aobake.io.load import load_scene
+    from aobake.projection.stage import RAY_FRACTION
+
+    exe = shutil.which("blender")
+    if exe is None:
+        return None
+    doc = open_document(baked)
+    k = next(m.occlusionTexture.texCoord or 0 for m in doc.gltf.materials if m.occlusionTexture is not None)
+    front = back = RAY_FRACTION * load_scene(baked).diagonal
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        subprocess.run([exe, "-b", "--factory-startup", "--python",
+                        str(ROOT / "tests" / "blender" / "bake_selected_to_active.py"), "--", str(baked), str(high),
+                        "UVMap" if k == 0 else f"UVMap.{k:03d}", str(size), str(samples), str(report["radius"]),
+                        str(front), str(front + back), str(Path(tmp) / "b.npy")], check=True, capture_output=True)
+        return time.perf_counter() - start
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--igea", action="store_true")
+    ap.add_argument("--blender", action="store_true", help="also time Blender's selected-to-active bake")
     ap.add_argument("--assets", type=Path, default=ASSETS)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "high_to_low.json")
     args = ap.parse_args()
@@ -82,13 +113,15 @@ def main() -> None:
             continue
         high = args.assets / w["high"]
         low = decimated(high, w["faces"])
-        r = bake(low, high, w["size"], args.runs)
+        r = bake(low, high, w["size"], args.runs, args.blender)
         c = r["counts"]
         print(f"{w['key']}: {r['wall']:.2f} s (runs {', '.join(f'{x:.2f}' for x in r['walls'])}), "
               f"{r['peak_mib']:.0f} MiB, target {w['target']}; {c['high_triangles']:,} high triangles, "
               f"{c['samples']:,} samples: {c['projected_hits']:,} hit, {c['projected_fallbacks']:,} fell back, "
               f"{c['projected_misses']:,} missed; stages " +
-              " ".join(f"{k} {v:.2f}" for k, v in r["stages"].items()), flush=True)
+              " ".join(f"{k} {v:.2f}" for k, v in r["stages"].items()) +
+              (f"; Blender {r['blender_s']:.1f} s ({r['blender_s'] / r['wall']:.1f}x)" if r["blender_s"] else ""),
+              flush=True)
         results.append(dict(w, **r))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=1))

@@ -310,3 +310,15 @@ def test_blender_selected_to_active_agrees_with_the_ray_traced_bake(tmp_path):
     assert theirs[both].min() < 0.6  # the groove shows in Blender's bake too (so the comparison can fail)
     assert abs(diff.mean()) < 3 * np.sqrt(2) * noise.mean() / np.sqrt(both.sum()) + 0.01
     assert np.abs(diff).mean() < 2 * np.sqrt(2) * noise.mean() + 0.01
+
+
+def test_a_cage_over_a_flat_low_bakes_the_texels_its_normal_rays_bake(tmp_path):
+    """The plane's cage is the plane lifted (same topology and UVs): from each texel's cage point the ray
+    runs straight down, as the normal rays do, so the two texture bakes are the same."""
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb")
+    cage = low_plane(tmp_path / "cage.glb", z=0.12)
+    common = dict(high=high, texture=32, uv="existing", radius=0.3, method="exact", ray_back=0.5, ray_front=0.1)
+    by_rays = aobake.compute_ao(low, **common).images[0].values
+    by_cage = aobake.compute_ao(low, cage=cage, **common)
+    assert by_cage.report.counts["projected_hits"] == by_cage.report.counts["samples"]
+    assert np.abs(by_cage.images[0].values - by_rays).max() < 1e-6 and by_rays.min() < 0.5
