@@ -23,10 +23,24 @@ if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 importer still uses num
 low, high, uv_map, size, samples, distance, extrusion, ray, out = sys.argv[sys.argv.index("--") + 1:][:9]
 size, samples, distance, extrusion, ray = int(size), int(samples), float(distance), float(extrusion), float(ray)
 
+
+def load(path):
+    """Blender's own importer for the file's type."""
+    suffix = path.lower().rsplit(".", 1)[-1]
+    if suffix in ("glb", "gltf"):
+        bpy.ops.import_scene.gltf(filepath=path)
+    elif suffix == "ply":
+        bpy.ops.import_mesh.ply(filepath=path)
+    elif suffix == "obj":
+        bpy.ops.wm.obj_import(filepath=path)
+    else:
+        raise SystemExit(f"{path}: no importer here")
+
+
 bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.import_scene.gltf(filepath=low)
+load(low)
 lows = [o for o in bpy.context.scene.objects if o.type == "MESH"]
-bpy.ops.import_scene.gltf(filepath=high)
+load(high)
 highs = [o for o in bpy.context.scene.objects if o.type == "MESH" and o not in lows]
 scene = bpy.context.scene
 scene.render.engine = "CYCLES"
