@@ -92,7 +92,7 @@ def blender(baked: Path, high: Path, size: int, report: dict, samples: int = 64)
     front = back = RAY_FRACTION * load_scene(baked).diagonal
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([exe, "-b", "--factory-startup", "--python",
+        subprocess.run([exe, "-b", "--factory-startup", "--python-exit-code", "9", "--python",
                         str(ROOT / "tests" / "blender" / "bake_selected_to_active.py"), "--", str(baked), str(high),
                         "UVMap" if k == 0 else f"UVMap.{k:03d}", str(size), str(samples), str(report["radius"]),
                         str(front), str(front + back), str(Path(tmp) / "b.npy")], check=True, capture_output=True)
