@@ -322,3 +322,77 @@ def test_a_cage_over_a_flat_low_bakes_the_texels_its_normal_rays_bake(tmp_path):
     by_cage = aobake.compute_ao(low, cage=cage, **common)
     assert by_cage.report.counts["projected_hits"] == by_cage.report.counts["samples"]
     assert np.abs(by_cage.images[0].values - by_rays).max() < 1e-6 and by_rays.min() < 0.5
+
+
+def test_a_low_box_around_a_bevelled_box_bakes_calcao_at_an_independent_projection(tmp_path):
+    """A chamfered high box inside a tessellated low box: each low vertex's AO is calcAO (exact field) at the
+    point a second implementation projects it to: a brute-force Moller-Trumbore test of every ray against
+    every high triangle, along the area-weighted normal summed over the vertex's faces, both ways within
+    the ray distances, nearer hit."""
+    from itertools import permutations, product
+
+    a, b = 0.5, 0.42  # the chamfer: every edge of the unit cube cut back to 0.42
+    corners = {tuple(s * np.array(p)) for p in permutations((a, b, b)) for s in product((-1, 1), repeat=3)}
+    hull = trimesh.convex.convex_hull(np.array(sorted(corners)))
+    high = write_gltf(tmp_path / "high.glb", [dict(vertices=hull.vertices, faces=hull.faces,
+                                                   normals=hull.vertex_normals)])  # smooth: AO varies on it
+    high_mesh = load_scene(high)  # (float32 in the file: the oracle reads what aobake reads)
+    low_mesh = trimesh.creation.box(extents=(1.1, 1.1, 1.1))
+    low_mesh = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(low_mesh.vertices, low_mesh.faces, max_edge=0.2))
+    low = tmp_path / "low.ply"
+    low_mesh.export(low)
+    front, back, radius = 0.1, 0.3, 0.25
+    baked = aobake.compute_ao(low, high=high, method="exact", radius=radius, ray_front=front, ray_back=back)
+
+    v, f = baked.scene.vertices, baked.scene.faces  # (the PLY's vertices, as aobake loaded them)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normal = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(normal, f[:, k], cross)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    tri = high_mesh.vertices[high_mesh.faces]  # (T, 3, 3)
+    best = np.full(len(v), np.inf)
+    hit_face = np.full(len(v), -1)
+    hit_point = np.zeros_like(v)
+    for sign, limit in ((1.0, front), (-1.0, back)):
+        t = moller_trumbore(v, sign * normal, tri)  # (N, T) distances, inf where missed
+        t[t > limit] = np.inf
+        nearest = t.argmin(axis=1)
+        dist = t[np.arange(len(v)), nearest]
+        closer = dist < best
+        best[closer], hit_face[closer] = dist[closer], nearest[closer]
+        hit_point[closer] = v[closer] + sign * dist[closer, None] * normal[closer]
+    assert (hit_face >= 0).all()
+    corner = tri[hit_face]
+    e0, e1, e2 = corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0], hit_point - corner[:, 0]
+    d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+    d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
+    den = d00 * d11 - d01 * d01
+    wu, wv = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+    weights = np.column_stack([1 - wu - wv, wu, wv])
+    shading = (weights[:, :, None] * high_mesh.normals[high_mesh.faces[hit_face]]).sum(axis=1)
+    shading /= np.linalg.norm(shading, axis=1, keepdims=True)
+    want = calc_ao(ExactSdf(high_mesh.vertices, high_mesh.faces), hit_point, shading, radius).ao
+    assert want.min() < 0.95 and want.std() > 0.01  # the smooth normals tilt: AO varies with the hit point
+    assert np.abs(baked.vertex_ao - want).max() < 1e-6
+    face_normal = np.cross(e0, e1)
+    face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True)
+    assert (np.abs(face_normal).max(axis=1) < 0.99).sum() > 20  # samples near the low box's edges reach bevels
+
+
+def moller_trumbore(origins, directions, tri):
+    """(N, T) distance along each ray to each triangle (inf where it misses or lies behind)."""
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    p = np.cross(directions[:, None, :], e2[None])
+    det = (e1[None] * p).sum(-1)
+    ok = np.abs(det) > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = origins[:, None, :] - tri[None, :, 0]
+    u = (s * p).sum(-1) * inv
+    q = np.cross(s, e1[None])
+    w = (directions[:, None, :] * q).sum(-1) * inv
+    t = (e2[None] * q).sum(-1) * inv
+    eps = 1e-9  # rays through a shared edge or vertex (this test's symmetric boxes have many) hit both sides
+    hit = ok & (u >= -eps) & (w >= -eps) & (u + w <= 1 + eps) & (t >= 0)
+    return np.where(hit, t, np.inf)
+
