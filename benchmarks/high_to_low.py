@@ -49,7 +49,9 @@ def decimated(high: Path, faces: int) -> Path:
     import fast_simplification
     import trimesh
 
-    mesh = trimesh.load(high, process=False)
+    from aobake.io.load import load_scene
+
+    mesh = load_scene(high)  # (aobake's loader: igea's PLY stores tristrips, which trimesh reads as points)
     v, f = fast_simplification.simplify(np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32),
                                         target_reduction=1 - faces / len(mesh.faces))
     out.parent.mkdir(parents=True, exist_ok=True)
