@@ -396,3 +396,13 @@ def moller_trumbore(origins, directions, tri):
     hit = ok & (u >= -eps) & (w >= -eps) & (u + w <= 1 + eps) & (t >= 0)
     return np.where(hit, t, np.inf)
 
+
+
+def test_a_projection_too_big_for_memory_is_refused_first(tmp_path, monkeypatch):
+    from aobake.core import budget
+    from aobake.core.errors import ResourceError
+
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb")
+    monkeypatch.setattr(budget, "available_bytes", lambda: 4 << 10)  # a 4 KiB machine
+    with pytest.raises(ResourceError, match="projecting 4 samples onto 36 high-poly triangles"):
+        aobake.compute_ao(low, high=high)

@@ -17,6 +17,8 @@ BYTES_PER_TEXEL_SAMPLE = 260   # raster hits, sample points/normals, weights, AO
 BYTES_PER_TEXEL = 64           # bincounts, coverage, the padding's distance transform and indices
 BYTES_PER_TAP = 24             # a tap's cell key, and sorting it when the grid is too large for a dense index
 BYTES_PER_DENSE_NODE = 10      # the dense index: two marks, node slot, cell lookup
+BYTES_PER_RAY_TRIANGLE = 200   # projection: Embree's scene of a high-poly triangle, its float32 and index copies
+BYTES_PER_PROJECTED_SAMPLE = 160  # projection: rays, hits, barycentrics, points and normals on the high surface
 DENSE_LIMIT = 1 << 27          # nodes of a grid's virtual dense box up to which its cells and signs are marked
                                # in dense arrays (beyond: sorted keys, node-by-node signs)
 

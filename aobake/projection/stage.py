@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aobake.core import budget
 from aobake.core.errors import LoadError
 from aobake.io.load import SUPPORTED_SUFFIXES, load_scene
 from aobake.io.scene import Scene
@@ -91,6 +92,10 @@ def project_samples(low: Scene, samples: Samples, source: HighSource, groups: Gr
     each within its bake group; refused (``LoadError``) where nothing at all is found."""
     front, back = ray_distances(settings, low)
     high = source.scene
+    budget.require(len(high.faces) * budget.BYTES_PER_RAY_TRIANGLE
+                   + len(samples.points) * budget.BYTES_PER_PROJECTED_SAMPLE,
+                   f"projecting {len(samples.points):,} samples onto {len(high.faces):,} high-poly triangles",
+                   "use a smaller --texture, or decimate the high-poly source")
     sample_group = groups.low[samples.part] if samples.part is not None else np.zeros(len(samples.points), np.int64)
     face_group = np.repeat(groups.high, [p.face_count for p in high.parts])
     projection = project(samples.points, samples.normals, samples.active, sample_group, high, source.normals,
