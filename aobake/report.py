@@ -63,8 +63,8 @@ def make_report(scene, samples, occlusions, result, written, settings, radius, t
 class Clock:
     """Times named stages (``with clock("sdf"): ...``) and reports each start through ``progress``."""
 
-    def __init__(self, say: Progress):
-        self.say = say
+    def __init__(self, say: Progress | None = None):
+        self.say = say or (lambda stage, message: None)
         self.times: dict[str, float] = {}
 
     def __call__(self, stage: str):

@@ -11,11 +11,15 @@ of the bake call itself and of the whole script to OUT.json.
 import json
 import sys
 import time
+from pathlib import Path
 
 started = time.perf_counter()
 
 import bpy  # noqa: E402
 import numpy  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "blender"))
+from bake_target import bake_into, cycles_ao_scene  # noqa: E402
 
 if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 importer still uses numpy.bool (see tests/blender)
     numpy.bool = bool
@@ -25,28 +29,14 @@ size, samples, distance = int(size), int(samples), float(distance)
 
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=path)
-scene = bpy.context.scene
-scene.render.engine = "CYCLES"
-scene.cycles.device = "CPU"
-scene.cycles.samples = samples
-scene.cycles.use_denoising = False
-if scene.world is None:
-    scene.world = bpy.data.worlds.new("World")
-scene.world.light_settings.distance = distance
+scene = cycles_ao_scene(bpy, samples, distance)
 
 image = bpy.data.images.new("ao_bake", size, size, float_buffer=False)
 meshes = [o for o in scene.objects if o.type == "MESH"]
 for obj in meshes:
     if uv_map in obj.data.uv_layers:
         obj.data.uv_layers.active = obj.data.uv_layers[uv_map]
-    for slot in obj.material_slots:
-        mat = slot.material
-        if mat is None:
-            continue
-        mat.use_nodes = True
-        node = mat.node_tree.nodes.new("ShaderNodeTexImage")
-        node.image = image
-        mat.node_tree.nodes.active = node
+    bake_into(obj, image)
 bpy.ops.object.select_all(action="DESELECT")
 for obj in meshes:
     obj.select_set(True)

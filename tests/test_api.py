@@ -11,11 +11,10 @@ from click.testing import CliRunner
 
 import aobake
 from aobake.core.errors import SettingsError
-from aobake.core.settings import DEFAULTS, resolve_settings
+from aobake.core.settings import DEFAULTS, bake_settings, resolve_settings
 from aobake.io.gltf import open_document
 from aobake.io.image import decode, image_bytes
 from aobake.io.load import load_scene
-from aobake.pipeline import bake_settings
 from aobake.tools.cli import main
 
 from conftest import ROOT, asset

@@ -21,7 +21,7 @@ LAYERS = [
     ("fields", ["aobake.fields"]),
     ("estimators", ["aobake.estimators"]),
     ("backends and writers", ["aobake.backends", "aobake.output"]),
-    ("the bake", ["aobake.report", "aobake.pipeline"]),
+    ("the bake", ["aobake.report", "aobake.baked", "aobake.pipeline"]),
     ("the Python API", ["aobake"]),
     ("tools", ["aobake.tools", "aobake.__main__"]),
 ]

@@ -94,9 +94,8 @@ def test_rays_that_miss_fall_back_or_stay_white(tmp_path):
     xs = np.linspace(-0.95, 0.95, 39)
     gx, gy = np.meshgrid(xs, xs)
     pts = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.02)])
-    tri = trimesh.Trimesh(pts, trimesh.Trimesh(pts[:, :2]).faces if False else _grid_faces(len(xs)), process=False)
     low = tmp_path / "low.ply"
-    tri.export(low)
+    trimesh.Trimesh(pts, _grid_faces(len(xs)), process=False).export(low)
     reach = 0.1
     low_scene = load_scene(low)
     source = load_high(high)
@@ -406,3 +405,16 @@ def test_a_projection_too_big_for_memory_is_refused_first(tmp_path, monkeypatch)
     monkeypatch.setattr(budget, "available_bytes", lambda: 4 << 10)  # a 4 KiB machine
     with pytest.raises(ResourceError, match="projecting 4 samples onto 36 high-poly triangles"):
         aobake.compute_ao(low, high=high)
+
+
+def test_the_output_never_overwrites_the_high_poly_source_or_the_cage(tmp_path):
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb")
+    as_glb = low_plane(tmp_path / "high.glb", z=-0.1)  # a high-poly source the output path could name
+    before = as_glb.read_bytes()
+    runner = CliRunner()
+    clash = runner.invoke(main, ["bake", str(low), str(as_glb), "--high", str(as_glb), "--ray-back", "0.5"])
+    assert clash.exit_code == 1 and "never overwrites" in clash.output and as_glb.read_bytes() == before
+    cage = low_plane(tmp_path / "cage.glb", z=0.1)
+    cage_bytes = cage.read_bytes()
+    clash = runner.invoke(main, ["bake", str(low), str(cage), "--high", str(high), "--cage", str(cage)])
+    assert clash.exit_code == 1 and "never overwrites" in clash.output and cage.read_bytes() == cage_bytes

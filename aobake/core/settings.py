@@ -318,3 +318,28 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     if nested:
         raise SettingsError(f"{path}: tables are not settings ({', '.join(nested)}); use top-level keys")
     return data
+
+
+def check_high_to_low(settings: BakeSettings, high, cage=None, miss_map=None) -> None:
+    """Refuse high-to-low settings and files without ``high`` (``SettingsError`` naming them)."""
+    if high:
+        if miss_map is not None and not settings.texture:
+            raise SettingsError("--miss-map draws a texture bake's projection: add --texture SIZE, or drop it")
+        return
+    given = [name for name in HIGH_TO_LOW if getattr(settings, name) != getattr(DEFAULTS, name)]
+    given += [flag for flag, value in (("cage", cage), ("miss_map", miss_map)) if value is not None]
+    if given:
+        raise SettingsError(f"--{given[0].replace('_', '-')} is for high-to-low bakes: add --high HIGH, or drop it")
+
+
+def bake_settings(settings: BakeSettings | None = None, changes: dict | None = None) -> BakeSettings:
+    """``settings`` (or ``DEFAULTS``) with ``changes`` by field name; a ``quality`` preset applies first."""
+    changes = dict(changes or {})
+    quality = changes.pop("quality", None)
+    unknown = sorted(set(changes) - set(FIELDS))
+    if unknown:
+        raise SettingsError(f"unknown setting {unknown[0]!r}: pick one of {', '.join(FIELDS)} (or quality)")
+    base = settings if settings is not None else DEFAULTS
+    if quality is not None:
+        base = settings_from_mapping({"quality": quality}, base=base)
+    return base.replace(**changes) if changes else base

@@ -27,8 +27,9 @@ class Written:
         return Written(self.files + other.files, self.changes + other.changes, self.warnings + other.warnings)
 
 
-def check_output(input_path: Path, output_path: Path, texture: bool = False) -> None:
-    """Refuse bad output paths before any expensive stage."""
+def check_output(input_path: Path, output_path: Path, texture: bool = False, other_inputs=()) -> None:
+    """Refuse bad output paths before any expensive stage (``other_inputs``: files the bake also reads, a
+    high-poly source or a cage, which it must not overwrite either)."""
     input_path, output_path = Path(input_path), Path(output_path)
     if output_path.suffix.lower() not in OUTPUT_SUFFIXES:
         raise OutputError(f"{output_path}: unsupported output type {output_path.suffix or '(none)'!r}; "
@@ -36,10 +37,12 @@ def check_output(input_path: Path, output_path: Path, texture: bool = False) -> 
     if texture and output_path.suffix.lower() == ".ply":
         raise OutputError(f"{output_path}: a texture bake writes glTF (the image is wired in as the "
                           f"occlusionTexture): pick a .glb or .gltf output")
-    if output_path.resolve() == input_path.resolve() or (
-            output_path.exists() and input_path.exists() and os.path.samefile(output_path, input_path)):
-        raise OutputError(f"{output_path}: output is the input file; aobake never overwrites its input, "
-                          f"pick another output path")
+    for read in (input_path, *map(Path, other_inputs)):
+        if output_path.resolve() == read.resolve() or (
+                output_path.exists() and read.exists() and os.path.samefile(output_path, read)):
+            what = "the input file" if read is input_path else f"an input of the bake ({read})"
+            raise OutputError(f"{output_path}: output is {what}; aobake never overwrites its input, "
+                              f"pick another output path")
     check_folder(output_path)
 
 

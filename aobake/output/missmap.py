@@ -29,9 +29,8 @@ def write_miss_map(path: Path, texels, projection, plan, protected=()) -> Writte
     """The miss map of each image of ``plan`` (its ``texels`` and their ``projection``), committed at once."""
     status = np.where(projection.missed, 3, np.where(projection.fallback, 2, np.where(projection.hit, 1, 0)))
     files = {}
-    groups = [g for g in plan.groups if g.parts]
-    for target, (g, group) in zip(miss_map_paths(path, [g.name for g in groups]),
-                                  [(i, g) for i, g in enumerate(plan.groups) if g.parts]):
+    baked = [(g, group) for g, group in enumerate(plan.groups) if group.parts]
+    for target, (g, group) in zip(miss_map_paths(path, [group.name for _, group in baked]), baked):
         mine = texels.image == g
         worst = np.zeros(group.width * group.height, np.int64)
         np.maximum.at(worst, texels.texel[mine], status[mine])

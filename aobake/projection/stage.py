@@ -21,6 +21,8 @@ from aobake.io.scene import Scene
 from aobake.projection.groups import Groups, pair_groups
 from aobake.projection.occluders import join_scenes
 from aobake.projection.project import Projection, project, smooth_normals
+from aobake.sampling.texels import texel_samples
+from aobake.sampling.uv import UvPlan
 from aobake.sampling.vertices import Samples, vertex_samples
 
 RAY_FRACTION = 0.05  # default --ray-front and --ray-back: this share of LOW's bounding-box diagonal
@@ -75,6 +77,20 @@ def load_cage(path, low: Scene) -> Scene:
     return dataclasses.replace(low, vertices=cage.vertices)
 
 
+def load_sources(scene: Scene, high, cage) -> tuple[HighSource | None, Scene | None]:
+    """The high-poly source and the cage of a high-to-low bake (None, None for a self-bake)."""
+    if not high:
+        return None, None
+    return load_high(high), (load_cage(cage, scene) if cage else None)
+
+
+def cage_points(cage: Scene, plan: UvPlan | None, settings) -> np.ndarray:
+    """Each sample's point on the cage: the cage's vertices, or its surface at the same texels."""
+    if plan is None:
+        return cage.vertices
+    return texel_samples(cage, plan, np.zeros_like(cage.vertices), settings.supersample).samples.points
+
+
 def ray_distances(settings, low: Scene) -> tuple[float, float]:
     """(front, back) in world units: the settings, or ``RAY_FRACTION`` of LOW's diagonal."""
     default = RAY_FRACTION * low.diagonal
@@ -108,6 +124,14 @@ def project_samples(low: Scene, samples: Samples, source: HighSource, groups: Gr
                         f"(front {front:.4g}, back {back:.4g}): the low-poly box is {_box(lo, hi)}, the high-poly "
                         f"box {_box(hlo, hhi)}; do they overlap? (--ray-front, --ray-back)")
     return projection
+
+
+def project_onto(low: Scene, samples: Samples, source: HighSource, cage: Scene | None, plan: UvPlan | None,
+                 settings) -> tuple[Groups, Projection]:
+    """The stage: LOW's bake groups, and ``samples`` projected onto the high-poly source (from ``cage``)."""
+    groups = groups_of(low, source, settings)
+    at_cage = cage_points(cage, plan, settings) if cage is not None else None
+    return groups, project_samples(low, samples, source, groups, settings, at_cage)
 
 
 def projection_warnings(low: Scene, source: HighSource, groups: Groups, projection: Projection) -> list[str]:

@@ -13,9 +13,13 @@ target, not an occluder, as aobake's default --occluders high).
 """
 
 import sys
+from pathlib import Path
 
 import bpy
 import numpy
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bake_target import bake_into, cycles_ao_scene  # noqa: E402
 
 if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 importer still uses numpy.bool
     numpy.bool = bool
@@ -42,30 +46,14 @@ load(low)
 lows = [o for o in bpy.context.scene.objects if o.type == "MESH"]
 load(high)
 highs = [o for o in bpy.context.scene.objects if o.type == "MESH" and o not in lows]
-scene = bpy.context.scene
-scene.render.engine = "CYCLES"
-scene.cycles.device = "CPU"
-scene.cycles.samples = samples
-scene.cycles.use_denoising = False
-if scene.world is None:
-    scene.world = bpy.data.worlds.new("World")
-scene.world.light_settings.distance = distance
+scene = cycles_ao_scene(bpy, samples, distance)
 
 target = lows[0]
 target.visible_camera = target.visible_diffuse = target.visible_glossy = False
 target.visible_transmission = target.visible_volume_scatter = target.visible_shadow = False
 target.data.uv_layers.active = target.data.uv_layers[uv_map]
 image = bpy.data.images.new("ao_bake", size, size, float_buffer=True)
-if not any(slot.material for slot in target.material_slots):
-    target.data.materials.append(bpy.data.materials.new("ao_target"))
-for slot in target.material_slots:
-    mat = slot.material
-    if mat is None:
-        continue
-    mat.use_nodes = True
-    node = mat.node_tree.nodes.new("ShaderNodeTexImage")
-    node.image = image
-    mat.node_tree.nodes.active = node
+bake_into(target, image, bpy)
 
 bpy.ops.object.select_all(action="DESELECT")
 for obj in highs:

@@ -1,0 +1,93 @@
+"""What a bake made: ``Baked``, the arrays ``compute_ao`` returns, and ``Computed``, everything the
+stages made, for the writer and the report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from aobake.core.settings import BakeSettings
+from aobake.estimators.base import AoResult
+from aobake.io.files import Written
+from aobake.io.scene import Scene
+from aobake.output.missmap import write_miss_map
+from aobake.output.texture import write_texture_output
+from aobake.output.vertex import write_output
+from aobake.projection.groups import Groups
+from aobake.projection.project import Projection
+from aobake.projection.stage import HighSource, projection_warnings
+from aobake.report import BakeReport, Clock, make_report
+from aobake.sampling.texels import AoImage, TexelSamples
+from aobake.sampling.uv import UvPlan
+from aobake.sampling.vertices import Samples
+
+
+@dataclass(frozen=True)
+class Baked:
+    """AO computed for a scene, not written (``compute_ao``).
+
+    scene:     the loaded ``Scene`` (its vertices, faces and parts).
+    vertex_ao: (V,) float64 AO in [0, 1] per scene vertex (1: unused or no normal); None for a texture bake.
+    images:    a texture bake's AO images, one per material group (``AoImage``: (H, W) float32 ``values``,
+               (H, W) bool ``covered``), in the order of ``report.uv``; () for a vertex bake.
+    report:    what the bake did (counts, timings, warnings); no outputs.
+    """
+
+    scene: Scene
+    vertex_ao: np.ndarray | None
+    images: tuple[AoImage, ...]
+    report: BakeReport
+
+
+@dataclass(frozen=True)
+class Computed:
+    """Everything the stages made, for the writer and the report."""
+
+    scene: Scene
+    settings: BakeSettings
+    radius: float
+    plan: UvPlan | None
+    vertices: Samples
+    samples: Samples
+    texels: TexelSamples | None
+    occlusions: list
+    result: AoResult
+    images: tuple[AoImage, ...]
+    high: HighSource | None = None
+    groups: Groups | None = None
+    projection: Projection | None = None
+
+    @property
+    def vertex_ao(self) -> np.ndarray | None:
+        return None if self.plan else self.result.ao
+
+    @property
+    def vertex_normals(self) -> np.ndarray:
+        return self.vertices.normals
+
+    def write(self, output: Path, miss_map: Path | None = None) -> Written:
+        """The write stage: AO textures or vertex AO into ``output``, and the projection's miss map."""
+        if self.plan:
+            written = write_texture_output(self.scene, self.plan, self.images, output, self.settings,
+                                           self.vertex_normals)
+        else:
+            written = write_output(self.scene, self.vertex_ao, output, self.settings, self.vertex_normals)
+        if miss_map is not None:
+            written = written.plus(write_miss_map(miss_map, self.texels, self.projection, self.plan,
+                                                  protected=[self.scene.source, *written.files]))
+        return written
+
+    def baked(self, clock: Clock) -> Baked:
+        """What ``compute_ao`` returns: the arrays and the report, nothing written."""
+        return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock))
+
+    def report(self, written: Written, clock: Clock) -> BakeReport:
+        extra, notes = {}, []
+        if self.high is not None:
+            extra = {"high_triangles": int(len(self.high.scene.faces)), "bake_groups": len(self.groups.names),
+                     **self.projection.counts()}
+            notes = projection_warnings(self.scene, self.high, self.groups, self.projection)
+        return make_report(self.scene, self.samples, self.occlusions, self.result, written, self.settings,
+                           self.radius, clock.times, self.plan, extra, notes)
