@@ -418,3 +418,35 @@ def test_the_output_never_overwrites_the_high_poly_source_or_the_cage(tmp_path):
     cage_bytes = cage.read_bytes()
     clash = runner.invoke(main, ["bake", str(low), str(cage), "--high", str(high), "--cage", str(cage)])
     assert clash.exit_code == 1 and "never overwrites" in clash.output and cage.read_bytes() == cage_bytes
+
+
+def test_bounded_closest_points_match_libigl_and_are_built_once():
+    """geometry.closest: fcpw's bounded search finds libigl's closest triangle and point (float32 rounding)
+    and nothing past its bound; the scene is reused for the same mesh (the projection's fallbacks and the
+    field's band read one tree) and rebuilt for another."""
+    import igl
+
+    from aobake.geometry import closest
+
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(500, 3))
+    points *= (rng.uniform(0.7, 1.3, 500) / np.linalg.norm(points, axis=1))[:, None]
+    search = closest.closest_points(v, f)
+    d, face, at = search.query(points, 0.2, closest=True)
+    tree = igl.AABB()
+    tree.init(v, f)
+    d2, want_face, want_at = tree.squared_distance(v, f, points)
+    want = np.sqrt(d2)
+    near = want < 0.2 - 1e-5
+    assert near.sum() > 300 and (want >= 0.2 + 1e-5).sum() > 50
+    np.testing.assert_allclose(d[near], want[near], atol=1e-5)
+    np.testing.assert_allclose(at[near], want_at[near], atol=1e-5)
+    tri = v[f[face[near]]]  # the triangle found holds the point found (ties on edges may pick either side)
+    on = [igl.point_simplex_squared_distance(at[near][i], tri[i], np.array([[0, 1, 2]]), 0)[0]
+          for i in range(len(tri))]
+    assert np.sqrt(np.max(on)) < 1e-5
+    assert np.all(np.isinf(d[want >= 0.2 + 1e-5])) and np.all(face[want >= 0.2 + 1e-5] == -1)
+    assert closest.closest_points(v.copy(), f.copy()) is search
+    assert closest.closest_points(v * 2, f) is not search

@@ -16,6 +16,7 @@ import igl
 import numpy as np
 
 from aobake.geometry.bounds import row_bounds
+from aobake.geometry.closest import closest_points
 
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
@@ -83,19 +84,11 @@ class ExactSdf:
             out[order] = self.unsigned_band(points[order], limit, ordered=True)
             return out
         self.queries += len(points)
-        if scene is not None:
-            import fcpw
         out = np.full(len(points), limit)
         for start in range(0, len(points) if len(self.faces) else 0, CHUNK):
             q = points[start:start + CHUNK]
-            if scene is None:
-                d = self._distance(q)
-            else:
-                hits = fcpw.interaction_3D_list()
-                scene.find_closest_points(np.asfortranarray(q, np.float32),
-                                          np.full(len(q), limit * limit, np.float32), hits)
-                d = np.fromiter((h.d for h in hits), np.float64, len(q))
-            out[start:start + CHUNK] = np.minimum(np.where(np.isfinite(d), d, limit), limit)
+            d = self._distance(q) if scene is None else scene.query(q, limit)
+            out[start:start + CHUNK] = np.minimum(d, limit)
         return out
 
     def tree(self):
@@ -127,18 +120,10 @@ class ExactSdf:
         return w
 
     def _closest_points(self):
-        """fcpw's closest-point scene of the faces, built on first use; None without fcpw or faces."""
-        if self._fcpw is None and len(self.faces):
-            try:
-                import fcpw
-            except ImportError:
-                return None
-            scene = fcpw.scene_3D()
-            scene.set_object_count(1)
-            scene.set_object_vertices(np.asarray(self.vertices, np.float32), 0)
-            scene.set_object_triangles(np.asarray(self.faces, np.int32), 0)
-            scene.build(fcpw.aggregate_type.bvh_surface_area, True)
-            self._fcpw = scene
+        """The bounded closest-point scene of the faces (``geometry.closest``: the one the projection built
+        for the same mesh, if any), built on first use; None without fcpw or faces."""
+        if self._fcpw is None:
+            self._fcpw = closest_points(self.vertices, self.faces)
         return self._fcpw
 
     def local(self, points: np.ndarray) -> np.ndarray:

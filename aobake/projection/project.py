@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 
+from aobake.core.jit import njit, prange
+from aobake.geometry.closest import closest_points
 from aobake.geometry.rays import embree_scene
 from aobake.io.scene import Scene
 from aobake.sampling.vertices import Samples, face_area_normals
@@ -91,32 +93,51 @@ def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, samp
             hit[rows[found]] = True
         lost = todo[~hit[todo]]
         if len(lost):
-            f, uv, d = _nearest(high.vertices - center, high.faces[faces_g], points[lost] - center)
+            f, uv, d = _nearest(high.vertices - center, high.faces[faces_g], points[lost] - center, reach)
             near = d <= reach
             face[lost[near]] = faces_g[f[near]]
             bary[lost[near]] = uv[near]
             fallback[lost[near]] = True
     found = hit | fallback
-    tri = high.faces[face[found]]
-    w = np.column_stack([1.0 - bary[found].sum(axis=1), bary[found]])
-    out_points = np.array(points, np.float64)
-    out_points[found] = np.einsum("nk,nkd->nd", w, high.vertices[tri])
-    normal = np.einsum("nk,nkd->nd", w, high_normals[tri])
-    length = np.linalg.norm(normal, axis=1)
-    bad = length <= 1e-12
-    if bad.any():  # no usable vertex normals there: the triangle's own
-        normal[bad] = high.face_cross()[face[found][bad]]
-        length[bad] = np.linalg.norm(normal[bad], axis=1)
-    out_normals = np.zeros((n, 3))
-    out_normals[found] = normal / np.maximum(length, 1e-300)[:, None]
-    usable = np.zeros(n, bool)
-    usable[found] = np.linalg.norm(out_normals[found], axis=1) > 0.5
-    out_normals[~usable] = 0.0
+    out_points, out_normals, usable = _landing(np.asarray(points, np.float64), face, bary, found, high.vertices,
+                                               high.faces, high_normals, high.face_cross())
     part_of_face = np.repeat(np.arange(len(high.parts)), [p.face_count for p in high.parts])
     part = np.zeros(n, np.int64)
     part[found] = part_of_face[face[found]]
     samples = Samples(points=out_points, normals=out_normals, active=usable, part=part)
     return Projection(samples, hit & usable, fallback & usable, active & ~usable)
+
+
+@njit(cache=True, parallel=True)
+def _landing(points, face, bary, found, vertices, faces, vertex_normals, face_cross):
+    """The high-poly point and unit normal where each ``found`` sample landed (``face``, barycentrics
+    ``bary``): the triangle's point, its vertex normals interpolated (its own normal where they cancel);
+    ``usable`` where that normal exists.  Other samples keep their point and a zero normal."""
+    n = len(points)
+    out_points = points.copy()
+    out_normals = np.zeros((n, 3))
+    usable = np.zeros(n, np.bool_)
+    for i in prange(n):
+        if not found[i]:
+            continue
+        f = face[i]
+        u, v = bary[i, 0], bary[i, 1]
+        w0 = 1.0 - u - v
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        nx = ny = nz = 0.0
+        for d in range(3):
+            out_points[i, d] = w0 * vertices[a, d] + u * vertices[b, d] + v * vertices[c, d]
+        nx = w0 * vertex_normals[a, 0] + u * vertex_normals[b, 0] + v * vertex_normals[c, 0]
+        ny = w0 * vertex_normals[a, 1] + u * vertex_normals[b, 1] + v * vertex_normals[c, 1]
+        nz = w0 * vertex_normals[a, 2] + u * vertex_normals[b, 2] + v * vertex_normals[c, 2]
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if length <= 1e-12:  # no usable vertex normals there: the triangle's own
+            nx, ny, nz = face_cross[f, 0], face_cross[f, 1], face_cross[f, 2]
+            length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if length > 0.0:
+            out_normals[i, 0], out_normals[i, 1], out_normals[i, 2] = nx / length, ny / length, nz / length
+            usable[i] = True
+    return out_points, out_normals, usable
 
 
 def _cast(scene, points, directions, front, back, cage):
@@ -164,16 +185,25 @@ def _first_hit(scene, origins, directions, limit):
     return face, uv, distance
 
 
-def _nearest(vertices, faces, points):
-    """(face, (u, v) barycentrics of the closest point, distance) on the triangles, for each point."""
-    tree = igl.AABB()
+def _nearest(vertices, faces, points, reach):
+    """(face, (u, v) barycentrics of the closest point, distance) on the triangles, for each point; a point
+    with no triangle within ``reach`` gets face -1 and distance inf.  The search is fcpw's, bounded by
+    ``reach``, in the scene the field reuses (``geometry.closest``); libigl's AABB tree without fcpw."""
     v, f = np.ascontiguousarray(vertices, np.float64), np.ascontiguousarray(faces, np.int64)
-    tree.init(v, f)
-    d2, face, closest = tree.squared_distance(v, f, np.ascontiguousarray(points, np.float64))
-    face = np.asarray(face, np.int64).ravel()
-    a, b, c = v[f[face, 0]], v[f[face, 1]], v[f[face, 2]]
-    uv = _barycentric(np.asarray(closest), a, b, c)
-    return face, uv, np.sqrt(np.maximum(np.asarray(d2).ravel(), 0.0))
+    p = np.ascontiguousarray(points, np.float64)
+    search = closest_points(v, f)
+    if search is not None:
+        d, face, closest = search.query(p, reach, closest=True)
+    else:
+        tree = igl.AABB()
+        tree.init(v, f)
+        d2, face, closest = tree.squared_distance(v, f, p)
+        face, d = np.asarray(face, np.int64).ravel(), np.sqrt(np.maximum(np.asarray(d2).ravel(), 0.0))
+    ok = face >= 0
+    uv = np.zeros((len(p), 2))
+    tri = f[face[ok]]
+    uv[ok] = _barycentric(np.asarray(closest)[ok], v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]])
+    return face, uv, d
 
 
 def _barycentric(p, a, b, c):

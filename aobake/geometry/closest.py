@@ -1,0 +1,83 @@
+"""Bounded closest-point queries on a triangle mesh (fcpw): the distances of the SDF grid's band, and the
+nearest high-poly point of a high-to-low bake's samples whose rays missed.
+
+Both read the same mesh in a high-to-low bake, so the scene is kept: ``closest_points`` returns the one
+built last when it is asked for the same vertices and triangles again (compared by a digest of their
+bytes), which spares a second tree over millions of triangles (the 1.1M bunny: 1.7 s).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+
+import numpy as np
+
+CHUNK = 1 << 20  # points per fcpw call: bounds the interaction list's memory
+
+_LAST: dict = {}  # digest -> ClosestPoints: the one scene built last
+_LOCK = threading.Lock()
+
+
+class ClosestPoints:
+    """fcpw's closest-point scene of ``faces`` over ``vertices`` (float32 on coordinates the caller has
+    centred: their precision is the caller's)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        import fcpw
+
+        self.scene = fcpw.scene_3D()
+        self.scene.set_object_count(1)
+        self.scene.set_object_vertices(np.asarray(vertices, np.float32), 0)
+        self.scene.set_object_triangles(np.asarray(faces, np.int32), 0)
+        self.scene.build(fcpw.aggregate_type.bvh_surface_area, True)
+
+    def query(self, points: np.ndarray, limit: float, closest: bool = False):
+        """Distances (N,) at ``points``, ``inf`` where no triangle is within ``limit``; with ``closest``
+        also the triangle (N,) (-1 where none) and the closest point (N, 3)."""
+        import fcpw
+
+        n = len(points)
+        distance = np.empty(n)
+        face = np.empty(n, np.int64) if closest else None
+        point = np.empty((n, 3)) if closest else None
+        for start in range(0, n, CHUNK):
+            q = np.asfortranarray(points[start:start + CHUNK], np.float32)
+            hits = fcpw.interaction_3D_list()
+            self.scene.find_closest_points(q, np.full(len(q), limit * limit, np.float32), hits)
+            rows = slice(start, start + len(q))
+            distance[rows] = np.fromiter((h.d for h in hits), np.float64, len(q))
+            if closest:
+                face[rows] = np.fromiter((h.primitive_index for h in hits), np.int64, len(q))
+                point[rows] = np.array([h.p for h in hits], np.float64).reshape(len(q), 3)
+        distance[~np.isfinite(distance) | (distance > 1e37)] = np.inf
+        if closest:
+            face[~np.isfinite(distance)] = -1
+        return (distance, face, point) if closest else distance
+
+
+def available() -> bool:
+    try:
+        import fcpw  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def closest_points(vertices: np.ndarray, faces: np.ndarray) -> ClosestPoints | None:
+    """A ``ClosestPoints`` of these (centred) vertices and triangles: the last one built if it is of the same
+    arrays' contents; None without fcpw or triangles."""
+    if not len(faces) or not available():
+        return None
+    v, f = np.ascontiguousarray(vertices, np.float32), np.ascontiguousarray(faces, np.int32)
+    digest = hashlib.blake2b(v.tobytes(), digest_size=16)
+    digest.update(f.tobytes())
+    key = (v.shape, f.shape, digest.hexdigest())
+    with _LOCK:
+        if key in _LAST:
+            return _LAST[key]
+    built = ClosestPoints(v, f)
+    with _LOCK:
+        _LAST.clear()
+        _LAST[key] = built
+    return built
