@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.geometry.taps import tap_heights
 
 
 def turned(normals: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -16,17 +15,15 @@ def turned(normals: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return normals
 
 
-def turn_inward_normals(field, exact, scene, samples, normals: np.ndarray, radius: float,
-                        taps: int) -> np.ndarray:
+def turn_inward_normals(field, exact, scene, samples, normals: np.ndarray, h: float) -> np.ndarray:
     """The samples whose probe normals (``normals``) point into a solid, to be turned.
 
     Only parts that show how it can happen are checked: inconsistent winding, or file normals that
-    disagree with the winding.  There a sample is turned when its first tap lies inside by more than half
-    the tap's height (read from ``field``: free) and the point as far behind it lies outside by as much
+    disagree with the winding.  There a sample is turned when its first tap (at height ``h`` along the
+    normal) lies inside by more than half the tap's height (read from ``field``: free) and the point as far behind it lies outside by as much
     (one exact query per suspect); a crease, a thin wall, a sheet or a part pushed into another never
     qualifies.
     """
-    h = float(tap_heights(radius, taps)[0])
     on = np.flatnonzero(samples.active)
     if not len(on) or samples.part is None:
         return np.zeros(0, np.int64)

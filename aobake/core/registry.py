@@ -23,6 +23,7 @@ FIELDS = {
 ESTIMATORS = {
     "calcao": "aobake.estimators.calcao:CalcAo",         # calcAO through a field (calcao.md)
     "raytrace": "aobake.estimators.raytrace:RayTraced",  # Embree hemisphere visibility (calcAO's reference)
+    "cones": "aobake.estimators.cones:Cones",             # cones traced through a field (ray tracing's look)
 }
 
 BACKENDS = {
@@ -40,6 +41,7 @@ METHODS = {
     "grid": Method("calcao", "grid"),
     "exact": Method("calcao", "exact"),
     "raytrace": Method("raytrace", None),
+    "cones": Method("cones", "auto"),
 }
 
 

@@ -43,10 +43,12 @@ RANGES: dict[str, tuple[float, float]] = {
     "supersample": (1, 8),
     "padding": (0, 512),
     "rays": (1, 1 << 16),
+    "cones": (4, 256),
+    "cone_steps": (1, 32),
     "ray_front": (0.0, 1e12),
     "ray_back": (0.0, 1e12),
 }
-INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes")
+INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps")
 PROBE_COUNTS = (1, 5, 9)
 
 
@@ -70,8 +72,12 @@ class BakeSettings:
                      at every tap, double precision (the reference for the
                      grid); "raytrace": not calcAO but ray-traced AO
                      (cosine-weighted hemisphere within R, Embree), the
-                     reference for calcAO itself.
+                     reference for calcAO itself; "cones": not calcAO but
+                     cones traced through the field over the hemisphere
+                     (estimators/cones.py), close to ray-traced AO, without noise.
     rays:            rays per sample with method "raytrace".
+    cones:           cones per sample with method "cones" (cosine-weighted, equal shares).
+    cone_steps:      field reads along each cone with method "cones" (R/13 to R, geometric).
     probes:          calcAO probes per sample: 1 (along the normal, the
                      original), 5 or 9 (spread over the hemisphere, cosine-weighted).
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
@@ -134,6 +140,8 @@ class BakeSettings:
     method: str = "auto"
     cell_ratio: float = 1 / 12
     rays: int = 256
+    cones: int = 16
+    cone_steps: int = 6
     probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"

@@ -16,7 +16,7 @@ from aobake.core import registry
 from aobake.fields.exact import ExactSdf
 from aobake.fields.grid import thin_wall_share
 from aobake.fields.occlusion import Occlusion
-from aobake.geometry.taps import tap_heights
+from aobake.geometry.taps import tap_pattern
 
 
 def exact_sdf(scene, settings, shells: Shells) -> ExactSdf:
@@ -53,7 +53,8 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         points = np.concatenate([samples.points[on], samples.points[back]])
         probe = np.concatenate([normals[on], -normals[back]])
     field = registry.load(registry.FIELDS, kind)(exact, points, probe, radius, settings)
-    flipped = turn_inward_normals(field, exact, scene, samples, normals, radius, settings.taps)
+    heights = tap_pattern(normals[:0], radius, settings)[1]
+    flipped = turn_inward_normals(field, exact, scene, samples, normals, float(heights[0]))
     if len(flipped):
         aliased = probe is normals
         normals = turned(normals, flipped)
@@ -63,7 +64,6 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         return Occlusion(occluders, exact, field, **common)
     if len(flipped):  # their taps get cells of their own
         field = field.extended(exact, samples.points[flipped], normals[flipped], radius, settings)
-    heights = tap_heights(radius, settings.taps)
-    thin = thin_wall_share(exact, field, points, probe, heights)
+    thin = thin_wall_share(exact, field, points, probe, heights)  # (along the normal: the pattern's first)
     common["thin_taps"] = int(round(thin * len(points) * len(heights)))
     return Occlusion(occluders, exact, field, thin=thin, **common)

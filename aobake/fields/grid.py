@@ -17,7 +17,7 @@ from aobake.fields.exact import ExactSdf
 from aobake.fields.signs import grid_signs
 from aobake.fields.tapfield import TapField
 from aobake.geometry.bounds import row_bounds
-from aobake.geometry.taps import probe_directions, tap_heights
+from aobake.geometry.taps import probe_directions, tap_heights, tap_pattern
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
@@ -184,17 +184,23 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
     """The grid for calcAO at ``points`` along ``normals``: every tap of every probe lands in a built cell
     (``taps_if_fewer``: see ``build_grid``)."""
     dirs = probe_directions(normals, probes)[0] if probes > 1 else normals[None]
-    _check_grid_memory(points, radius, len(dirs) * taps, cell_ratio)
+    return pattern_grid(exact, points, dirs, tap_heights(radius, taps), radius, cell_ratio, taps_if_fewer)
+
+
+def pattern_grid(exact: ExactSdf, points: np.ndarray, dirs: np.ndarray, heights: np.ndarray, radius: float,
+                 cell_ratio: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+    """The grid over the taps points + heights[k] * dirs[p] of every direction set ``dirs`` (P, N, 3)."""
+    _check_grid_memory(points, radius, len(dirs) * len(heights), cell_ratio)
     points = np.tile(points, (len(dirs), 1)) if len(dirs) > 1 else points
-    return build_grid(exact, points, dirs.reshape(-1, 3), tap_heights(radius, taps),
-                      cell_ratio * radius, taps_if_fewer)
+    return build_grid(exact, points, dirs.reshape(-1, 3), heights, cell_ratio * radius, taps_if_fewer)
 
 
 def grid_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings,
                taps_if_fewer: bool = False) -> "SdfGrid | TapField":
-    """The field "grid" (registry.FIELDS): a sparse grid over the taps of ``points`` along ``normals``."""
-    return sample_grid(exact, points, normals, radius, settings.taps, settings.probes, settings.cell_ratio,
-                       taps_if_fewer)
+    """The field "grid" (registry.FIELDS): a sparse grid over the taps (``tap_pattern``: the estimator's)
+    of ``points`` along ``normals``."""
+    dirs, heights = tap_pattern(normals, radius, settings)
+    return pattern_grid(exact, points, dirs, heights, radius, settings.cell_ratio, taps_if_fewer)
 
 
 def auto_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float,

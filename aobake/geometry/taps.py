@@ -1,4 +1,5 @@
-"""The tap geometry calcAO and every field over its taps share: tap heights and probe directions.
+"""The tap geometry the estimators and every field over their taps share: calcAO's tap heights and probe
+directions, the cone estimator's cones and steps, and ``tap_pattern``, where a grid must hold values.
 
 For radius R and s = R / 0.13, tap i of K lies at height h_i = (0.01 + 0.12 i / (K - 1)) s along the probe
 direction (calcao.md); the last tap is at R.  Defined once, here, below the fields (which build cells where
@@ -31,11 +32,7 @@ def probe_directions(normals: np.ndarray, probes: int = 1) -> tuple[np.ndarray, 
     distance-field AO cones.  Each probe weighs cos(tilt), as in cosine-weighted AO.
     """
     rings = {1: [], 5: [(45.0, 0.0)], 9: [(30.0, 0.0), (60.0, 45.0)]}[probes]
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    tangent = np.cross(normals, helper)
-    length = np.linalg.norm(tangent, axis=1, keepdims=True)
-    tangent = np.divide(tangent, length, out=np.zeros_like(tangent), where=length > 0)
-    bitangent = np.cross(normals, tangent)
+    tangent, bitangent = tangent_frame(normals)
     dirs, weights = [normals], [1.0]
     for tilt, turn in rings:  # every probe of a ring shares its tilt, hence its lift cos(tilt)
         t = np.radians(tilt)
@@ -45,3 +42,67 @@ def probe_directions(normals: np.ndarray, probes: int = 1) -> tuple[np.ndarray, 
             weights.append(np.cos(t))
     w = np.asarray(weights)
     return np.stack(dirs), w / w.sum()
+
+
+def tangent_frame(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(tangent, bitangent), (N, 3) each: unit vectors completing each unit normal to a right-handed frame
+    (zero for a zero normal)."""
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    tangent = np.cross(normals, helper)
+    length = np.linalg.norm(tangent, axis=1, keepdims=True)
+    tangent = np.divide(tangent, length, out=np.zeros_like(tangent), where=length > 0)
+    return tangent, np.cross(normals, tangent)
+
+
+GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
+
+
+def cone_set(count: int, spread: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cone estimator's cones over the hemisphere: ((C, 3) unit axes in the frame (tangent, bitangent,
+    normal), (C,) weights summing to 1, (C,) half-angles in radians).
+
+    The axes are a spherical Fibonacci set of the cosine-weighted hemisphere: cone k sits at sin^2(theta) =
+    (k + 1/2) / C, at azimuth k times the golden angle, so each stands for an equal share of cosine-weighted
+    AO (weight 1 / C).  Its half-angle gives it the solid angle of that share, pi / (C cos theta), times
+    ``spread``, and is clamped to 90 degrees - theta: no cone dips below the tangent plane, so an open plane
+    leaves every cone clear (AO 1).
+    """
+    k = np.arange(count)
+    theta = np.arcsin(np.sqrt((k + 0.5) / count))
+    phi = k * GOLDEN_ANGLE
+    axes = np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+    solid = np.pi / (count * np.cos(theta))  # = 2 pi (1 - cos alpha)
+    alpha = np.arccos(np.clip(1.0 - spread * solid / (2 * np.pi), -1.0, 1.0))
+    alpha = np.minimum(alpha, np.pi / 2 - theta)
+    return axes, np.full(count, 1.0 / count), alpha
+
+
+def cone_steps(radius: float, steps: int) -> np.ndarray:
+    """The distances along each cone at which the field is read: geometric from calcAO's first tap height
+    (R / 13) to R, so the near field, where creases are, is read densely."""
+    first = float(tap_heights(radius, 5)[0])
+    if steps == 1:
+        return np.array([float(radius)])
+    return first * (radius / first) ** (np.arange(steps) / (steps - 1))
+
+
+def cone_directions(normals: np.ndarray, count: int) -> np.ndarray:
+    """(C, N, 3) world directions of the cone axes about each unit normal (``cone_set``'s order)."""
+    axes = cone_set(count)[0]
+    tangent, bitangent = tangent_frame(normals)
+    return (axes[:, None, 0:1] * tangent[None] + axes[:, None, 1:2] * bitangent[None]
+            + axes[:, None, 2:3] * normals[None])
+
+
+def tap_pattern(normals: np.ndarray, radius: float, settings) -> tuple[np.ndarray, np.ndarray]:
+    """Where the estimator of ``settings.method`` reads its field: ((P, N, 3) unit directions, (K,)
+    distances); every tap is p + distance * direction.  The first direction is the normal: calcAO's probe
+    along n, and, for the cones, the line the checks of inward normals and thin walls read (one direction
+    more than the cones)."""
+    from aobake.core import registry
+
+    if registry.METHODS[settings.method].estimator == "cones":
+        dirs = np.concatenate([normals[None], cone_directions(normals, settings.cones)])
+        return dirs, cone_steps(radius, settings.cone_steps)
+    dirs = probe_directions(normals, settings.probes)[0] if settings.probes > 1 else normals[None]
+    return dirs, tap_heights(radius, settings.taps)

@@ -71,9 +71,14 @@ def main():
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
               help="auto: the grid, or the exact SDF at the taps where they are fewer than the grid's nodes "
                    "(small vertex bakes); grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap "
-                   "(reference for the grid); raytrace: ray-traced AO with Embree (reference for calcAO).")
+                   "(reference for the grid); raytrace: ray-traced AO with Embree (reference for calcAO); "
+                   "cones: cones traced through the SDF, close to ray-traced AO without its noise.")
 @click.option("--rays", type=_range("rays"), default=DEFAULTS.rays, show_default=True,
               help="Rays per sample with --method raytrace.")
+@click.option("--cones", type=_range("cones"), default=DEFAULTS.cones, show_default=True,
+              help="Cones per sample with --method cones.")
+@click.option("--cone-steps", type=_range("cone_steps"), default=DEFAULTS.cone_steps, show_default=True,
+              help="Field reads along each cone with --method cones.")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
               show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
                                       "hemisphere.")
@@ -179,6 +184,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
       aobake bake crate.glb crate_ao.glb --texture 2048 --pack-orm
       aobake bake model.glb out.glb --quality high
       aobake bake model.glb out.glb --method raytrace --rays 256
+      aobake bake model.glb out.glb --method cones
       aobake bake prop.glb prop_ao.glb --floor auto
 
     High-to-low: the AO of a high-poly source (a sculpt, a scan), projected
@@ -445,8 +451,11 @@ def flag_conflict(explicit: set[str], flags: dict) -> str | None:
             return f"{name(field)} applies to vertex bakes, and --texture makes a texture bake: drop one of them"
     if "rays" in explicit and flags.get("method") != "raytrace":
         return "--rays applies to --method raytrace: add it, or drop --rays"
-    if "probes" in explicit and flags.get("method") == "raytrace":
-        return "--probes is calcAO's, and --method raytrace traces rays instead: drop one of them"
+    if "probes" in explicit and flags.get("method") in ("raytrace", "cones"):
+        return f"--probes is calcAO's, and --method {flags['method']} is another estimator: drop one of them"
+    for field in ("cones", "cone_steps"):
+        if field in explicit and flags.get("method") != "cones":
+            return f"{name(field)} applies to --method cones: add it, or drop {name(field)}"
     return None
 
 

@@ -136,6 +136,13 @@ def evaluate(scene, samples, settings: BakeSettings, radius: float, exact: Exact
                           settings).ao
 
 
+def exact_reference(scene, samples, settings: BakeSettings, radius: float, exact: ExactSdf) -> np.ndarray:
+    """The same estimator and formula through the exact SDF: what the grid costs (reference (a))."""
+    through_exact = settings.replace(method="exact")
+    occlusion = build_field(scene, samples, radius, through_exact, exact)
+    return evaluate_stage(estimator_for(settings), occlusion, samples, radius, through_exact).ao
+
+
 def study(path: str | Path, texture: int | None = None, configs: list[Config] | None = None,
           reference_rays: int = 1024, whole_process: bool = True, progress=None) -> dict:
     """Measure every configuration on ``path``; returns {"asset", "machine", "reference", "rows"}."""
@@ -169,11 +176,10 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
         got_keys, got = where.values(ao)
         common, gi, ri = np.intersect1d(got_keys, keys, return_indices=True)
         got = got[gi]
-        formula = (settings.taps, settings.probes)
+        formula = (settings.method == "cones", settings.taps, settings.probes, settings.cones, settings.cone_steps)
         if formula not in exact_refs:
-            ex = evaluate(scene, located[1].samples, base.replace(method="exact", taps=settings.taps,
-                                                                   probes=settings.probes), radius, exact)
-            exact_refs[formula] = located[1].values(ex)[1]
+            exact_refs[formula] = located[1].values(exact_reference(scene, located[1].samples, settings, radius,
+                                                                    exact))[1]
         row = {"label": config.label, "changes": config.changes, "ao_seconds": seconds,
                "discretisation": discretisation_error(got, exact_refs[formula][ri])
                if settings.method != "raytrace" else None,

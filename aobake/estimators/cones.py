@@ -1,0 +1,111 @@
+"""The cone estimator ("cones"): cosine-weighted AO from cones traced through the distance field.
+
+In the spirit of Unreal's distance-field AO and of Quilez's soft shadows, deterministic (no noise)::
+
+    for each cone k (axis w_k, half-angle a_k, weight c_k: geometry.taps.cone_set):
+        at each step t_j (R/13 .. R, geometric: geometry.taps.cone_steps):
+            x_j = d(p + t_j w_k) / (t_j sin a_k)          the field over the cone's radius there
+        V_k = min_j disc(x_j)
+    ao = sum_k c_k V_k                                    [* (0.5 + 0.5 n.up) with sky]
+
+``disc(x)`` is the share of a disc of radius r left uncovered by a half-plane whose edge lies x r from its
+centre, on the far side for x > 0: 1 - (acos x - x sqrt(1 - x^2)) / pi on [-1, 1], 1 above, 0 below.  The
+surface nearest a tap is taken for a plane at distance d: the cone's cross-section there is that disc, so
+a surface just grazing the cone leaves it clear, one through its axis blocks half of it, and the cone is
+as visible as its narrowest point.  No cone dips below the tangent plane (``cone_set``), so an open plane
+gives exactly 1; d only falls as geometry is added, and ``disc`` is monotone, so added geometry never
+raises AO.  The grid holds values at every cone's taps (``geometry.taps.tap_pattern``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aobake.core.jit import njit, prange
+from aobake.estimators.base import AoResult
+from aobake.fields.grid import SdfGrid, trilinear_at
+from aobake.geometry.taps import cone_directions, cone_set, cone_steps
+
+CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
+
+
+class Cones:
+    """The estimator "cones" (registry.ESTIMATORS): ``settings.cones`` cones of ``settings.cone_steps``
+    reads each, through ``occlusion.field``."""
+
+    name = "cones"
+
+    def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
+        return cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
+                       steps=settings.cone_steps, sky=settings.sky, up=settings.up_vector, active=samples.active)
+
+
+def disc(x: np.ndarray) -> np.ndarray:
+    """The uncovered share of a disc whose covering half-plane's edge lies ``x`` radii past its centre."""
+    x = np.clip(x, -1.0, 1.0)
+    return 1.0 - (np.arccos(x) - x * np.sqrt(1.0 - x * x)) / np.pi
+
+
+def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 16, steps: int = 6,
+            sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None) -> AoResult:
+    """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field``."""
+    n = len(points)
+    _, weights, alpha = cone_set(cones)
+    t = cone_steps(radius, steps)
+    scale = 1.0 / (t[None, :] * np.sin(alpha)[:, None])  # (C, M): 1 / the cone's radius at each step
+    ao = np.ones(n)
+    live = np.flatnonzero(np.ones(n, bool) if active is None else active)
+    grid = getattr(field, "main", field)  # a GridPair's main grid: its extra cells are read below
+    evaluations = 0
+    for start in range(0, len(live), CHUNK):
+        rows = live[start:start + CHUNK]
+        dirs = np.ascontiguousarray(cone_directions(normals[rows], cones))  # (the grid's own directions)
+        p = np.ascontiguousarray(points[rows], np.float64)
+        visible = np.ones((cones, len(rows)))
+        missed = np.zeros(len(rows), np.bool_)
+        if isinstance(grid, SdfGrid):
+            lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
+            _trace(p, dirs, t, scale, grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64),
+                   grid.cells, lookup, grid.corners, grid.values, visible, missed)
+        else:
+            missed[:] = True
+        if missed.any():  # samples with a tap in a cell only ``field`` holds (or no grid): read it
+            m = np.flatnonzero(missed)
+            for k in range(cones):
+                for j in range(steps):
+                    d = field(p[m] + t[j] * dirs[k, m])
+                    visible[k, m] = np.minimum(visible[k, m], disc(d * scale[k, j]))
+        evaluations += len(rows) * cones * steps
+        ao[rows] = weights @ visible
+    if sky:
+        ao = ao * (0.5 + 0.5 * (normals @ np.asarray(up, np.float64)))
+    if active is not None:
+        ao[~active] = 1.0
+    return AoResult(ao=np.clip(ao, 0.0, 1.0), evaluations=evaluations, stopped=0)
+
+
+@njit(cache=True, parallel=True)
+def _trace(points, dirs, t, scale, center, origin, cell, shape, cells, lookup, corners, values, visible, missed):
+    """``visible[k, i]``: cone k's visibility at sample i through the grid (the tap arithmetic of
+    ``grid._tap_marks``, so every tap finds the cell built for it); ``missed[i]`` where one did not."""
+    for i in prange(points.shape[0]):
+        for k in range(dirs.shape[0]):
+            v = 1.0
+            for j in range(len(t)):
+                h = t[j]
+                x = ((points[i, 0] + h * dirs[k, i, 0] - center[0]) - origin[0]) / cell
+                y = ((points[i, 1] + h * dirs[k, i, 1] - center[1]) - origin[1]) / cell
+                z = ((points[i, 2] + h * dirs[k, i, 2] - center[2]) - origin[2]) / cell
+                d = trilinear_at(x, y, z, shape, cells, lookup, corners, values)
+                if np.isnan(d):
+                    missed[i] = True
+                    break
+                u = min(max(d * scale[k, j], -1.0), 1.0)
+                share = 1.0 - (np.arccos(u) - u * np.sqrt(1.0 - u * u)) / np.pi
+                if share < v:
+                    v = share
+                if v <= 0.0:
+                    break
+            visible[k, i] = v
+            if missed[i]:
+                break
