@@ -2,18 +2,23 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
+from click.testing import CliRunner
 
+import aobake
 from aobake.estimators.cones import cone_ao, disc
 from aobake.estimators.raytrace import raytrace_ao
 from aobake.fields.exact import ExactSdf
 from aobake.geometry.taps import cone_set, cone_steps, tap_pattern
 from aobake.io.load import load_scene
 from aobake.sampling.vertices import vertex_samples
+from aobake.tools.cli import main
 
-from conftest import ASSETS, box_mesh
+from conftest import ASSETS, ROOT, box_mesh, errors_of, validate
 
 UP = np.array([[0.0, 1.0, 0.0]])
 ORIGIN = np.zeros((1, 3))
@@ -115,10 +120,50 @@ def test_the_grid_holds_every_cone_tap_and_reads_as_the_exact_field():
     exact = ExactSdf(mesh.vertices, mesh.faces, band=True)
     radius = 0.1 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     grid = grid_field(exact, s.points, s.normals, radius, settings)
-    dirs, heights = tap_pattern(s.normals, radius, settings)
-    assert len(dirs) == settings.cones + 1 and np.allclose(dirs[0], s.normals)
+    pattern = tap_pattern(s.normals, radius, settings)
+    assert pattern.count == settings.cones + 1 and np.array_equal(pattern.direction(0), s.normals)
     g = cone_ao(grid, s.points, s.normals, radius).ao  # no tap outside the grid's cells (it would raise)
     pick = np.arange(0, len(s.points), 17)
     e = cone_ao(exact, s.points[pick], s.normals[pick], radius).ao
     g = g[pick]
     assert np.abs(g - e).mean() < 1 / 255 and np.all((g >= 0) & (g <= 1))
+
+
+def test_samples_hidden_from_the_field_get_the_ray_tracers_answer(tmp_path):
+    """A box sunk into another (its vertices inside the big box: no light) and a thin plate hovering a
+    hair above a floor (vertices under it: the field's first read lies past the plate): there the cones
+    give what the ray tracer gives (inside the big box, rays escape beyond R too), counted in the report;
+    calcAO, which reads the field alone (0 inside a solid, clear past the plate), does not."""
+    big = box_mesh((0, 0.05, 0), (1, 1, 1))  # (off the floor: faces coincident with it hide nothing)
+    sunk = box_mesh((0.8, 0.3, 0.3), (1.3, 0.6, 0.6))
+    floor = box_mesh((-1, -0.2, -1), (3, 0, 2))
+    floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(floor.vertices, floor.faces, 0.1))
+    plate = box_mesh((1.6, 0.002, -0.4), (2.4, 0.012, 0.4))
+    path = _write(trimesh.util.concatenate([big, sunk, floor, plate]))
+    cones = aobake.compute_ao(path, method="cones", radius=0.5)
+    rays = aobake.compute_ao(path, method="raytrace", rays=1024, radius=0.5)
+    calc = aobake.compute_ao(path, radius=0.5)
+    v = cones.scene.vertices
+    inside = (np.abs(v[:, 0] - 0.8) < 1e-6) & (v[:, 1] > 0.29) & (v[:, 1] < 0.61)
+    under = (np.abs(v[:, 1]) < 1e-6) & (v[:, 0] > 1.7) & (v[:, 0] < 2.3) & (np.abs(v[:, 2]) < 0.3)
+    assert inside.sum() >= 4 and under.sum() >= 4
+    for where in (inside, under):
+        np.testing.assert_allclose(cones.vertex_ao[where], rays.vertex_ao[where], atol=0.12)  # (64 rays' noise)
+        assert np.abs(calc.vertex_ao[where] - rays.vertex_ao[where]).mean() > 0.15
+    assert rays.vertex_ao[under].max() < 0.2 and calc.vertex_ao[under].min() > 0.5
+    assert cones.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
+
+
+def test_quality_best_bakes_with_the_cones_from_the_command_line(tmp_path):
+    out, report = tmp_path / "best.glb", tmp_path / "r.json"
+    done = CliRunner().invoke(main, ["bake", str(ROOT / "samples" / "blocks.glb"), str(out), "--quality", "best",
+                                     "--texture", "256", "--report", str(report)])
+    assert done.exit_code == 0, done.output
+    data = json.loads(report.read_text())
+    assert data["settings"]["method"] == "cones" and data["settings"]["cones"] == 9
+    assert "hidden_samples_ray_traced" in data["counts"]
+    assert errors_of(validate(out)[0]) == set()
+    wrong = CliRunner().invoke(main, ["bake", str(ROOT / "samples" / "blocks.glb"), str(tmp_path / "x.glb"),
+                                      "--cones", "16"])
+    assert wrong.exit_code == 2 and "--cones applies to --method cones" in wrong.output
+    assert not (tmp_path / "x.glb").exists()

@@ -140,8 +140,8 @@ class BakeSettings:
     method: str = "auto"
     cell_ratio: float = 1 / 12
     rays: int = 256
-    cones: int = 16
-    cone_steps: int = 6
+    cones: int = 9
+    cone_steps: int = 4
     probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"
@@ -262,6 +262,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "high": {"cell_ratio": 1 / 24},
     "exact": {"method": "exact"},
+    "best": {"method": "cones"},
 }
 
 

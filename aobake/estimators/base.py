@@ -24,11 +24,13 @@ class AoResult:
     ao:          (N,) float64 in [0, 1]; 1 for inactive samples.
     evaluations: field evaluations made (N * K at most; fewer after early stops).
     stopped:     samples that stopped early (their AO is 0).
+    hidden:      samples the field could not see (inside a solid, or under a nearer layer), ray traced.
     """
 
     ao: np.ndarray
     evaluations: int
     stopped: int
+    hidden: int = 0
 
     def __post_init__(self) -> None:
         self.ao.setflags(write=False)
@@ -57,7 +59,8 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
                                                       active=np.ones(len(back), bool), part=None), radius, settings)
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
-    return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped)
+    return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped,
+                    hidden=front.hidden + behind.hidden)
 
 
 def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
@@ -68,4 +71,4 @@ def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
     for result, active in results:
         ao[active] = result.ao[active]
     return AoResult(ao=ao, evaluations=sum(r.evaluations for r, _ in results),
-                    stopped=sum(r.stopped for r, _ in results))
+                    stopped=sum(r.stopped for r, _ in results), hidden=sum(r.hidden for r, _ in results))

@@ -15,18 +15,31 @@ a surface just grazing the cone leaves it clear, one through its axis blocks hal
 as visible as its narrowest point.  No cone dips below the tangent plane (``cone_set``), so an open plane
 gives exactly 1; d only falls as geometry is added, and ``disc`` is monotone, so added geometry never
 raises AO.  The grid holds values at every cone's taps (``geometry.taps.tap_pattern``).
+
+What a field cannot see, rays do.  A sample whose ray along its normal (from just off the surface, as the
+ray tracer's) meets a back face (it lies inside a solid: a part sunk into another) or any surface nearer
+than the first step (a layer over it: a decal, a panel a hair above) is hidden from the field, whose first
+read lies past what hides it.  Such samples are ray traced (``HIDDEN_RAYS`` stratified rays, a fixed
+seed: deterministic), so there every method gives the ray tracer's answer.  17-21% of the milk truck's
+vertices are such; the bunny has none.  The check costs an Embree scene of the occluders and one ray per
+sample.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
+from aobake.estimators.raytrace import OFFSET, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
+from aobake.geometry.rays import embree_scene
 from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
 CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
+HIDDEN_RAYS = 64  # stratified rays for the samples the field cannot see (hidden or covered)
 
 
 class Cones:
@@ -36,8 +49,44 @@ class Cones:
     name = "cones"
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
-        return cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
-                       steps=settings.cone_steps, sky=settings.sky, up=settings.up_vector, active=samples.active)
+        result = cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
+                         steps=settings.cone_steps, active=samples.active)
+        ao = result.ao.copy()
+        hidden = hidden_samples(occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
+                                samples.active, radius, float(cone_steps(radius, settings.cone_steps)[0]))
+        if len(hidden.rows):
+            ao[hidden.rows] = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[hidden.rows],
+                                          samples.normals[hidden.rows], radius, HIDDEN_RAYS, built=hidden.scene).ao
+        if settings.sky:
+            ao = ao * (0.5 + 0.5 * (samples.normals @ np.asarray(settings.up_vector, np.float64)))
+            ao[~samples.active] = 1.0
+        return AoResult(ao=ao, evaluations=result.evaluations + len(hidden.rows) * HIDDEN_RAYS,
+                        stopped=result.stopped, hidden=len(hidden.rows))
+
+
+class Hidden(NamedTuple):
+    rows: np.ndarray  # (H,) int64 samples hidden from the field
+    scene: object     # the occluders' (embree scene, centre), or None where none was built
+
+
+def hidden_samples(vertices, faces, points, normals, active, radius: float, first: float) -> Hidden:
+    """The active samples whose normal ray (from ``OFFSET`` R off the surface, as the ray tracer's) meets a
+    back face, or any face nearer than ``first``, the field's first read."""
+    rows = np.flatnonzero(active)
+    if not len(rows) or not len(faces):
+        return Hidden(np.zeros(0, np.int64), None)
+    built = embree_scene(vertices, faces)
+    scene, center = built
+    n = normals[rows]
+    origins = points[rows] + n * (OFFSET * radius) - center
+    hit = scene.run(origins.astype(np.float32), n.astype(np.float32), output=1)
+    face = np.asarray(hit["primID"], np.int64)
+    met = face >= 0
+    tri = vertices[faces[face[met]]]
+    facing = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), n[met])
+    hidden = np.zeros(len(rows), bool)
+    hidden[met] = (facing > 0) | (np.asarray(hit["tfar"])[met] < first)
+    return Hidden(rows[hidden], built)
 
 
 def disc(x: np.ndarray) -> np.ndarray:
@@ -59,7 +108,7 @@ def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, co
     evaluations = 0
     for start in range(0, len(live), CHUNK):
         rows = live[start:start + CHUNK]
-        dirs = np.ascontiguousarray(cone_directions(normals[rows], cones))  # (the grid's own directions)
+        dirs = np.ascontiguousarray(cone_directions(normals[rows], cones))  # (the grid's own bits: cone_direction)
         p = np.ascontiguousarray(points[rows], np.float64)
         visible = np.ones((cones, len(rows)))
         missed = np.zeros(len(rows), np.bool_)

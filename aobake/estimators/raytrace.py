@@ -36,9 +36,10 @@ class RayTraced:
 
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
-                rays: int = 256, active: np.ndarray | None = None, seed: int = 0) -> AoResult:
-    """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces)."""
-    scene, center = embree_scene(vertices, faces)
+                rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None) -> AoResult:
+    """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces); ``built``:
+    their ``embree_scene`` if the caller has it."""
+    scene, center = built if built is not None else embree_scene(vertices, faces)
     n = len(points)
     on = np.flatnonzero(np.ones(n, bool) if active is None else active)
     ao = np.ones(n)

@@ -53,7 +53,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         points = np.concatenate([samples.points[on], samples.points[back]])
         probe = np.concatenate([normals[on], -normals[back]])
     field = registry.load(registry.FIELDS, kind)(exact, points, probe, radius, settings)
-    heights = tap_pattern(normals[:0], radius, settings)[1]
+    heights = tap_pattern(normals[:0], radius, settings).heights
     flipped = turn_inward_normals(field, exact, scene, samples, normals, float(heights[0]))
     if len(flipped):
         aliased = probe is normals

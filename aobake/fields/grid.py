@@ -17,7 +17,7 @@ from aobake.fields.exact import ExactSdf
 from aobake.fields.signs import grid_signs
 from aobake.fields.tapfield import TapField
 from aobake.geometry.bounds import row_bounds
-from aobake.geometry.taps import probe_directions, tap_heights, tap_pattern
+from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_pattern
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
@@ -129,28 +129,30 @@ class GridPair:
         return out
 
 
-def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights: np.ndarray,
+def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray,
                cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
-    """A grid holding exact values at the corners of every cell a tap p + h n falls in.
+    """A grid holding exact values at the corners of every cell a tap p + h d falls in.
 
-    ``points`` and ``normals`` are (N, 3), ``heights`` the K tap distances; the
-    N x K taps are never stored, only the keys of their cells.  ``taps_if_fewer``:
-    a ``TapField`` instead where the N x K taps are no more than the grid's nodes.
+    ``points`` are (N, 3); ``normals`` the directions d: (N, 3), (P, N, 3) or a ``TapPattern`` (P sets
+    of N, made one at a time); ``heights`` the K tap distances.  The N x P x K taps are never stored, only
+    the keys of their cells.  ``taps_if_fewer``: a ``TapField`` instead where the taps are no more than
+    the grid's nodes.
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
-    normals = np.ascontiguousarray(normals, np.float64).reshape(-1, 3)
+    count, direction = _direction_sets(normals)
     heights = np.ascontiguousarray(heights, np.float64).ravel()
     reach = float(np.abs(heights).max()) if len(heights) else 0.0
     lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
     origin = np.floor(lo / cell) * cell - cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
     dense = int(np.prod(np.asarray(shape, np.int64)))
-    taps = len(points) * len(heights)
+    taps = len(points) * len(heights) * count
     offsets = _cell_keys(CORNERS, shape)  # corner node keys relative to the cell key
     lookup = None
     if dense <= DENSE_LIMIT:  # the taps' cells marked as they are found: no (N x K) keys array
         mark = np.zeros(dense, bool)
-        _mark_cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape, mark)
+        for k in range(count):
+            _mark_cells_of_taps(points, np.ascontiguousarray(direction(k), np.float64), heights, exact.center, origin, float(cell), shape, mark)
         cells = np.flatnonzero(mark)
         del mark
         node_mark = np.zeros(dense, bool)
@@ -163,7 +165,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, heights
         lookup = np.full(dense, -1, np.int32)
         lookup[cells] = np.arange(len(cells), dtype=np.int32)
     else:
-        keys = _cells_of_taps(points, normals, heights, exact.center, origin, float(cell), shape)
+        keys = np.concatenate([_cells_of_taps(points, np.ascontiguousarray(direction(k), np.float64), heights,
+                                              exact.center, origin, float(cell), shape) for k in range(count)])
         keys.sort()  # (not np.unique: a hash table in numpy 2.4, 100x slower than a sort)
         cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
@@ -187,20 +190,29 @@ def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius
     return pattern_grid(exact, points, dirs, tap_heights(radius, taps), radius, cell_ratio, taps_if_fewer)
 
 
-def pattern_grid(exact: ExactSdf, points: np.ndarray, dirs: np.ndarray, heights: np.ndarray, radius: float,
+def pattern_grid(exact: ExactSdf, points: np.ndarray, directions, heights: np.ndarray, radius: float,
                  cell_ratio: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
-    """The grid over the taps points + heights[k] * dirs[p] of every direction set ``dirs`` (P, N, 3)."""
-    _check_grid_memory(points, radius, len(dirs) * len(heights), cell_ratio)
-    points = np.tile(points, (len(dirs), 1)) if len(dirs) > 1 else points
-    return build_grid(exact, points, dirs.reshape(-1, 3), heights, cell_ratio * radius, taps_if_fewer)
+    """The grid over the taps points + heights[j] * direction k (``build_grid``'s ``normals``)."""
+    _check_grid_memory(points, radius, _direction_sets(directions)[0] * len(heights), cell_ratio)
+    return build_grid(exact, points, directions, heights, cell_ratio * radius, taps_if_fewer)
 
 
 def grid_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings,
                taps_if_fewer: bool = False) -> "SdfGrid | TapField":
     """The field "grid" (registry.FIELDS): a sparse grid over the taps (``tap_pattern``: the estimator's)
     of ``points`` along ``normals``."""
-    dirs, heights = tap_pattern(normals, radius, settings)
-    return pattern_grid(exact, points, dirs, heights, radius, settings.cell_ratio, taps_if_fewer)
+    pattern = tap_pattern(normals, radius, settings)
+    return pattern_grid(exact, points, pattern, pattern.heights, radius, settings.cell_ratio, taps_if_fewer)
+
+
+def _direction_sets(directions):
+    """(P, k -> (N, 3) directions) of an (N, 3) or (P, N, 3) array or a ``TapPattern``."""
+    if isinstance(directions, TapPattern):
+        return directions.count, directions.direction
+    directions = np.asarray(directions, np.float64)
+    if directions.ndim == 2:
+        directions = directions[None]
+    return len(directions), lambda k: np.ascontiguousarray(directions[k])
 
 
 def auto_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float,

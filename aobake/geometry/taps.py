@@ -8,6 +8,9 @@ taps land) and the estimators (which read them).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -86,23 +89,41 @@ def cone_steps(radius: float, steps: int) -> np.ndarray:
     return first * (radius / first) ** (np.arange(steps) / (steps - 1))
 
 
+def cone_direction(axis: np.ndarray, normals: np.ndarray, frame: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(N, 3) world directions of one cone ``axis`` (in the frame (tangent, bitangent, normal)) about each
+    unit normal; ``frame``: ``tangent_frame(normals)``.  The grid and the estimator both call this, so a
+    tap's bits, and the cell it lands in, are the same in both."""
+    tangent, bitangent = frame
+    return axis[0] * tangent + axis[1] * bitangent + axis[2] * normals
+
+
 def cone_directions(normals: np.ndarray, count: int) -> np.ndarray:
     """(C, N, 3) world directions of the cone axes about each unit normal (``cone_set``'s order)."""
-    axes = cone_set(count)[0]
-    tangent, bitangent = tangent_frame(normals)
-    return (axes[:, None, 0:1] * tangent[None] + axes[:, None, 1:2] * bitangent[None]
-            + axes[:, None, 2:3] * normals[None])
+    frame = tangent_frame(normals)
+    return np.stack([cone_direction(axis, normals, frame) for axis in cone_set(count)[0]])
 
 
-def tap_pattern(normals: np.ndarray, radius: float, settings) -> tuple[np.ndarray, np.ndarray]:
-    """Where the estimator of ``settings.method`` reads its field: ((P, N, 3) unit directions, (K,)
-    distances); every tap is p + distance * direction.  The first direction is the normal: calcAO's probe
-    along n, and, for the cones, the line the checks of inward normals and thin walls read (one direction
-    more than the cones)."""
+@dataclass(frozen=True)
+class TapPattern:
+    """Where an estimator reads its field: taps p + heights[j] * direction(k), k < ``count``.  Directions
+    are made one at a time (``direction(k)``: (N, 3)), so a pattern of many cones over millions of texels
+    is never held whole.  Direction 0 is the normal itself."""
+
+    heights: np.ndarray
+    count: int
+    direction: Callable[[int], np.ndarray]
+
+
+def tap_pattern(normals: np.ndarray, radius: float, settings) -> TapPattern:
+    """The taps of the estimator ``settings.method`` names about unit ``normals``: calcAO's probes (the
+    normal first) at its tap heights, or, for the cones, the normal (the line the checks of inward normals
+    and thin walls read) and every cone at its steps."""
     from aobake.core import registry
 
     if registry.METHODS[settings.method].estimator == "cones":
-        dirs = np.concatenate([normals[None], cone_directions(normals, settings.cones)])
-        return dirs, cone_steps(radius, settings.cone_steps)
+        axes = cone_set(settings.cones)[0]
+        frame = tangent_frame(normals)
+        return TapPattern(cone_steps(radius, settings.cone_steps), len(axes) + 1,
+                          lambda k: normals if k == 0 else cone_direction(axes[k - 1], normals, frame))
     dirs = probe_directions(normals, settings.probes)[0] if settings.probes > 1 else normals[None]
-    return dirs, tap_heights(radius, settings.taps)
+    return TapPattern(tap_heights(radius, settings.taps), len(dirs), lambda k: dirs[k])

@@ -70,7 +70,9 @@ def sweep(texture: bool = False, quick: bool = False) -> list[Config]:
     if texture:
         configs += [Config("supersample 2", {"supersample": 2})]
     configs += [Config("exact", {"method": "exact"})]
-    configs += [Config(f"raytrace {k}", {"method": "raytrace", "rays": k}) for k in (64, 256)]
+    configs += [Config("cones 9x4 (best)", {"method": "cones"}),
+                Config("cones 16x6", {"method": "cones", "cones": 16, "cone_steps": 6})]
+    configs += [Config(f"raytrace {k}", {"method": "raytrace", "rays": k}) for k in (16, 64, 256)]
     return configs
 
 
