@@ -12,6 +12,9 @@ alternative it replaced, on the same inputs, in one process.
    texels a bake samples.
 4. xatlas: one mesh against compact chunks of ``uv.CHUNK_FACES`` faces, at 4096^2: seconds and the texels a bake
    samples.
+5. Auto's choice: on every vertex bake of the study set, the SDF and AO stages through the grid against
+   the exact taps (``TapField``), in process, and the cost of one tap against one node that makes both
+   equal (``grid.TAP_COST``: auto takes the taps where taps x TAP_COST <= nodes).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from aobake.fields.build import build_field
 from aobake.fields.exact import ExactSdf# noqa: E402
 from aobake.sampling.uv import CHUNK_FACES, HALF_GRID_FACES, generate_layout# noqa: E402
 from aobake.core.settings import DEFAULTS# noqa: E402
+from aobake.geometry import closest# noqa: E402
 
 FIELD_WORKLOADS = [("stanford-bunny.obj", None), ("derived/stanford-bunny_subdiv2_1.1M.ply", None),
                    ("CesiumMilkTruck.glb", 2048)]
@@ -78,6 +82,7 @@ def fields(assets: Path) -> None:
         d2, _, _ = tree.squared_distance(exact.vertices, exact.faces, nodes)
         t_igl = time.perf_counter() - t
         exact._fcpw = None
+        closest._LAST.clear()  # (the tree the bake built is kept for reuse: time a fresh build)
         t = time.perf_counter()
         exact._closest_points()
         t_fcpw_build = time.perf_counter() - t
@@ -137,11 +142,54 @@ def _covered(made: dict, size: int) -> int:
     return int(hit.sum())
 
 
+AUTO_WORKLOADS = ["stanford-bunny.obj", "fandisk.obj", "CesiumMilkTruck.glb", "teapot.obj", "alligator.obj",
+                  "spot/spot_triangulated.obj", "Duck.glb", "ogre.obj", "igea.ply"]
+
+
+def auto_choice(assets: Path) -> None:
+    """Seconds of the sdf + ao stages through the grid and through the exact taps (best of 2 each)."""
+    from aobake.estimators.base import evaluate
+    from aobake.backends import estimator_for
+    from aobake.fields import grid
+
+    print("auto's choice: sdf + ao seconds through the grid and the exact taps, and the tap cost that equals them")
+    print(f"{'vertex bake':32s} {'nodes':>9s} {'taps':>9s} {'grid s':>7s} {'taps s':>7s} {'tap/node':>9s} {'auto':>5s}")
+    ratios = []
+    for name in AUTO_WORKLOADS:
+        scene = load_scene(assets / name)
+        samples = vertex_samples(scene)
+        radius = resolve_radius(DEFAULTS, scene)
+        seconds = {}
+        for kind, cost in (("grid", float("inf")), ("taps", 0.0)):
+            grid.TAP_COST = cost
+            best = float("inf")
+            for _ in range(2):
+                t = time.perf_counter()
+                occlusion = build_field(scene, samples, radius, DEFAULTS)
+                evaluate(estimator_for(DEFAULTS), occlusion, samples, radius, DEFAULTS)
+                best = min(best, time.perf_counter() - t)
+            seconds[kind] = best
+            counts = occlusion.field.counts()
+        grid.TAP_COST = 1.0
+        nodes = counts["grid_nodes_avoided"]
+        taps = int(samples.active.sum()) * DEFAULTS.taps
+        ratio = (seconds["taps"] / taps) / (seconds["grid"] / nodes)
+        ratios.append(ratio)
+        print(f"{name:32s} {nodes:9,d} {taps:9,d} {seconds['grid']:7.2f} {seconds['taps']:7.2f} {ratio:9.2f} "
+              f"{'taps' if taps * grid.TAP_COST <= nodes else 'grid':>5s}", flush=True)
+    print(f"tap/node cost: median {np.median(ratios):.2f}, range {min(ratios):.2f}-{max(ratios):.2f} "
+          f"(grid.TAP_COST = {grid.TAP_COST})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
     ap.add_argument("--igea", action="store_true", help="also xatlas on igea.ply whole (about 3 minutes)")
+    ap.add_argument("--auto", action="store_true", help="only auto's choice (section 5)")
     args = ap.parse_args()
+    auto_choice(args.assets)
+    if args.auto:
+        return
     fields(args.assets)
     packing(args.assets, ["CesiumMilkTruck.glb", "Duck.glb", "spot/spot_triangulated.obj", "teapot.obj",
                           "fandisk.obj"])

@@ -19,6 +19,12 @@ from aobake.fields.tapfield import TapField
 from aobake.geometry.bounds import row_bounds
 from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_pattern
 
+# What auto weighs: the cost of one exact tap against one grid node (its distance, its sign, its share of
+# the grid's bookkeeping and reads).  ``benchmarks/components.py --auto`` measured the ratio on nine vertex
+# bakes of the shared assets: median 1.07 (0.52 to 2.34); at 1.0 auto picks the faster field on 8 of the 9
+# (the alligator's grid costs 0.22 s against its taps' 0.12 s).
+TAP_COST = 1.0
+
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
 
@@ -135,8 +141,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
 
     ``points`` are (N, 3); ``normals`` the directions d: (N, 3), (P, N, 3) or a ``TapPattern`` (P sets
     of N, made one at a time); ``heights`` the K tap distances.  The N x P x K taps are never stored, only
-    the keys of their cells.  ``taps_if_fewer``: a ``TapField`` instead where the taps are no more than
-    the grid's nodes.
+    the keys of their cells.  ``taps_if_fewer``: a ``TapField`` instead where the taps cost no more than
+    the grid's nodes (``TAP_COST``).
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     count, direction = _direction_sets(normals)
@@ -171,7 +177,7 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
         cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
-    if taps_if_fewer and taps <= len(nodes):
+    if taps_if_fewer and taps * TAP_COST <= len(nodes):
         return TapField(exact, reach, len(nodes), dense)
     ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
     node_pos = ijk * cell + origin
