@@ -12,6 +12,7 @@ from aobake.core.settings import BakeSettings
 from aobake.estimators.base import AoResult
 from aobake.io.files import Written
 from aobake.io.scene import Scene
+from aobake.output.maps import MAP_SUFFIXES, write_maps
 from aobake.output.missmap import write_miss_map
 from aobake.output.texture import write_texture_output
 from aobake.output.vertex import write_output
@@ -69,7 +70,9 @@ class Computed:
 
     def write(self, output: Path, miss_map: Path | None = None) -> Written:
         """The write stage: AO textures or vertex AO into ``output``, and the projection's miss map."""
-        if self.plan:
+        if self.plan and Path(output).suffix.lower() in MAP_SUFFIXES:
+            written = write_maps(self.scene, self.plan, self.images, output, self.settings, self.vertex_normals)
+        elif self.plan:
             written = write_texture_output(self.scene, self.plan, self.images, output, self.settings,
                                            self.vertex_normals)
         else:

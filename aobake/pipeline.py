@@ -23,6 +23,7 @@ from aobake.estimators.base import combined, evaluate
 from aobake.io.files import check_folder, check_output
 from aobake.io.load import load_scene
 from aobake.io.scene import Scene
+from aobake.output.maps import MAP_SUFFIXES, check_layout
 from aobake.projection.occluders import occluder_jobs
 from aobake.projection.stage import HighSource, high_paths, load_sources, project_onto, vertex_directions
 from aobake.report import BakeReport, Clock, Progress
@@ -54,7 +55,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     with clock("load"):
         scene = load_scene(input_path)
         source, cage_scene = load_sources(scene, high, cage)
-    baked = _compute(scene, settings, clock, source, cage_scene)
+    baked = _compute(scene, settings, clock, source, cage_scene, output_path)
     with clock("write"):
         written = baked.write(output_path, miss_map)
     return baked.report(written, clock)
@@ -74,7 +75,7 @@ def compute_ao(source: str | Path | Scene, settings: BakeSettings | None = None,
 
 
 def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSource | None = None,
-             cage: Scene | None = None) -> Computed:
+             cage: Scene | None = None, output: Path | None = None) -> Computed:
     radius = resolve_radius(settings, high.scene if high else scene)
     runner = backend(settings.backend)
     estimator = runner.estimator(registry.METHODS[settings.method].estimator)
@@ -82,6 +83,8 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     if settings.texture:
         with clock("uv"):
             plan = plan_uvs(scene, settings)
+            if output is not None and output.suffix.lower() in MAP_SUFFIXES:  # maps alone: the model's UVs
+                check_layout(scene, plan, settings, output)
     with clock("samples"):
         samples = vertices = vertex_samples(scene)
         if high:  # sampled along the projection normals: the low-poly ones, smoothed across hard edges

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pygltflib
 import pytest
@@ -522,3 +524,58 @@ def test_coverage_counts_are_the_strict_samples_counted(seed):
     hits = rasterize(tri, 32, 24, strict=True)
     assert counts.shape == (24, 32) and (counts > 1).any()
     assert np.array_equal(counts.ravel(), np.bincount(hits.sample, minlength=32 * 24))
+
+
+def _two_material_scene(tmp_path):
+    """A floor and a wall standing on it, each with its own material and non-overlapping UVs."""
+    floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(
+        np.array([[0, 0, 0], [2, 0, 0], [2, 0, 2], [0, 0, 2.0]]), np.array([[0, 2, 1], [0, 3, 2]]), 0.25))
+    wall = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(
+        np.array([[1, 0, 0], [1, 0, 2], [1, 1, 2], [1, 1, 0.0]]), np.array([[0, 2, 1], [0, 3, 2]]), 0.25))
+    mats = [pygltflib.Material(name="Floor", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(metallicFactor=0)),
+            pygltflib.Material(name="Wall", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(metallicFactor=0))]
+    return write_gltf(tmp_path / "room.glb", [
+        dict(vertices=floor.vertices, faces=floor.faces, uv=floor.vertices[:, [0, 2]] / 2, material=0),
+        dict(vertices=wall.vertices, faces=wall.faces, uv=wall.vertices[:, [2, 1]] / [2, 1], material=1)],
+        materials=mats)
+
+
+def test_maps_only_are_the_maps_a_gltf_bake_embeds_byte_for_byte(tmp_path):
+    """``OUT.png`` writes just the AO maps on the model's own UVs: one per material, named after it, each
+    the very PNG a .glb bake of the same model embeds; EXR too; nothing else is written."""
+    source = _two_material_scene(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    bake(source, out / "room.glb", texture=128)
+    report = bake(source, out / "room_ao.png", texture=128)
+    doc = open_document(out / "room.glb")
+    views = doc.gltf.bufferViews
+    embedded = {img.name: bytes(doc.buffers[views[img.bufferView].buffer][
+        views[img.bufferView].byteOffset or 0:][:views[img.bufferView].byteLength]) for img in doc.gltf.images}
+    assert sorted(p.name for p in out.iterdir()) == ["room.glb", "room_ao_Floor.png", "room_ao_Wall.png"]
+    for material in ("Floor", "Wall"):
+        assert (out / f"room_ao_{material}.png").read_bytes() == embedded[f"room_ao_{material}"]
+    assert len(report.outputs) == 2
+    exr = bake(source, out / "room_ao.exr", texture=128)
+    assert sorted(Path(p).name for p in exr.outputs) == ["room_ao_Floor.exr", "room_ao_Wall.exr"]
+    values = read_image(out / "room_ao_Wall.exr")
+    png = read_image(out / "room_ao_Wall.png")
+    assert np.abs(values - png).max() <= 0.5 / 255 + 1e-6
+
+
+def test_maps_only_without_uvs_need_a_generated_layout_and_write_it(tmp_path):
+    from aobake.core.errors import AobakeError
+
+    box = tmp_path / "box.obj"
+    trimesh.util.concatenate([box_mesh((0, 0, 0), (1, 1, 1)), box_mesh((-1, -0.2, -1), (2, 0, 2))]).export(box)
+    with pytest.raises(AobakeError, match="--uv generate"):
+        bake(box, tmp_path / "box_ao.png", texture=64)
+    assert not list(tmp_path.glob("box_ao*"))
+    with pytest.raises(AobakeError, match="--pack-orm"):
+        bake(box, tmp_path / "box_ao.png", texture=64, uv="generate", pack_orm=True)
+    with pytest.raises(AobakeError, match="add --texture"):
+        bake(box, tmp_path / "box_ao.png")
+    report = bake(box, tmp_path / "box_ao.png", texture=64, uv="generate")
+    assert sorted(p.name for p in tmp_path.glob("box_ao*")) == ["box_ao.png", "box_ao_layout.glb"]
+    assert any("fits a new layout only" in c for c in report.changes)
+    assert errors_of(validate(tmp_path / "box_ao_layout.glb")[0]) == set()

@@ -116,3 +116,36 @@ def test_exr_bytes_are_reproducible():
     first = encode_exr(values)
     time.sleep(1.1)  # past the header's one-second resolution
     assert encode_exr(values) == first
+
+
+@pytest.mark.parametrize("texture", [None, 64])
+def test_primitives_without_a_material_get_a_plain_dielectric(tmp_path, texture):
+    """glTF's default material is metallic 1 (black under a viewer's sky light): an OBJ baked to .glb, and a
+    glTF primitive with no material, get one plain white dielectric; a primitive's own material is kept."""
+    import pygltflib
+    import trimesh
+
+    from conftest import box_mesh, errors_of, validate, write_gltf
+
+    obj = tmp_path / "box.obj"
+    box_mesh((0, 0, 0), (1, 1, 1)).export(obj)
+    own = pygltflib.Material(name="red", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+        baseColorFactor=[1, 0, 0, 1], metallicFactor=0.5))
+    a, b = trimesh.creation.box(), trimesh.creation.icosphere(1)
+    b.apply_translation((3, 0, 0))
+    gltf = write_gltf(tmp_path / "two.glb", [dict(vertices=a.vertices, faces=a.faces, material=0),
+                                            dict(vertices=b.vertices, faces=b.faces)], materials=[own])
+    for source, bare in ((obj, 1), (gltf, 1)):
+        out = tmp_path / f"{source.stem}_{texture}.glb"
+        report = bake(source, out, **({"texture": texture} if texture else {}))
+        doc = pygltflib.GLTF2().load(str(out))
+        materials = [doc.materials[p.material] for m in doc.meshes for p in m.primitives]
+        plain = [m for m in materials if m.name.startswith("aobake plain white")]
+        assert len(plain) == bare and all(m.pbrMetallicRoughness.metallicFactor == 0 and
+                                          m.pbrMetallicRoughness.roughnessFactor == 1 and
+                                          m.pbrMetallicRoughness.baseColorFactor == [1, 1, 1, 1] for m in plain)
+        assert any("plain white dielectric" in c for c in report.changes)
+        if source == gltf:
+            red = [m for m in materials if m.name.startswith("red")]
+            assert len(red) == 1 and red[0].pbrMetallicRoughness.metallicFactor == 0.5
+        assert errors_of(validate(out)[0]) == set()

@@ -12,7 +12,7 @@ from urllib.parse import unquote
 from aobake.core.errors import OutputError
 from aobake.io.gltf import Document
 
-OUTPUT_SUFFIXES = (".glb", ".gltf", ".ply")
+OUTPUT_SUFFIXES = (".glb", ".gltf", ".ply", ".png", ".exr")  # .png, .exr: a texture bake's maps alone
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,9 @@ def check_output(input_path: Path, output_path: Path, texture: bool = False, oth
     if output_path.suffix.lower() not in OUTPUT_SUFFIXES:
         raise OutputError(f"{output_path}: unsupported output type {output_path.suffix or '(none)'!r}; "
                           f"pick one of {', '.join(OUTPUT_SUFFIXES)}")
+    if not texture and output_path.suffix.lower() in (".png", ".exr"):
+        raise OutputError(f"{output_path}: an image output is a texture bake's AO map alone: add --texture SIZE, "
+                          f"or bake vertex AO to a .glb, .gltf or .ply")
     if texture and output_path.suffix.lower() == ".ply":
         raise OutputError(f"{output_path}: a texture bake writes glTF (the image is wired in as the "
                           f"occlusionTexture): pick a .glb or .gltf output")

@@ -36,7 +36,7 @@ from aobake.sampling.texels import AoImage
 from aobake.sampling.uv import PartLayout, UvPlan
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.gltf_write import document_from_scene, gltf_files
-from aobake.output.vertex import occlusion_material
+from aobake.output.vertex import give_plain_materials, occlusion_material
 
 # Linear filtering with mipmaps.  A generated atlas is clamped (it never repeats);
 # an image on the asset's own UVs repeats, as its UVs were read modulo the tile.
@@ -46,6 +46,13 @@ LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
 def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path,
                          settings: BakeSettings, normals: np.ndarray | None = None) -> Written:
     """Write the AO ``images`` of ``plan`` into a copy of the scene's glTF at ``output``."""
+    files, changes, warnings, protected = texture_files(scene, plan, images, output, settings, normals)
+    return commit_files(files, changes, warnings, protected)
+
+
+def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
+                  normals: np.ndarray | None = None) -> tuple[dict, tuple, tuple, list]:
+    """What ``write_texture_output`` writes: (files, changes, warnings, the inputs it must not overwrite)."""
     output = Path(output)
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts
@@ -100,9 +107,10 @@ def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...]
     for key, k in rebuilt.items():
         changes.append(f"mesh {key[0]} primitive {key[1]}: vertices split at UV seams and every attribute "
                        f"rebuilt; new UVs in TEXCOORD_{k}")
+    give_plain_materials(doc, changes)
     files, extra_warnings = gltf_files(doc, scene.source, output, new_files)
     protected = [scene.source] + external_files(scene.document, scene.source)
-    return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
+    return files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected
 
 
 def image_names(output: Path, plan: UvPlan) -> list[str]:

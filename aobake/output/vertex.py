@@ -103,6 +103,7 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
                                                             changes, warnings)
             prim.material = material_variants[key]
     changes.append(f"vertex AO written as {settings.encoding} on {len(parts)} primitive instance(s)")
+    give_plain_materials(doc, changes)
     return changes, warnings
 
 
@@ -141,6 +142,30 @@ def _add_ramp_texture(doc: Document) -> int:
     return len(gltf.textures) - 1
 
 
+PLAIN_NAME = "aobake plain white"
+
+
+def plain_material() -> pygltflib.Material:
+    """A plain white dielectric (metallic 0, roughness 1): what a primitive without a material gets, so that
+    its AO shows (glTF's default material is metallic 1, black under most viewers' lights)."""
+    return pygltflib.Material(name=PLAIN_NAME, pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
+        baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0))
+
+
+def give_plain_materials(doc: Document, changes: list[str]) -> None:
+    """Every triangle primitive of ``doc`` without a material gets one plain white dielectric (shared)."""
+    gltf = doc.gltf
+    bare = [prim for mesh in gltf.meshes for prim in mesh.primitives
+            if prim.material is None and prim.mode in (None, 4, 5, 6)]
+    if not bare:
+        return
+    gltf.materials.append(plain_material())
+    for prim in bare:
+        prim.material = len(gltf.materials) - 1
+    changes.append(f"{len(bare)} primitive(s) without a material got a plain white dielectric (metallic 0, "
+                   f"roughness 1), so the AO shows: glTF's default material is metallic")
+
+
 def occlusion_material(doc, material, texture, texcoord, variants, changes, warnings) -> int:
     """The material index whose occlusionTexture is ``texture`` on ``texcoord``, made from ``material``.
 
@@ -148,7 +173,7 @@ def occlusion_material(doc, material, texture, texcoord, variants, changes, warn
     """
     gltf = doc.gltf
     if material is None:
-        base = pygltflib.Material(name="aobake_default", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness())
+        base = plain_material()
     else:
         base = gltf.materials[material]
     used_by_other_set = any(m == material for (m, k) in variants if k != texcoord)
@@ -162,6 +187,9 @@ def occlusion_material(doc, material, texture, texcoord, variants, changes, warn
         if material is not None:
             changes.append(f"material {material} copied to {target_index} for primitives whose AO is on "
                            f"TEXCOORD_{texcoord}")
+        else:
+            changes.append(f"primitives without a material got material {target_index}, a plain white dielectric "
+                           f"(metallic 0, roughness 1) carrying the AO: glTF's default material is metallic")
     if target.occlusionTexture is not None and material is not None and not used_by_other_set:
         warnings.append(f"material {material} {base.name or ''}: its occlusionTexture was replaced by the baked AO")
     target.occlusionTexture = pygltflib.OcclusionTextureInfo(index=texture, texCoord=texcoord)

@@ -1,0 +1,78 @@
+"""Maps only: ``aobake bake model.fbx model_ao.png --texture 2048`` writes just the AO map(s), on the model's
+own UVs, ready to import into an engine beside the model.
+
+- One map (one material, or every material on one UV layout): the output's own name.  Several: one map per
+  material, ``<stem>_<material>.png`` (the names a glTF bake gives its images, less the ``_ao``).
+- The pixels are the very ones a glTF texture bake embeds (same encoder, same bits: tested byte for byte);
+  ``.exr`` writes float32 EXR.
+- A map is only of use on the UVs the model already has.  Where the model has none that can carry a bake
+  (``--uv auto`` would generate a layout), the bake is refused unless ``--uv generate`` asks for it; then
+  the map fits the new layout only, so that layout is written too, as ``<stem>_layout.glb`` (the model
+  with the new UVs and the map wired in), and the report says so.
+- Every file of the output is committed together: a failure leaves none of them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from aobake.core.errors import OutputError
+from aobake.core.settings import BakeSettings
+from aobake.io.files import Written, commit_files, external_files
+from aobake.io.image import encode_exr, encode_png
+from aobake.io.scene import Scene
+from aobake.output.texture import image_names, texture_files
+from aobake.sampling.texels import AoImage
+from aobake.sampling.uv import UvPlan
+
+MAP_SUFFIXES = (".png", ".exr")
+
+
+def map_paths(output: Path, plan: UvPlan) -> list[Path]:
+    """The file of each map group: ``output`` for one, else ``<stem>_<material>`` beside it."""
+    output = Path(output)
+    if len(plan.groups) == 1:
+        return [output]
+    prefix = f"{output.stem}_ao_"
+    return [output.with_name(f"{output.stem}_{name[len(prefix):]}{output.suffix}")
+            for name in image_names(output, plan)]
+
+
+def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path) -> None:
+    """Refuse (``OutputError``) maps alone that would fit no UVs of the model: a generated layout that
+    ``--uv generate`` did not ask for; and ``--pack-orm``, which has no glTF image to pack into."""
+    if settings.pack_orm:
+        raise OutputError(f"{output}: --pack-orm packs AO into the glTF's metallicRoughness image, and a map "
+                          f"output has none: bake to a .glb, or drop --pack-orm")
+    generated = [g for g in plan.groups if g.texcoord is None]
+    if generated and settings.uv != "generate":
+        raise OutputError(f"{scene.source}: has no UV set that can carry a bake ({'; '.join(generated[0].reasons)}):"
+                          f" a map alone would fit no UVs of the model; add --uv generate (the map then fits a new "
+                          f"layout, written beside it as {Path(output).stem}_layout.glb), or bake to a .glb")
+
+
+def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
+               normals: np.ndarray | None = None) -> Written:
+    """Write the AO ``images`` as image files at ``output`` (and, for a generated layout, the layout)."""
+    output = Path(output)
+    check_layout(scene, plan, settings, output)
+    generated = [g.name for g in plan.groups if g.texcoord is None]
+    files: dict[Path, bytes] = {}
+    for image, path in zip(images, map_paths(output, plan)):
+        files[path] = encode_exr(image.values) if output.suffix.lower() == ".exr" else \
+            encode_png(image.values, settings.bit_depth)
+    changes = [f"{g.name}: {g.width}x{g.height} AO map {p.name} on " +
+               (f"TEXCOORD_{g.texcoord}" if g.texcoord is not None else "a generated layout")
+               for g, p in zip(plan.groups, files)]
+    warnings: list[str] = []
+    protected = [scene.source] + external_files(scene.document, scene.source)
+    if generated:
+        layout = output.with_name(f"{output.stem}_layout.glb")
+        more, layout_changes, layout_warnings, _ = texture_files(scene, plan, images, layout, settings, normals)
+        files.update(more)
+        changes += list(layout_changes) + [f"the map fits a new layout only: written as {layout.name} (the model "
+                                           f"with the new UVs, the map wired in)"]
+        warnings += list(layout_warnings)
+    return commit_files(files, tuple(changes), tuple(warnings), protected)
