@@ -19,8 +19,9 @@ from conftest import MESH_FILES, asset, errors_of, validate
 
 
 @pytest.mark.parametrize("name", MESH_FILES)
-def test_every_asset_bakes(name, tmp_path):
-    report = bake(asset(name), tmp_path / "out.glb", DEFAULTS)
+@pytest.mark.parametrize("method", ["auto", "cones"])
+def test_every_asset_bakes(name, method, tmp_path):
+    report = bake(asset(name), tmp_path / "out.glb", DEFAULTS.replace(method=method))
     ao = report.ao
     assert 0.0 <= ao["min"] <= ao["mean"] <= ao["max"] <= 1.0
     assert report.counts["samples"] > 0

@@ -63,6 +63,19 @@ def test_two_sided_through_the_grid(tmp_path):
     assert np.abs(occlusion_values(out) - 0.5 * (1.0 + card_back_ao())).max() < 0.02
 
 
+def test_a_two_sided_card_through_the_cones_is_the_ray_tracers(tmp_path):
+    """The cones get the two-sided stage as every estimator does: the card's AO is the mean of its open top
+    and its back over the floor, as the ray tracer's (1024 rays) within 0.05."""
+    src = card_over_floor(tmp_path)
+    got = {}
+    for method in ("cones", "raytrace"):
+        out = tmp_path / f"{method}.glb"
+        bake(src, out, DEFAULTS.replace(radius=0.13, method=method, rays=1024, encoding="attribute"))
+        got[method] = occlusion_values(out)[:4]  # the card's four vertices
+    assert np.all(got["cones"] < 0.95) and np.all(got["cones"] > 0.5)
+    assert np.abs(got["cones"] - got["raytrace"]).max() < 0.05
+
+
 def test_normals_pointing_into_a_solid_are_turned(tmp_path):
     """A subdivided box whose file normals point into it on the 9 inner vertices of its +x face (a flipped
     normal, the winding intact): probed along them those came out black.  Turned, they see nothing (a
@@ -130,7 +143,8 @@ def test_triangle_soup_bakes_in_range(tmp_path):
 
 
 @pytest.mark.parametrize("scale, offset", [(1e-4, 0.0), (1e5, 0.0), (1.0, 1e6)])
-def test_scale_and_offset_through_the_whole_bake(tmp_path, scale, offset):
+@pytest.mark.parametrize("method", ["auto", "cones"])
+def test_scale_and_offset_through_the_whole_bake(tmp_path, scale, offset, method):
     """spot (1.7 units) scaled to 0.17 mm and to 170 km, and moved 1e6 units away: the same AO within
     1e-4 through the default grid (coordinates are centred before float64 arithmetic)."""
     import trimesh
@@ -144,7 +158,7 @@ def test_scale_and_offset_through_the_whole_bake(tmp_path, scale, offset):
 
     base = obj(tmp_path / "base.obj", mesh.vertices)
     moved = obj(tmp_path / "moved.obj", mesh.vertices * scale + offset)
-    settings = DEFAULTS.replace(encoding="attribute")
+    settings = DEFAULTS.replace(encoding="attribute", method=method)
     bake(base, tmp_path / "a.glb", settings)
     bake(moved, tmp_path / "b.glb", settings)
     a, b = occlusion_values(tmp_path / "a.glb"), occlusion_values(tmp_path / "b.glb")
