@@ -115,16 +115,17 @@ def test_the_grid_holds_every_cone_tap_and_reads_as_the_exact_field():
     from aobake.core.settings import DEFAULTS
     from aobake.fields.grid import grid_field
 
-    settings = DEFAULTS.replace(method="cones")
+    settings = DEFAULTS.replace(method="cones", cones=16, cone_steps=6)
     s = vertex_samples(load_scene(_write(mesh)))
     exact = ExactSdf(mesh.vertices, mesh.faces, band=True)
     radius = 0.1 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     grid = grid_field(exact, s.points, s.normals, radius, settings)
     pattern = tap_pattern(s.normals, radius, settings)
     assert pattern.count == settings.cones + 1 and np.array_equal(pattern.direction(0), s.normals)
-    g = cone_ao(grid, s.points, s.normals, radius).ao  # no tap outside the grid's cells (it would raise)
+    kw = dict(cones=settings.cones, steps=settings.cone_steps)
+    g = cone_ao(grid, s.points, s.normals, radius, **kw).ao  # no tap outside the grid's cells (it would raise)
     pick = np.arange(0, len(s.points), 17)
-    e = cone_ao(exact, s.points[pick], s.normals[pick], radius).ao
+    e = cone_ao(exact, s.points[pick], s.normals[pick], radius, **kw).ao
     g = g[pick]
     assert np.abs(g - e).mean() < 1 / 255 and np.all((g >= 0) & (g <= 1))
 

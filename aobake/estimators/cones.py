@@ -95,7 +95,7 @@ def disc(x: np.ndarray) -> np.ndarray:
     return 1.0 - (np.arccos(x) - x * np.sqrt(1.0 - x * x)) / np.pi
 
 
-def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 16, steps: int = 6,
+def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 9, steps: int = 4,
             sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None) -> AoResult:
     """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field``."""
     n = len(points)
