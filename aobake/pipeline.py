@@ -23,7 +23,7 @@ from aobake.estimators.base import combined, evaluate
 from aobake.io.files import check_folder, check_output
 from aobake.io.load import load_scene
 from aobake.io.scene import Scene
-from aobake.output.maps import MAP_SUFFIXES, check_layout
+from aobake.output.maps import check_plan
 from aobake.projection.occluders import occluder_jobs
 from aobake.projection.stage import HighSource, high_paths, load_sources, project_onto, vertex_directions
 from aobake.report import BakeReport, Clock, Progress
@@ -48,7 +48,8 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     check_high_to_low(settings, high, cage, miss_map)
     output_path = Path(output_path)
     check_output(Path(input_path), output_path, texture=settings.texture is not None,
-                 other_inputs=[*(high_paths(high) if high else ()), *([cage] if cage else ())])
+                 other_inputs=[*(high_paths(high) if high else ()), *([cage] if cage else ()),
+                               *([settings.pack_into] if settings.pack_into else ())])
     if miss_map is not None:
         check_folder(Path(miss_map))
     clock = Clock(progress)
@@ -83,8 +84,8 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     if settings.texture:
         with clock("uv"):
             plan = plan_uvs(scene, settings)
-            if output is not None and output.suffix.lower() in MAP_SUFFIXES:  # maps alone: the model's UVs
-                check_layout(scene, plan, settings, output)
+            if output is not None:  # what the write stage could not do is refused now
+                check_plan(scene, plan, settings, output)
     with clock("samples"):
         samples = vertices = vertex_samples(scene)
         if high:  # sampled along the projection normals: the low-poly ones, smoothed across hard edges

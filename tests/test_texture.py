@@ -579,3 +579,64 @@ def test_maps_only_without_uvs_need_a_generated_layout_and_write_it(tmp_path):
     assert sorted(p.name for p in tmp_path.glob("box_ao*")) == ["box_ao.png", "box_ao_layout.glb"]
     assert any("fits a new layout only" in c for c in report.changes)
     assert errors_of(validate(tmp_path / "box_ao_layout.glb")[0]) == set()
+
+
+def _one_material_scene(tmp_path):
+    """The floor and the wall of ``_two_material_scene`` in one material, side by side in one UV set."""
+    floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(
+        np.array([[0, 0, 0], [2, 0, 0], [2, 0, 2], [0, 0, 2.0]]), np.array([[0, 2, 1], [0, 3, 2]]), 0.25))
+    wall = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(
+        np.array([[1, 0, 0], [1, 0, 2], [1, 1, 2], [1, 1, 0.0]]), np.array([[0, 2, 1], [0, 3, 2]]), 0.25))
+    mat = pygltflib.Material(name="Room", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(metallicFactor=0))
+    return write_gltf(tmp_path / "room1.glb", [
+        dict(vertices=floor.vertices, faces=floor.faces, uv=floor.vertices[:, [0, 2]] / [4, 2], material=0),
+        dict(vertices=wall.vertices, faces=wall.faces, uv=0.5 + wall.vertices[:, [2, 1]] / [4, 2], material=0)],
+        materials=[mat])
+
+
+def test_pack_into_writes_one_channel_and_keeps_the_others_bit_for_bit(tmp_path):
+    """--pack-into MASK --channel g: the copy's G is the AO map (as the image's type quantises it), every
+    other channel the source's own values; 16-bit RGB into R with a glTF output, beside it; the source is
+    never touched."""
+    from aobake.io.image import encode_native, read_native
+
+    source = _one_material_scene(tmp_path)
+    rng = np.random.default_rng(5)
+    mask8, mask16 = tmp_path / "mask.png", tmp_path / "orm16.png"
+    mask8.write_bytes(encode_native(rng.integers(0, 256, (128, 128, 4)).astype(np.uint8), ".png"))
+    mask16.write_bytes(encode_native(rng.integers(0, 65536, (128, 128, 3)).astype(np.uint16), ".png"))
+    before = mask8.read_bytes(), mask16.read_bytes()
+    bake(source, tmp_path / "ao8.png", texture=128)
+    bake(source, tmp_path / "ao16.png", texture=128, bit_depth=16)
+    bake(source, tmp_path / "room_mask.png", texture=128, pack_into=mask8, channel="g")
+    bake(source, tmp_path / "room.glb", texture=128, pack_into=mask16, channel="r")
+    got8, src8, ao8 = (read_native(tmp_path / n) for n in ("room_mask.png", "mask.png", "ao8.png"))
+    assert got8.dtype == np.uint8 and np.array_equal(got8[..., [0, 2, 3]], src8[..., [0, 2, 3]])
+    assert np.array_equal(got8[..., 1], ao8[..., 0]) and (ao8 < 255).any()
+    got16, src16, ao16 = (read_native(tmp_path / n) for n in ("room_orm16.png", "orm16.png", "ao16.png"))
+    assert got16.dtype == np.uint16 and np.array_equal(got16[..., 1:], src16[..., 1:])
+    assert np.array_equal(got16[..., 0], ao16[..., 0])
+    assert (mask8.read_bytes(), mask16.read_bytes()) == before
+
+
+def test_pack_into_refuses_what_it_cannot_fill_before_baking(tmp_path):
+    from aobake.core.errors import AobakeError
+    from aobake.io.image import encode_native
+
+    one, two = _one_material_scene(tmp_path), _two_material_scene(tmp_path)
+    rgb = tmp_path / "rgb.png"
+    rgb.write_bytes(encode_native(np.zeros((128, 128, 3), np.uint8), ".png"))
+    cases = [(dict(source=one, texture=64, pack_into=rgb), "is 128x128, and the AO map 64x64"),
+             (dict(source=one, texture=128, pack_into=rgb, channel="a"), "has 3 channel"),
+             (dict(source=two, texture=128, pack_into=rgb), "takes one image"),
+             (dict(source=one, texture=128, pack_into=rgb, uv="generate"), "generated a new layout"),
+             (dict(source=one, texture=128, pack_into=tmp_path / "none.png"), "no such image"),
+             (dict(source=one, texture=128, pack_into=rgb, pack_orm=True), "pick one"),
+             (dict(source=one, pack_into=rgb), "add --texture")]
+    for kw, message in cases:
+        src = kw.pop("source")
+        with pytest.raises(AobakeError, match=message):
+            bake(src, tmp_path / "out.png", **kw)
+        assert not (tmp_path / "out.png").exists()
+    with pytest.raises(AobakeError, match="never overwrites"):
+        bake(one, rgb, texture=128, pack_into=rgb)

@@ -28,7 +28,8 @@ TWO_SIDED = ("auto", "on", "off")
 BIT_DEPTHS = (8, 16)
 OCCLUDERS = ("high", "low", "both")  # high-to-low bakes: what casts occlusion
 OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
-FLOORS = ("off", "auto")             # or a height along the up axis
+FLOORS = ("off", "auto")
+CHANNELS = ("r", "g", "b", "a")          # --channel of --pack-into             # or a height along the up axis
 HIGH_TO_LOW = ("ray_front", "ray_back", "occluders", "occlusion", "low_suffix", "high_suffix")
 
 # Ranges, stated once: (low, high), both inclusive.
@@ -99,6 +100,10 @@ class BakeSettings:
     supersample:     N: average N x N sub-samples per texel.
     padding:         texels of dilation around every chart (and xatlas's gap
                      between charts); ``None``: max(2, texture / 128).
+    pack_into:       a texture bake: also write AO into ``channel`` of a copy of this
+                     image (an engine's packed map: Unreal's ORM R, Unity HDRP's mask
+                     map G, URP's G), keeping its other channels bit for bit.
+    channel:         the channel ``pack_into`` takes: "r", "g", "b" or "a".
     pack_orm:        write AO into R of the material's metallicRoughness image
                      (when it shares the UV set), keeping G and B.
     include_unlit:   bake maps for KHR_materials_unlit materials too (they
@@ -152,6 +157,8 @@ class BakeSettings:
     supersample: int = 1
     padding: int | None = None
     pack_orm: bool = False
+    pack_into: str | None = None
+    channel: str = "r"
     include_unlit: bool = False
     blend_occludes: bool = False
     inverted: str = "room"
@@ -197,6 +204,14 @@ class BakeSettings:
         _choice("inverted", self.inverted, INVERTED)
         _choice("two_sided", self.two_sided, TWO_SIDED)
         _choice("backend", self.backend, tuple(registry.BACKENDS))
+        _choice("channel", self.channel, CHANNELS)
+        if self.pack_into is not None:
+            object.__setattr__(self, "pack_into", str(self.pack_into))
+            if not self.texture:
+                raise SettingsError("pack_into (--pack-into) writes AO into an image: a texture bake's; add "
+                                    "--texture SIZE")
+            if self.pack_orm:
+                raise SettingsError("--pack-into and --pack-orm both pack the AO: pick one")
         _choice("occluders", self.occluders, OCCLUDERS)
         _choice("occlusion", self.occlusion, OCCLUSION)
         for name in ("low_suffix", "high_suffix"):

@@ -53,6 +53,49 @@ def decode(blob: bytes, suffix: str = ".png") -> np.ndarray:
     return pixels if pixels.ndim == 3 else pixels[:, :, None]
 
 
+NATIVE = {"uint8": "UINT8", "uint16": "UINT16", "float32": "FLOAT", "float16": "HALF"}
+
+
+def read_native(path) -> np.ndarray:
+    """(H, W, C) pixels of an image file as stored (uint8, uint16, float16 or float32): nothing converted,
+    so what is written back from them keeps every value bit for bit.  ``ValueError`` if unreadable."""
+    import OpenImageIO as oiio
+
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # the colour channels as stored, not multiplied by alpha
+    image = oiio.ImageInput.open(str(path), config)
+    if image is None:
+        raise ValueError(oiio.geterror() or "not an image OpenImageIO can read")
+    try:
+        stored = str(image.spec().format)
+        pixels = image.read_image(stored if stored in ("uint8", "uint16", "half") else "float")
+    finally:
+        image.close()
+    if pixels is None:
+        raise ValueError(oiio.geterror() or "its pixels can't be read")
+    pixels = np.asarray(pixels)
+    return pixels if pixels.ndim == 3 else pixels[:, :, None]
+
+
+def image_shape(path) -> tuple[int, int, int]:
+    """(height, width, channels) of an image file, from its header.  ``ValueError`` if unreadable."""
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(path))
+    if image is None:
+        raise ValueError(oiio.geterror() or "not an image OpenImageIO can read")
+    spec = image.spec()
+    image.close()
+    return spec.height, spec.width, spec.nchannels
+
+
+def encode_native(pixels: np.ndarray, suffix: str) -> bytes:
+    """``pixels`` (H, W, C) of a ``read_native`` type as image bytes of ``suffix`` (.png, .exr, .tif ...)."""
+    import OpenImageIO as oiio
+
+    return _encode(pixels, getattr(oiio, NATIVE[pixels.dtype.name]), suffix.lower(), unassociated=True)
+
+
 def read_texture_image(doc, texture: int) -> np.ndarray | None:
     """The pixels of glTF texture ``texture``'s image, (H, W, C) float64, or None if it can't be read."""
     blob, mime = image_bytes(doc, texture)
@@ -89,7 +132,7 @@ def image_bytes(doc, texture: int):
         return None, mime
 
 
-def _encode(data: np.ndarray, fmt, suffix: str) -> bytes:
+def _encode(data: np.ndarray, fmt, suffix: str, unassociated: bool = False) -> bytes:
     import OpenImageIO as oiio
 
     if data.ndim == 2:
@@ -101,6 +144,8 @@ def _encode(data: np.ndarray, fmt, suffix: str) -> bytes:
             raise RuntimeError(f"OpenImageIO can't write {suffix}: {oiio.geterror()}")
         spec = oiio.ImageSpec(w, h, c, fmt)
         spec.attribute("oiio:ColorSpace", "linear")
+        if unassociated:  # the values are as stored: OpenImageIO must not divide them by alpha
+            spec.attribute("oiio:UnassociatedAlpha", 1)
         if suffix == ".png":
             # Paeth alone: half the time of libpng's adaptive filter choice, and as small (2048^2 AO: 0.13 ->
             # 0.07 s, 257 -> 255 kB), at zlib's default level

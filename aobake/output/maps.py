@@ -23,6 +23,7 @@ from aobake.core.settings import BakeSettings
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.image import encode_exr, encode_png
 from aobake.io.scene import Scene
+from aobake.output.pack import check_pack, packed_file
 from aobake.output.texture import image_names, texture_files
 from aobake.sampling.texels import AoImage
 from aobake.sampling.uv import UvPlan
@@ -38,6 +39,16 @@ def map_paths(output: Path, plan: UvPlan) -> list[Path]:
     prefix = f"{output.stem}_ao_"
     return [output.with_name(f"{output.stem}_{name[len(prefix):]}{output.suffix}")
             for name in image_names(output, plan)]
+
+
+def check_plan(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path) -> None:
+    """Refuse, right after the UV stage (before the bake's cost), what the write stage could not do: maps alone
+    (an image ``output``) that fit no UVs of the model, and a ``--pack-into`` the plan can't fill."""
+    maps_only = Path(output).suffix.lower() in MAP_SUFFIXES
+    if settings.pack_into is not None:
+        check_pack(plan, settings, output, maps_only)
+    if maps_only:
+        check_layout(scene, plan, settings, output)
 
 
 def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path) -> None:
@@ -60,6 +71,12 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
     check_layout(scene, plan, settings, output)
     generated = [g.name for g in plan.groups if g.texcoord is None]
     files: dict[Path, bytes] = {}
+    protected = [scene.source] + external_files(scene.document, scene.source)
+    if settings.pack_into is not None:  # the packed copy is the output
+        files = packed_file(plan, images, output, settings, maps_only=True)
+        changes = [f"{plan.groups[0].name}: AO written into {settings.channel.upper()} of a copy of "
+                   f"{Path(settings.pack_into).name}, {output.name} (its other channels kept)"]
+        return commit_files(files, tuple(changes), (), protected + [Path(settings.pack_into)])
     for image, path in zip(images, map_paths(output, plan)):
         files[path] = encode_exr(image.values) if output.suffix.lower() == ".exr" else \
             encode_png(image.values, settings.bit_depth)
@@ -67,7 +84,6 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
                (f"TEXCOORD_{g.texcoord}" if g.texcoord is not None else "a generated layout")
                for g, p in zip(plan.groups, files)]
     warnings: list[str] = []
-    protected = [scene.source] + external_files(scene.document, scene.source)
     if generated:
         layout = output.with_name(f"{output.stem}_layout.glb")
         more, layout_changes, layout_warnings, _ = texture_files(scene, plan, images, layout, settings, normals)

@@ -36,6 +36,7 @@ from aobake.sampling.texels import AoImage
 from aobake.sampling.uv import PartLayout, UvPlan
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.gltf_write import document_from_scene, gltf_files
+from aobake.output.pack import packed_file
 from aobake.output.vertex import give_plain_materials, occlusion_material
 
 # Linear filtering with mipmaps.  A generated atlas is clamped (it never repeats);
@@ -110,6 +111,12 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
     give_plain_materials(doc, changes)
     files, extra_warnings = gltf_files(doc, scene.source, output, new_files)
     protected = [scene.source] + external_files(scene.document, scene.source)
+    if settings.pack_into is not None:  # the packed copy, beside the glTF with the other images
+        packed = packed_file(plan, images, output, settings, maps_only=False)
+        files.update(packed)
+        protected.append(Path(settings.pack_into))
+        changes.append(f"AO written into {settings.channel.upper()} of a copy of {Path(settings.pack_into).name}: "
+                       f"{next(iter(packed)).name} (its other channels kept)")
     return files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected
 
 

@@ -19,7 +19,7 @@ from aobake.core import registry
 from aobake.core.version import __version__
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS,
-                       INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES,
+                       CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES,
                        UV_MODES, load_toml, resolve_settings)
 from aobake.tools.preview import VIEWS
 from aobake.io.files import check_folder, commit_files
@@ -107,6 +107,11 @@ def main():
                    "[default: max(2, SIZE / 128)]")
 @click.option("--pack-orm", is_flag=True, default=DEFAULTS.pack_orm,
               help="Write AO into R of the material's metallicRoughness image (same UV set), keeping G and B.")
+@click.option("--pack-into", type=click.Path(dir_okay=False), default=None, metavar="IMAGE",
+              help="Also write AO into --channel of a copy of IMAGE (a packed map of the model's UVs: Unreal ORM "
+                   "R, Unity HDRP mask map G), keeping its other channels; with an image OUTPUT, that copy is it.")
+@click.option("--channel", type=click.Choice(CHANNELS), default=DEFAULTS.channel, show_default=True,
+              help="The channel of --pack-into that takes the AO.")
 @click.option("--include-unlit", is_flag=True, default=DEFAULTS.include_unlit,
               help="Bake maps for unlit (KHR_materials_unlit) materials too.")
 @click.option("--blend-occludes", is_flag=True, default=DEFAULTS.blend_occludes,
@@ -431,7 +436,8 @@ def info(input, as_json):
         click.echo(f"    - {problem}")
 
 
-TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "include_unlit")
+TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "pack_into", "channel",
+                "include_unlit")
 VERTEX_ONLY = ("encoding", "existing_color")
 
 
