@@ -28,7 +28,8 @@ LAYERS = [
 
 # Modules allowed past MAX_LINES, each with the sentence that defends it.
 LONG_MODULES = {
-    "aobake.tools.cli": "the click app: every command's options and help text, which read best together",
+    "aobake.tools.cli": "the click app: every command's options, help text and flag rules, which read best "
+                        "together (what the commands print is tools/console.py's)",
 }
 MAX_LINES = 400
 

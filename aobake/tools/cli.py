@@ -21,6 +21,7 @@ from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR, IMAGE_FORMATS, INTEGERS,
                        CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES,
                        UV_MODES, load_toml, resolve_settings)
+from aobake.tools.console import fail, info_lines, peak_memory_mib, print_bake
 from aobake.tools.preview import VIEWS
 from aobake.io.files import check_folder, commit_files
 
@@ -244,7 +245,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         for path in [p for p in (report, preview_png, miss_map) if p]:
             check_folder(path)  # before the bake: a bad --report must not leave a lone output
     except AobakeError as exc:
-        _fail(exc)
+        fail(exc)
 
     from aobake import bake as run_bake  # the Python API: the command line is one of its callers
 
@@ -257,7 +258,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         result = run_bake(input, output, settings, high=list(high) or None, cage=cage, miss_map=miss_map,
                           progress=progress)
     except AobakeError as exc:
-        _fail(exc)
+        fail(exc)
     except Exception as exc:  # a bug: say so, with the traceback under -v
         if verbose:
             traceback.print_exc()
@@ -265,33 +266,14 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         sys.exit(EXIT_FAILED)
     total = time.perf_counter() - started
     if not quiet:
-        for warning in result.warnings:
-            click.echo(f"warning: {warning}", err=True)
-        if verbose:
-            for stage, seconds in result.timings.items():
-                click.echo(f"  {stage:<8} {seconds:8.3f} s", err=True)
-            if "grid_nodes_computed" in result.counts:
-                c = result.counts
-                click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
-                           f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
-            elif result.counts.get("tap_field"):
-                c = result.counts
-                click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
-                           f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
-        for group in result.uv:
-            click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
-                       "; ".join(m["reason"] for m in group["materials"]), err=True)
-        a = result.ao
-        what = "texel samples" if settings.texture else "vertices"
-        click.echo(f"wrote {output}: {result.counts['samples']:,} {what}, radius {result.radius:.4g}, "
-                   f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+        print_bake(result, output, total, verbose)
     if preview_png:
         from aobake.tools.preview import preview
 
         try:
             preview(output, preview_png, up=settings.up_vector)
         except AobakeError as exc:
-            _fail(exc)
+            fail(exc)
         if not quiet:
             click.echo(f"wrote {preview_png}", err=True)
     if report:
@@ -301,7 +283,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
         try:
             commit_files({Path(report): json.dumps(data, indent=2).encode()}, protected=[input])
         except OutputError as exc:
-            _fail(exc)
+            fail(exc)
 
 
 @main.command()
@@ -341,7 +323,7 @@ def bench(input, texture, reference_rays, quick, plot, json_out):
         if json_out:
             commit_files({Path(json_out): json.dumps(result, indent=2).encode()}, protected=[input])
     except AobakeError as exc:
-        _fail(exc)
+        fail(exc)
     click.echo(table(result))
 
 
@@ -378,7 +360,7 @@ def preview(input, output, compare, size, views, up, as_json):
         settings = DEFAULTS.replace(up=up)
         stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare)
     except AobakeError as exc:
-        _fail(exc)
+        fail(exc)
     if as_json:
         click.echo(json.dumps(stats, indent=2))
     else:
@@ -400,41 +382,12 @@ def info(input, as_json):
       aobake info scene.glb
     """
     from aobake.tools.info import describe
-    from aobake.sampling.uv import CHECK_RESOLUTION
 
     try:
         data = describe(input)
     except AobakeError as exc:
-        _fail(exc)
-    if as_json:
-        click.echo(json.dumps(data, indent=2))
-        return
-    click.echo(f"{data['file']} ({data['format']})")
-    if data["nodes"] is not None:
-        click.echo(f"  nodes:       {data['nodes']}")
-    click.echo(f"  parts:       {len(data['parts'])}")
-    for p in data["parts"]:
-        flags = [f"{p['uv_sets']} UV set(s)"] + (["double-sided"] if p["double_sided"] else []) + \
-                (["mirrored transform"] if p["mirrored"] else [])
-        click.echo(f"    {p['name']}: {p['triangles']:,} triangles, {p['vertices']:,} vertices, {', '.join(flags)}")
-    click.echo(f"  triangles:   {data['triangles']:,}")
-    click.echo(f"  vertices:    {data['vertices']:,}")
-    lo, hi = data["bbox_min"], data["bbox_max"]
-    click.echo(f"  bbox:        [{', '.join(f'{x:.4g}' for x in lo)}] .. [{', '.join(f'{x:.4g}' for x in hi)}] "
-               f"(diagonal {data['bbox_diagonal']:.4g})")
-    click.echo(f"  watertight:  {'yes' if data['watertight'] else 'no'}; winding consistent: "
-               f"{'yes' if data['winding_consistent'] else 'no'}; bodies: {data['bodies']}")
-    click.echo(f"  texture bake (--uv auto, checked at {CHECK_RESOLUTION}^2):")
-    for group in data["texture_uv"]:
-        for m in group["materials"]:
-            label = "no material" if m["material"] is None else f"material {m['material']}"
-            click.echo(f"    {label}: {group['uv']}: {m['reason']}")
-    for note in data["texture_notes"]:
-        click.echo(f"    {note}")
-    click.echo("  problems:    " + ("none" if not data["problems"] else ""))
-    for problem in data["problems"]:
-        click.echo(f"    - {problem}")
-
+        fail(exc)
+    click.echo(json.dumps(data, indent=2) if as_json else "\n".join(info_lines(data)))
 
 TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "pack_into", "channel",
                 "include_unlit")
@@ -462,27 +415,9 @@ def flag_conflict(explicit: set[str], flags: dict) -> str | None:
     for field in ("cones", "cone_steps"):
         if field in explicit and flags.get("method") != "cones":
             return f"{name(field)} applies to --method cones: add it, or drop {name(field)}"
+    if "channel" in explicit and flags.get("pack_into") is None:
+        return "--channel names the channel of --pack-into IMAGE: add it, or drop --channel"
     return None
-
-
-def peak_memory_mib() -> float:
-    """This process's peak resident memory in MiB: VmHWM (Linux; reset by exec, so a child started by a
-    large parent reports its own), else getrusage's ru_maxrss."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    import resource
-
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
-
-
-def _fail(exc: AobakeError):
-    click.echo(f"error: {exc}", err=True)
-    sys.exit(exc.exit_code)
 
 
 def run() -> None:

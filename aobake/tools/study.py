@@ -221,7 +221,7 @@ def run_process(cmd: list[str], capture: bool = False) -> tuple[float, float, st
     """Run ``cmd`` in a fresh process: (wall seconds, peak MiB from wait4's rusage, stdout if ``capture``).
 
     On Linux a child's ru_maxrss starts at its parent's size when forked: start
-    it from a small process, or read its own VmHWM (``cli.peak_memory_mib``).
+    it from a small process, or read its own VmHWM (``console.peak_memory_mib``).
     """
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if capture else subprocess.DEVNULL, stderr=subprocess.PIPE)

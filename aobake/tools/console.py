@@ -1,0 +1,89 @@
+"""What the commands print: a bake's summary, ``info``'s description, errors, and the process's peak memory.
+
+``cli.py`` declares the commands and their options and checks how flags combine; this module turns what a
+command got back (a ``BakeReport``, ``info.describe``'s dict, an ``AobakeError``) into the lines a user
+reads: results on stdout, warnings, progress and per-stage figures on stderr.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from aobake.core.errors import AobakeError
+
+
+def print_bake(result, output, total: float, verbose: bool) -> None:
+    """A bake's warnings, its per-stage figures (``verbose``), its maps' layouts, and the summary line."""
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    c = result.counts
+    if verbose:
+        for stage, seconds in result.timings.items():
+            click.echo(f"  {stage:<8} {seconds:8.3f} s", err=True)
+        if "grid_nodes_computed" in c:
+            click.echo(f"  grid: {c['grid_nodes_computed']:,} of {c['grid_nodes_dense']:,} nodes computed "
+                       f"({100 * c['grid_nodes_computed'] / max(c['grid_nodes_dense'], 1):.1f}%)", err=True)
+        elif c.get("tap_field"):
+            click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
+                       f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
+    for group in result.uv:
+        click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
+                   "; ".join(m["reason"] for m in group["materials"]), err=True)
+    a = result.ao
+    what = "texel samples" if result.settings.get("texture") else "vertices"
+    click.echo(f"wrote {output}: {c['samples']:,} {what}, radius {result.radius:.4g}, "
+               f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+
+
+def info_lines(data: dict) -> list[str]:
+    """``aobake info``'s text for ``info.describe``'s dict."""
+    from aobake.sampling.uv import CHECK_RESOLUTION
+
+    lines = [f"{data['file']} ({data['format']})"]
+    if data["nodes"] is not None:
+        lines.append(f"  nodes:       {data['nodes']}")
+    lines.append(f"  parts:       {len(data['parts'])}")
+    for p in data["parts"]:
+        flags = [f"{p['uv_sets']} UV set(s)"] + (["double-sided"] if p["double_sided"] else []) + \
+                (["mirrored transform"] if p["mirrored"] else [])
+        lines.append(f"    {p['name']}: {p['triangles']:,} triangles, {p['vertices']:,} vertices, {', '.join(flags)}")
+    lines.append(f"  triangles:   {data['triangles']:,}")
+    lines.append(f"  vertices:    {data['vertices']:,}")
+    lo, hi = data["bbox_min"], data["bbox_max"]
+    lines.append(f"  bbox:        [{', '.join(f'{x:.4g}' for x in lo)}] .. [{', '.join(f'{x:.4g}' for x in hi)}] "
+                 f"(diagonal {data['bbox_diagonal']:.4g})")
+    lines.append(f"  watertight:  {'yes' if data['watertight'] else 'no'}; winding consistent: "
+                 f"{'yes' if data['winding_consistent'] else 'no'}; bodies: {data['bodies']}")
+    lines.append(f"  texture bake (--uv auto, checked at {CHECK_RESOLUTION}^2):")
+    for group in data["texture_uv"]:
+        for m in group["materials"]:
+            label = "no material" if m["material"] is None else f"material {m['material']}"
+            lines.append(f"    {label}: {group['uv']}: {m['reason']}")
+    lines += [f"    {note}" for note in data["texture_notes"]]
+    lines.append("  problems:    " + ("none" if not data["problems"] else ""))
+    lines += [f"    - {problem}" for problem in data["problems"]]
+    return lines
+
+
+def fail(exc: AobakeError):
+    """Print ``exc`` as a one-line error and exit with its code."""
+    click.echo(f"error: {exc}", err=True)
+    sys.exit(exc.exit_code)
+
+
+def peak_memory_mib() -> float:
+    """This process's peak resident memory in MiB: VmHWM (Linux; reset by exec, so a child started by a
+    large parent reports its own), else getrusage's ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024
