@@ -575,6 +575,8 @@ def test_maps_only_without_uvs_need_a_generated_layout_and_write_it(tmp_path):
         bake(box, tmp_path / "box_ao.png", texture=64, uv="generate", pack_orm=True)
     with pytest.raises(AobakeError, match="add --texture"):
         bake(box, tmp_path / "box_ao.png")
+    with pytest.raises(AobakeError, match="--format exr and a .png output disagree"):
+        bake(box, tmp_path / "box_ao.png", texture=64, uv="generate", image_format="exr")
     report = bake(box, tmp_path / "box_ao.png", texture=64, uv="generate")
     assert sorted(p.name for p in tmp_path.glob("box_ao*")) == ["box_ao.png", "box_ao_layout.glb"]
     assert any("fits a new layout only" in c for c in report.changes)

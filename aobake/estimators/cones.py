@@ -19,23 +19,21 @@ raises AO.  The grid holds values at every cone's taps (``geometry.taps.tap_patt
 What a field cannot see, rays do.  A sample whose ray along its normal (from just off the surface, as the
 ray tracer's) meets a back face (it lies inside a solid: a part sunk into another) or any surface nearer
 than the first step (a layer over it: a decal, a panel a hair above) is hidden from the field, whose first
-read lies past what hides it.  Such samples are ray traced (``HIDDEN_RAYS`` stratified rays, a fixed
-seed: deterministic), so there every method gives the ray tracer's answer.  17-21% of the milk truck's
-vertices are such; the bunny has none.  The check costs an Embree scene of the occluders and one ray per
-sample.
+read lies past what hides it (``analysis.hidden``).  Such samples are ray traced (``HIDDEN_RAYS``
+stratified rays, a fixed seed: deterministic), so there the cones give the ray tracer's answer.  635 of the
+milk truck's 3,564 vertices are such (18%); the bunny has none.  The check costs an Embree scene of the
+occluders and one ray per sample.
 """
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import numpy as np
 
 from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
-from aobake.estimators.raytrace import OFFSET, raytrace_ao
+from aobake.analysis.hidden import hidden_samples
+from aobake.estimators.raytrace import raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
-from aobake.geometry.rays import embree_scene
 from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
 CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
@@ -64,31 +62,6 @@ class Cones:
                         stopped=result.stopped, hidden=len(hidden.rows))
 
 
-class Hidden(NamedTuple):
-    rows: np.ndarray  # (H,) int64 samples hidden from the field
-    scene: object     # the occluders' (embree scene, centre), or None where none was built
-
-
-def hidden_samples(vertices, faces, points, normals, active, radius: float, first: float) -> Hidden:
-    """The active samples whose normal ray (from ``OFFSET`` R off the surface, as the ray tracer's) meets a
-    back face, or any face nearer than ``first``, the field's first read."""
-    rows = np.flatnonzero(active)
-    if not len(rows) or not len(faces):
-        return Hidden(np.zeros(0, np.int64), None)
-    built = embree_scene(vertices, faces)
-    scene, center = built
-    n = normals[rows]
-    origins = points[rows] + n * (OFFSET * radius) - center
-    hit = scene.run(origins.astype(np.float32), n.astype(np.float32), output=1)
-    face = np.asarray(hit["primID"], np.int64)
-    met = face >= 0
-    tri = vertices[faces[face[met]]]
-    facing = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), n[met])
-    hidden = np.zeros(len(rows), bool)
-    hidden[met] = (facing > 0) | (np.asarray(hit["tfar"])[met] < first)
-    return Hidden(rows[hidden], built)
-
-
 def disc(x: np.ndarray) -> np.ndarray:
     """The uncovered share of a disc whose covering half-plane's edge lies ``x`` radii past its centre."""
     x = np.clip(x, -1.0, 1.0)
@@ -96,8 +69,9 @@ def disc(x: np.ndarray) -> np.ndarray:
 
 
 def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 9, steps: int = 4,
-            sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None) -> AoResult:
-    """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field``."""
+            active: np.ndarray | None = None) -> AoResult:
+    """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field`` (the field
+    alone: ``Cones`` adds the hidden samples' rays and the sky term)."""
     n = len(points)
     _, weights, alpha = cone_set(cones)
     t = cone_steps(radius, steps)
@@ -126,8 +100,6 @@ def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, co
                     visible[k, m] = np.minimum(visible[k, m], disc(d * scale[k, j]))
         evaluations += len(rows) * cones * steps
         ao[rows] = weights @ visible
-    if sky:
-        ao = ao * (0.5 + 0.5 * (normals @ np.asarray(up, np.float64)))
     if active is not None:
         ao[~active] = 1.0
     return AoResult(ao=np.clip(ao, 0.0, 1.0), evaluations=evaluations, stopped=0)

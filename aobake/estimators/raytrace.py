@@ -18,10 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.estimators.base import AoResult
-from aobake.geometry.rays import embree_scene
+from aobake.geometry.rays import OFFSET, embree_scene
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
-OFFSET = 1e-4         # origins start this fraction of R off the surface (no self-hits)
 
 
 class RayTraced:

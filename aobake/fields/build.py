@@ -16,7 +16,7 @@ from aobake.core import registry
 from aobake.fields.exact import ExactSdf
 from aobake.fields.grid import thin_wall_share
 from aobake.fields.occlusion import Occlusion
-from aobake.geometry.taps import tap_pattern
+from aobake.geometry.taps import pattern_heights
 
 
 def exact_sdf(scene, settings, shells: Shells) -> ExactSdf:
@@ -53,7 +53,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
         points = np.concatenate([samples.points[on], samples.points[back]])
         probe = np.concatenate([normals[on], -normals[back]])
     field = registry.load(registry.FIELDS, kind)(exact, points, probe, radius, settings)
-    heights = tap_pattern(normals[:0], radius, settings).heights
+    heights = pattern_heights(radius, settings)
     flipped = turn_inward_normals(field, exact, scene, samples, normals, float(heights[0]))
     if len(flipped):
         aliased = probe is normals

@@ -7,6 +7,8 @@ import numpy as np
 
 from aobake.core.errors import SettingsError
 
+OFFSET = 1e-4  # rays start this fraction of R off the surface along its normal (no self-hits)
+
 
 def embree_scene(vertices: np.ndarray, faces: np.ndarray):
     """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center)."""

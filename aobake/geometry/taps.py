@@ -118,12 +118,21 @@ def tap_pattern(normals: np.ndarray, radius: float, settings) -> TapPattern:
     """The taps of the estimator ``settings.method`` names about unit ``normals``: calcAO's probes (the
     normal first) at its tap heights, or, for the cones, the normal (the line the checks of inward normals
     and thin walls read) and every cone at its steps."""
-    from aobake.core import registry
-
-    if registry.METHODS[settings.method].estimator == "cones":
+    if _reads_cones(settings):
         axes = cone_set(settings.cones)[0]
         frame = tangent_frame(normals)
-        return TapPattern(cone_steps(radius, settings.cone_steps), len(axes) + 1,
+        return TapPattern(pattern_heights(radius, settings), len(axes) + 1,
                           lambda k: normals if k == 0 else cone_direction(axes[k - 1], normals, frame))
     dirs = probe_directions(normals, settings.probes)[0] if settings.probes > 1 else normals[None]
-    return TapPattern(tap_heights(radius, settings.taps), len(dirs), lambda k: dirs[k])
+    return TapPattern(pattern_heights(radius, settings), len(dirs), lambda k: dirs[k])
+
+
+def pattern_heights(radius: float, settings) -> np.ndarray:
+    """The distances ``tap_pattern`` reads along every direction: calcAO's tap heights, or the cones' steps."""
+    return cone_steps(radius, settings.cone_steps) if _reads_cones(settings) else tap_heights(radius, settings.taps)
+
+
+def _reads_cones(settings) -> bool:
+    from aobake.core import registry
+
+    return registry.METHODS[settings.method].estimator == "cones"

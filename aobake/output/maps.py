@@ -57,6 +57,9 @@ def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Pat
     if settings.pack_orm:
         raise OutputError(f"{output}: --pack-orm packs AO into the glTF's metallicRoughness image, and a map "
                           f"output has none: bake to a .glb, or drop --pack-orm")
+    if settings.image_format != Path(output).suffix.lower()[1:] and settings.image_format != "png":
+        raise OutputError(f"{output}: --format {settings.image_format} and a {Path(output).suffix} output disagree: "
+                          f"name the output {Path(output).stem}.{settings.image_format}, or drop --format")
     generated = [g for g in plan.groups if g.texcoord is None]
     if generated and settings.uv != "generate":
         raise OutputError(f"{scene.source}: has no UV set that can carry a bake ({'; '.join(generated[0].reasons)}):"
@@ -67,8 +70,7 @@ def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Pat
 def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
                normals: np.ndarray | None = None) -> Written:
     """Write the AO ``images`` as image files at ``output`` (and, for a generated layout, the layout)."""
-    output = Path(output)
-    check_layout(scene, plan, settings, output)
+    output = Path(output)  # (``check_plan`` refused, after the UV stage, what this could not write)
     generated = [g.name for g in plan.groups if g.texcoord is None]
     files: dict[Path, bytes] = {}
     protected = [scene.source] + external_files(scene.document, scene.source)

@@ -60,8 +60,8 @@ def check_pack(plan: UvPlan, settings: BakeSettings, output: Path, maps_only: bo
 
 def packed_file(plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
                 maps_only: bool) -> dict[Path, bytes]:
-    """{path: bytes} of the copy of ``settings.pack_into`` with AO in ``settings.channel``."""
-    check_pack(plan, settings, output, maps_only)
+    """{path: bytes} of the copy of ``settings.pack_into`` with AO in ``settings.channel`` (``check_pack``
+    refused, after the UV stage, what this could not fill)."""
     source, target, image = Path(settings.pack_into), packed_path(output, settings, maps_only), images[0]
     try:
         pixels = read_native(source)
