@@ -76,8 +76,8 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray) -> ClosestPoints | N
     with _LOCK:
         if key in _LAST:
             return _LAST[key]
+        _LAST.clear()  # (before the build: a batch never holds the last file's tree beside the next one's)
     built = ClosestPoints(v, f)
     with _LOCK:
-        _LAST.clear()
         _LAST[key] = built
     return built
