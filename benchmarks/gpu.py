@@ -17,6 +17,7 @@ import os
 import platform
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -135,8 +136,13 @@ def main() -> None:
             if args.only and not any(word in label for word in args.only.split(",")):
                 continue
             high = [bunny.source] if "->" in label else None
-            scene = scene() if callable(scene) else scene
-            rows = run(scene, changes, args.runs, high)
+            try:  # (one workload failing leaves the others' figures)
+                scene = scene() if callable(scene) else scene
+                rows = run(scene, changes, args.runs, high)
+            except Exception:
+                print(f"{label}: failed", flush=True)
+                traceback.print_exc()
+                continue
             cpu, gpu = rows["cpu"][1], rows["cuda"][1]
             if cpu.images:
                 diff = np.concatenate([np.abs(a.values - b.values).ravel() for a, b in zip(cpu.images, gpu.images)])
