@@ -19,14 +19,15 @@ from aobake.fields.grid import _cells_of_taps, _mark_cells_of_taps, _tap_keys
 from conftest import ROOT, asset
 
 
-def test_a_small_vertex_bake_never_imports_numba(tmp_path):
-    out = tmp_path / "spot.glb"
+@pytest.mark.parametrize("name, field", [("spot/spot_triangulated.obj", "taps"), ("alligator.obj", "grid")])
+def test_a_small_vertex_bake_never_imports_numba(name, field, tmp_path):
+    out = tmp_path / "out.glb"  # (auto takes the exact taps for the cow, a grid for the alligator's sheet)
     code = ("import json, sys, aobake; "
-            f"r = aobake.bake({str(asset('spot/spot_triangulated.obj'))!r}, {str(out)!r}); "
-            "print(json.dumps([('numba' in sys.modules), r.counts['samples']]))")
+            f"r = aobake.bake({str(asset(name))!r}, {str(out)!r}); "
+            "print(json.dumps([('numba' in sys.modules), r.counts['samples'], r.counts.get('tap_field', False)]))")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
-    numba_loaded, samples = json.loads(done.stdout.strip().splitlines()[-1])
-    assert samples > 0 and out.exists()
+    numba_loaded, samples, taps = json.loads(done.stdout.strip().splitlines()[-1])
+    assert samples > 0 and out.exists() and taps == (field == "taps")
     assert not numba_loaded
 
 
@@ -185,3 +186,60 @@ print(ok, errors)
 def test_kernels_first_called_from_several_threads_at_once():
     done = subprocess.run([sys.executable, "-c", THREADS], cwd=ROOT, capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "True []", done.stdout + done.stderr
+
+
+def test_numpy_sign_interpolation_equals_the_kernels():
+    from aobake.fields import signs
+
+    rng = np.random.default_rng(5)
+    ijk = np.unique(rng.integers(0, 40, size=(6000, 3)), axis=0).astype(np.int64)
+    free = rng.random(len(ijk)) < 0.6
+    free &= (ijk & 1).astype(bool).any(axis=1)  # (as grid_signs: only nodes with an odd index interpolate)
+    span = (ijk.max(axis=0) + 2).astype(np.int64)
+    marks = [np.zeros(int(np.prod(span)), np.bool_) for _ in range(2)]
+    signs._mark_sign_nodes(ijk, free, span, marks[0])
+    signs._mark_sign_nodes_numpy(ijk, free, span, marks[1])
+    assert np.array_equal(*marks) and 0 < marks[0].sum() < marks[0].size
+    needed = np.flatnonzero(marks[0])
+    slot = np.full(marks[0].size, -1, np.int32)
+    slot[needed] = np.arange(len(needed), dtype=np.int32)
+    computed = rng.uniform(-0.2, 1.2, len(needed))
+    out = [(np.empty(len(ijk)), np.empty(len(ijk), np.bool_)) for _ in range(2)]
+    signs._interpolate_winding(ijk, free, span, slot, computed, 0.3, *out[0])
+    signs._interpolate_winding_numpy(ijk, free, span, slot, computed, 0.3, *out[1])
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])  # bit for bit
+    assert 0 < out[0][1].sum() < len(ijk)
+
+
+@pytest.mark.parametrize("dense_lookup", [True, False])
+def test_numpy_grid_reads_and_calcao_equal_the_kernels(dense_lookup):
+    from dataclasses import replace
+
+    from aobake.estimators import calcao
+    from aobake.fields.exact import ExactSdf
+    from aobake.fields.grid import _trilinear, _trilinear_numpy, sample_grid
+    from aobake.io.load import load_scene
+
+    scene = load_scene(asset("spot/spot_triangulated.obj"))
+    exact = ExactSdf(scene.vertices, scene.faces)
+    from aobake.sampling.vertices import vertex_samples
+
+    normals = vertex_samples(scene).normals
+    radius = 0.1
+    grid = sample_grid(exact, scene.vertices, normals, radius)
+    if not dense_lookup:
+        grid = replace(grid, lookup=None)  # (cells found by binary search)
+    rng = np.random.default_rng(6)
+    taps = scene.vertices[rng.integers(0, len(scene.vertices), 20000)] + rng.normal(0, 0.05, (20000, 3))
+    local = np.ascontiguousarray((taps - grid.center - grid.origin) / grid.cell)
+    local[:5, 0] = [np.nan, -1e9, 1e9, -0.5, 0.0]  # (off the grid, and on its lowest plane)
+    lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
+    out = [np.empty(len(local)) for _ in range(2)]
+    shape = np.asarray(grid.shape, np.int64)
+    _trilinear(local, shape, grid.cells, lookup, grid.corners, grid.values, out[0])
+    _trilinear_numpy(local, shape, grid.cells, lookup, grid.corners, grid.values, out[1])
+    assert np.array_equal(out[0], out[1], equal_nan=True) and 0 < np.isnan(out[0]).sum() < len(local)
+    fused = calcao.calc_ao(grid, scene.vertices, normals, radius, march=calcao._march)  # the kernel's pass
+    loop = calcao.calc_ao(grid, scene.vertices, normals, radius)  # (few taps: numpy's loop)
+    assert np.array_equal(fused.ao, loop.ao) and fused.evaluations == loop.evaluations
+    assert fused.ao.min() < 0.9

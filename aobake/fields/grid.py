@@ -85,7 +85,8 @@ class SdfGrid:
         local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
         out = np.empty(len(local))
         lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
-        _trilinear(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
+        read = _trilinear if len(local) >= SMALL else _trilinear_numpy  # (numba's start costs more below)
+        read(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
         return out
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
@@ -320,6 +321,35 @@ def _trilinear(local, shape, cells, lookup, corners, values, out):
     """
     for p in prange(len(local)):
         out[p] = trilinear_at(local[p, 0], local[p, 1], local[p, 2], shape, cells, lookup, corners, values)
+
+
+def _trilinear_numpy(local, shape, cells, lookup, corners, values, out):
+    """``_trilinear`` for small inputs: the same arithmetic, operation for operation (the same bits)."""
+    f = np.floor(local)
+    with np.errstate(invalid="ignore"):
+        ijk = f.astype(np.int64)
+    nx, ny, nz = shape
+    inside = ((ijk >= 0).all(axis=1) & (ijk[:, 0] < nx - 1) & (ijk[:, 1] < ny - 1) & (ijk[:, 2] < nz - 1)
+              & np.isfinite(local).all(axis=1))
+    out[:] = np.nan
+    at = np.flatnonzero(inside)
+    key = ijk[at, 0] + nx * (ijk[at, 1] + ny * ijk[at, 2])
+    if len(lookup):
+        row = lookup[key].astype(np.int64)
+    else:
+        row = np.searchsorted(cells, key)
+        found = row < len(cells)
+        found[found] = cells[row[found]] == key[found]
+        row[~found] = -1
+    at, row = at[row >= 0], row[row >= 0]
+    t = local[at] - f[at]
+    tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+    v = values[corners[row]]
+    x00 = v[:, 0] * (1 - tx) + v[:, 1] * tx
+    x10 = v[:, 2] * (1 - tx) + v[:, 3] * tx
+    x01 = v[:, 4] * (1 - tx) + v[:, 5] * tx
+    x11 = v[:, 6] * (1 - tx) + v[:, 7] * tx
+    out[at] = (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz
 
 
 @njit(cache=True, inline="always")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core.budget import DENSE_LIMIT
-from aobake.core.jit import njit, prange
+from aobake.core.jit import SMALL, njit, prange
 from aobake.fields.exact import ExactSdf, inside_sign
 
 NEAR_CELLS = 2.0    # grid nodes nearer a surface than this many cells get their own winding number (grid_signs)
@@ -36,7 +36,8 @@ def grid_signs(exact: ExactSdf, ijk: np.ndarray, distance: np.ndarray, origin: n
     ijk = np.ascontiguousarray(ijk, np.int64)
     free = (distance >= NEAR_CELLS * cell) & (ijk & 1).astype(bool).any(axis=1)
     mark = np.zeros(int(np.prod(span)), np.bool_)
-    _mark_sign_nodes(ijk, free, span, mark)
+    small = len(ijk) < SMALL  # (numpy's passes, the kernels' result: numba's start costs more here)
+    (_mark_sign_nodes_numpy if small else _mark_sign_nodes)(ijk, free, span, mark)
     needed = np.flatnonzero(mark)
     del mark
     slot = np.full(int(np.prod(span)), -1, np.int32)
@@ -44,7 +45,8 @@ def grid_signs(exact: ExactSdf, ijk: np.ndarray, distance: np.ndarray, origin: n
     computed = exact.winding_number(np.stack(np.unravel_index(needed, tuple(span), order="F"), axis=1) * cell + origin)
     w = np.empty(len(ijk))
     doubtful = np.empty(len(ijk), np.bool_)
-    _interpolate_winding(ijk, free, span, slot, computed, INTERPOLATED_MARGIN, w, doubtful)
+    (_interpolate_winding_numpy if small else _interpolate_winding)(ijk, free, span, slot, computed,
+                                                                    INTERPOLATED_MARGIN, w, doubtful)
     if doubtful.any():
         w[doubtful] = exact.winding_number(ijk[doubtful] * cell + origin)
     return inside_sign(w)
@@ -87,3 +89,40 @@ def _interpolate_winding(ijk, free, span, slot, computed, margin, w, doubtful):
             count += 1
         w[n] = total / count
         doubtful[n] = abs(abs(w[n]) - 0.5) <= margin
+
+
+def _even_neighbours(ijk: np.ndarray, span: np.ndarray):
+    """For each of the 8 corner offsets c: (which nodes have it, their even neighbour's key): the numpy
+    form of the kernels' inner loop, in the same order."""
+    i, j, k = ijk[:, 0], ijk[:, 1], ijk[:, 2]
+    for c in range(8):
+        di, dj, dk = c & 1, (c >> 1) & 1, (c >> 2) & 1
+        valid = np.ones(len(ijk), bool)
+        for d, axis in ((di, i), (dj, j), (dk, k)):
+            if d:
+                valid &= (axis & 1).astype(bool)
+        key = (i & ~1) + 2 * di + span[0] * ((j & ~1) + 2 * dj + span[1] * ((k & ~1) + 2 * dk))
+        yield valid, key
+
+
+def _mark_sign_nodes_numpy(ijk, free, span, mark):
+    """``_mark_sign_nodes`` for small grids (the same marks)."""
+    i, j, k = ijk[~free, 0], ijk[~free, 1], ijk[~free, 2]
+    mark[i + span[0] * (j + span[1] * k)] = True
+    for valid, key in _even_neighbours(ijk[free], span):
+        mark[key[valid]] = True
+
+
+def _interpolate_winding_numpy(ijk, free, span, slot, computed, margin, w, doubtful):
+    """``_interpolate_winding`` for small grids (the same sums in the same order: the same bits)."""
+    own = ~free
+    i, j, k = ijk[own, 0], ijk[own, 1], ijk[own, 2]
+    w[own] = computed[slot[i + span[0] * (j + span[1] * k)]]
+    total = np.zeros(int(free.sum()))
+    count = np.zeros(len(total))
+    for valid, key in _even_neighbours(ijk[free], span):
+        total[valid] += computed[slot[key[valid]]]
+        count += valid
+    w[free] = total / count
+    doubtful[:] = False
+    doubtful[free] = np.abs(np.abs(w[free]) - 0.5) <= margin

@@ -1,0 +1,66 @@
+"""Every vertex bake of the shared assets: the default ``--method auto`` against ray tracing at 64 rays.
+
+    python benchmarks/auto_vs_rays.py [--assets ../shared/assets] [--runs 3]
+
+Issue 18 asks that ``auto``'s choice (the grid, or the exact taps where they are no more than the grid's
+nodes) hold every vertex bake no slower than Embree with 64 rays.  Both sides are a fresh ``aobake bake
+FILE out.glb`` (the same loader, samples and writer; the rays through ``--method raytrace --rays 64``,
+which is Embree), median of ``--runs`` whole-process wall times.  Prints one table (also as Markdown) and
+writes ``benchmarks/results/auto_vs_rays.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from perf import ours  # noqa: E402
+from aobake.tools.study import machine  # noqa: E402
+
+MESHES = (".gltf", ".glb", ".obj", ".ply", ".stl", ".off")
+RECORD = ROOT / "benchmarks" / "results" / "auto_vs_rays.json"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    files = sorted(p for p in args.assets.rglob("*") if p.suffix.lower() in MESHES)
+    rows = []
+    print(f"{'vertex bake':42s} {'vertices':>9s} {'auto':>5s} {'auto s':>7s} {'64 rays s':>9s} {'rays/auto':>9s}",
+          flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for path in files:
+            name = path.relative_to(args.assets).as_posix()
+            try:
+                auto = ours(path, [], args.runs, Path(tmp))
+                rays = ours(path, ["--method", "raytrace", "--rays", "64"], args.runs, Path(tmp))
+            except RuntimeError as error:  # (a file the bake refuses: its reason, and on to the next)
+                print(f"{name:42s} refused: {str(error).strip().splitlines()[-1]}", flush=True)
+                continue
+            choice = "taps" if auto["counts"].get("tap_field") else "grid"
+            row = {"file": name, "vertices": auto["samples"], "choice": choice, "auto_s": auto["wall"],
+                   "rays64_s": rays["wall"], "ratio": rays["wall"] / auto["wall"],
+                   "auto_walls": auto["walls"], "rays64_walls": rays["walls"]}
+            rows.append(row)
+            print(f"{name:42s} {row['vertices']:9,d} {choice:>5s} {row['auto_s']:7.2f} {row['rays64_s']:9.2f} "
+                  f"{row['ratio']:9.2f}", flush=True)
+    slower = [r["file"] for r in rows if r["ratio"] < 1]
+    print(f"\n{len(rows)} vertex bakes; auto slower than 64 rays on {len(slower)}: {', '.join(slower) or 'none'}")
+    print("\n| vertex bake | vertices | auto's choice | auto s | 64 rays s | 64 rays / auto |\n| --- | ---: | --- | ---: | ---: | ---: |")
+    for r in rows:
+        print(f"| {r['file']} | {r['vertices']:,d} | {r['choice']} | {r['auto_s']:.2f} | {r['rays64_s']:.2f} | "
+              f"{r['ratio']:.2f} |")
+    RECORD.write_text(json.dumps({"machine": machine(), "runs": args.runs, "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
