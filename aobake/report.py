@@ -44,6 +44,8 @@ def make_report(scene, samples, occlusions, result, written, settings, radius, t
     counts = {"parts": len(scene.parts), "triangles": int(len(scene.faces)), "vertices": int(len(scene.vertices)),
               "samples": int(active.sum()), "field_evaluations": int(result.evaluations),
               "early_stops": int(result.stopped), "hidden_samples_ray_traced": int(result.hidden), **_summed([o.counts() for o in occlusions]), **(extra or {})}
+    if result.fits:
+        counts["fits"] = list(result.fits)
     if plan is not None:
         counts["images"] = len(plan.groups)
     warnings = list(scene.warnings) + (list(plan.notes) if plan else []) + list(written.warnings)

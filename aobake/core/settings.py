@@ -47,10 +47,11 @@ RANGES: dict[str, tuple[float, float]] = {
     "rays": (1, 1 << 16),
     "cones": (4, 256),
     "cone_steps": (1, 32),
+    "fit_rays": (0, 4096),
     "ray_front": (0.0, 1e12),
     "ray_back": (0.0, 1e12),
 }
-INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps")
+INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps", "fit_rays")
 PROBE_COUNTS = (1, 5, 9)
 
 
@@ -80,6 +81,9 @@ class BakeSettings:
     rays:            rays per sample with method "raytrace".
     cones:           cones per sample with method "cones" (cosine-weighted, equal shares).
     cone_steps:      field reads along each cone with method "cones" (R/13 to R, geometric).
+    fit_rays:        with method "cones": fit its AO per scene to ray tracing at this many
+                     rays on 2,048 samples (a monotone map, checked on held-out samples:
+                     estimators/fit.py); 0: the cones alone.
     probes:          calcAO probes per sample: 1 (along the normal, the
                      original), 5 or 9 (spread over the hemisphere, cosine-weighted).
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
@@ -153,6 +157,7 @@ class BakeSettings:
     rays: int = 256
     cones: int = 9
     cone_steps: int = 4
+    fit_rays: int = 0
     probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"
@@ -285,7 +290,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "high": {"cell_ratio": 1 / 24},
     "exact": {"method": "exact"},
-    "best": {"method": "cones"},
+    "best": {"method": "cones", "fit_rays": 256},
 }
 
 

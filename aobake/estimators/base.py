@@ -25,12 +25,14 @@ class AoResult:
     evaluations: field evaluations made (N * K at most; fewer after early stops).
     stopped:     samples that stopped early (their AO is 0).
     hidden:      samples the field could not see (inside a solid, or under a nearer layer), ray traced.
+    fits:        the fits to ray-traced AO made (``estimators.fit.Fit.describe``), one per pass.
     """
 
     ao: np.ndarray
     evaluations: int
     stopped: int
     hidden: int = 0
+    fits: tuple = ()
 
     def __post_init__(self) -> None:
         self.ao.setflags(write=False)
@@ -60,7 +62,7 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
     return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped,
-                    hidden=front.hidden + behind.hidden)
+                    hidden=front.hidden + behind.hidden, fits=front.fits + behind.fits)
 
 
 def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
@@ -71,4 +73,5 @@ def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
     for result, active in results:
         ao[active] = result.ao[active]
     return AoResult(ao=ao, evaluations=sum(r.evaluations for r, _ in results),
-                    stopped=sum(r.stopped for r, _ in results), hidden=sum(r.hidden for r, _ in results))
+                    stopped=sum(r.stopped for r, _ in results), hidden=sum(r.hidden for r, _ in results),
+                    fits=sum((r.fits for r, _ in results), ()))

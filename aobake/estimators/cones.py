@@ -23,6 +23,10 @@ read lies past what hides it (``analysis.hidden``).  Such samples are ray traced
 stratified rays, a fixed seed: deterministic), so there the cones give the ray tracer's answer.  635 of the
 milk truck's 3,564 vertices are such (18%); the bunny has none.  The check costs an Embree scene of the
 occluders and one ray per sample.
+
+With ``fit_rays`` (``--quality best``), the cones' own values are then fitted to ray tracing on a few
+samples (``estimators.fit``: one monotone curve per scene, checked on held-out samples): the cones give the
+shape, the rays the level.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import numpy as np
 
 from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
+from aobake.estimators.fit import FIT_SEED, fit_to_rays
 from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.raytrace import raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
@@ -56,6 +61,18 @@ class Cones:
         ao = result.ao.copy()
         hidden = hidden_samples(occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
                                 samples.active, radius, float(cone_steps(radius, settings.cone_steps)[0]))
+        fits = ()
+        if settings.fit_rays:  # the field's own samples (not the hidden ones, ray traced below)
+            seen = samples.active.copy()
+            seen[hidden.rows] = False
+
+            def trace(rows):
+                return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows],
+                                   samples.normals[rows], radius, settings.fit_rays, seed=FIT_SEED,
+                                   built=hidden.scene).ao
+            fit = fit_to_rays(ao, np.flatnonzero(seen), trace, settings.fit_rays)
+            ao[seen] = fit(ao[seen])
+            fits = (fit.describe(),)
         if len(hidden.rows):
             ao[hidden.rows] = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[hidden.rows],
                                           samples.normals[hidden.rows], radius, HIDDEN_RAYS, built=hidden.scene).ao
@@ -63,7 +80,7 @@ class Cones:
             ao = ao * (0.5 + 0.5 * (samples.normals @ np.asarray(settings.up_vector, np.float64)))
             ao[~samples.active] = 1.0
         return AoResult(ao=ao, evaluations=result.evaluations + len(hidden.rows) * HIDDEN_RAYS,
-                        stopped=result.stopped, hidden=len(hidden.rows))
+                        stopped=result.stopped, hidden=len(hidden.rows), fits=fits)
 
 
 def disc(x: np.ndarray) -> np.ndarray:

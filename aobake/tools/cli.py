@@ -81,6 +81,9 @@ def main():
               help="Cones per sample with --method cones.")
 @click.option("--cone-steps", type=_range("cone_steps"), default=DEFAULTS.cone_steps, show_default=True,
               help="Field reads along each cone with --method cones.")
+@click.option("--fit-rays", type=_range("fit_rays"), default=DEFAULTS.fit_rays, show_default=True,
+              help="With --method cones: fit its AO per scene to ray tracing at this many rays on 2,048 samples "
+                   "(monotone, checked on held-out samples); 0: the cones alone. --quality best: 256.")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
               show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
                                       "hemisphere.")
@@ -231,7 +234,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
     if scheduler and jobs:
         raise click.UsageError("--scheduler and -j/--jobs can not be used together: the cluster's workers do the work")
     explicit = {name for name in flags if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE}
-    conflict = flag_conflict(explicit, flags)
+    conflict = flag_conflict(explicit, flags, quality)
     if conflict:
         raise click.UsageError(conflict)
     try:
@@ -399,8 +402,9 @@ TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pa
 VERTEX_ONLY = ("encoding", "existing_color")
 
 
-def flag_conflict(explicit: set[str], flags: dict) -> str | None:
-    """The first pair of command-line flags that contradict each other, in words naming both."""
+def flag_conflict(explicit: set[str], flags: dict, quality: str | None = None) -> str | None:
+    """The first pair of command-line flags that contradict each other, in words naming both (``quality``:
+    the preset they apply over)."""
     def name(field):
         return "--" + {"image_format": "format"}.get(field, field).replace("_", "-")
 
@@ -413,11 +417,13 @@ def flag_conflict(explicit: set[str], flags: dict) -> str | None:
     for field in VERTEX_ONLY:
         if field in explicit and texture:
             return f"{name(field)} applies to vertex bakes, and --texture makes a texture bake: drop one of them"
+    if "method" not in explicit and quality:  # the preset's method (--quality best: cones)
+        flags = dict(flags, method=PRESETS[quality].get("method", flags.get("method")))
     if "rays" in explicit and flags.get("method") != "raytrace":
         return "--rays applies to --method raytrace: add it, or drop --rays"
     if "probes" in explicit and flags.get("method") in ("raytrace", "cones"):
         return f"--probes is calcAO's, and --method {flags['method']} is another estimator: drop one of them"
-    for field in ("cones", "cone_steps"):
+    for field in ("cones", "cone_steps", "fit_rays"):
         if field in explicit and flags.get("method") != "cones":
             return f"{name(field)} applies to --method cones: add it, or drop {name(field)}"
     if "channel" in explicit and flags.get("pack_into") is None:

@@ -30,6 +30,13 @@ def print_bake(result, output, total: float, verbose: bool) -> None:
         elif c.get("tap_field"):
             click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
                        f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
+        if c.get("hidden_samples_ray_traced"):
+            click.echo(f"  hidden from the field, ray traced: {c['hidden_samples_ray_traced']:,} samples", err=True)
+        for fit in c.get("fits", ()):
+            click.echo(f"  fit to {fit['rays']}-ray AO on {fit['samples']:,} samples: held-out error "
+                       f"{fit['held_out_mae_before']:.4f} -> {fit['held_out_mae_after']:.4f}, "
+                       + ("applied" if fit["applied"] else "not applied (no better: the cones kept as they are)"),
+                       err=True)
     for group in result.uv:
         click.echo(f"  {group['image']}: {group['size'][0]}x{group['size'][1]} on {group['uv']}: " +
                    "; ".join(m["reason"] for m in group["materials"]), err=True)
