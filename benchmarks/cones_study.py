@@ -4,7 +4,8 @@
     python benchmarks/cones_study.py --plot-only     # docs/cones_curve.png from the last run's record
 
 Runs ``aobake.tools.study.study`` (the engine of ``aobake bench``) on the study set's vertex bakes and the
-truck's 1024^2 texture, with calcAO's default, the cones (``--quality best`` = 9 cones x 4 steps, and 16 x 6)
+truck's 1024^2 texture, with calcAO's default, the cones (9 cones x 4 steps alone, and fitted to 256-ray tracing on 2,048
+samples: ``--quality best``; 16 x 6)
 and the ray tracer at 16 and 64 rays, against a ray-traced reference of ``--rays`` stratified rays (its own
 seed); every row's whole-process time is a fresh ``aobake bake``.  Prints one table and writes
 ``benchmarks/results/cones_study.json`` and ``docs/cones_curve.png``: mean error against mean whole-process
@@ -30,7 +31,8 @@ from aobake.tools.study import Config, study  # noqa: E402
 ASSETS = ROOT.parent / "shared" / "assets"
 SET = [("stanford-bunny.obj", None), ("fandisk.obj", None), ("CesiumMilkTruck.glb", None),
        ("teapot.obj", None), ("alligator.obj", None), ("CesiumMilkTruck.glb", 1024)]
-CONFIGS = [Config("calcAO default"), Config("cones 9x4 (best)", {"method": "cones"}),
+CONFIGS = [Config("calcAO default"), Config("cones 9x4", {"method": "cones"}),
+           Config("cones 9x4 + fit (best)", {"method": "cones", "fit_rays": 256}),
            Config("cones 16x6", {"method": "cones", "cones": 16, "cone_steps": 6}),
            Config("raytrace 16", {"method": "raytrace", "rays": 16}),
            Config("raytrace 64", {"method": "raytrace", "rays": 64})]

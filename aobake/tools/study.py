@@ -70,7 +70,8 @@ def sweep(texture: bool = False, quick: bool = False) -> list[Config]:
     if texture:
         configs += [Config("supersample 2", {"supersample": 2})]
     configs += [Config("exact", {"method": "exact"})]
-    configs += [Config("cones 9x4 (best)", {"method": "cones"}),
+    configs += [Config("cones 9x4", {"method": "cones"}),
+                Config("cones 9x4 + fit (best)", {"method": "cones", "fit_rays": 256}),
                 Config("cones 16x6", {"method": "cones", "cones": 16, "cone_steps": 6})]
     configs += [Config(f"raytrace {k}", {"method": "raytrace", "rays": k}) for k in (16, 64, 256)]
     return configs
@@ -178,7 +179,8 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
         got_keys, got = where.values(ao)
         common, gi, ri = np.intersect1d(got_keys, keys, return_indices=True)
         got = got[gi]
-        formula = (settings.method == "cones", settings.taps, settings.probes, settings.cones, settings.cone_steps)
+        formula = (settings.method == "cones", settings.taps, settings.probes, settings.cones, settings.cone_steps,
+                   settings.fit_rays)
         if formula not in exact_refs:
             exact_refs[formula] = located[1].values(exact_reference(scene, located[1].samples, settings, radius,
                                                                     exact))[1]
