@@ -1,11 +1,11 @@
 """Every vertex bake of the shared assets: the default ``--method auto`` against ray tracing at 64 rays.
 
-    python benchmarks/auto_vs_rays.py [--assets ../shared/assets] [--runs 3]
+    python benchmarks/auto_vs_rays.py [--assets ../shared/assets] [--runs 5]
 
 Issue 18 asks that ``auto``'s choice (the grid, or the exact taps where they are no more than the grid's
 nodes) hold every vertex bake no slower than Embree with 64 rays.  Both sides are a fresh ``aobake bake
 FILE out.glb`` (the same loader, samples and writer; the rays through ``--method raytrace --rays 64``,
-which is Embree), median of ``--runs`` whole-process wall times.  Prints one table (also as Markdown) and
+which is Embree), median of ``--runs`` whole-process wall times, the two run in turn.  Prints one table (also as Markdown) and
 writes ``benchmarks/results/auto_vs_rays.json``.
 """
 
@@ -15,6 +15,8 @@ import argparse
 import json
 import sys
 import tempfile
+
+import numpy as np
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +33,7 @@ RECORD = ROOT / "benchmarks" / "results" / "auto_vs_rays.json"
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args()
     files = sorted(p for p in args.assets.rglob("*") if p.suffix.lower() in MESHES)
     rows = []
@@ -40,12 +42,15 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for path in files:
             name = path.relative_to(args.assets).as_posix()
-            try:
-                auto = ours(path, [], args.runs, Path(tmp))
-                rays = ours(path, ["--method", "raytrace", "--rays", "64"], args.runs, Path(tmp))
+            try:  # (alternating, so the machine's drift falls on both alike)
+                runs = [(ours(path, [], 1, Path(tmp)), ours(path, ["--method", "raytrace", "--rays", "64"], 1,
+                                                           Path(tmp))) for _ in range(args.runs)]
             except RuntimeError as error:  # (a file the bake refuses: its reason, and on to the next)
                 print(f"{name:42s} refused: {str(error).strip().splitlines()[-1]}", flush=True)
                 continue
+            auto = dict(runs[0][0], walls=[a["wall"] for a, _ in runs])
+            rays = {"walls": [r["wall"] for _, r in runs]}
+            auto["wall"], rays["wall"] = float(np.median(auto["walls"])), float(np.median(rays["walls"]))
             choice = "taps" if auto["counts"].get("tap_field") else "grid"
             row = {"file": name, "vertices": auto["samples"], "choice": choice, "auto_s": auto["wall"],
                    "rays64_s": rays["wall"], "ratio": rays["wall"] / auto["wall"],
