@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import isotonic_regression
 
 FIT_SAMPLES = 2048  # samples ray traced to fit the map
 FIT_SEED = 11       # their rays' seed (not the reference's of the accuracy study, nor the hidden samples')
@@ -56,6 +55,8 @@ def monotone_map(estimate: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, n
     """Knots (x, y) of the isotonic regression of ``truth`` on ``estimate``, anchored at (0, 0) and (1, 1)
     (truths lie in [0, 1], so the first block's value is 0 and the last's 1: 0 -> 0 and 1 -> 1 exactly), one
     knot at the mean estimate of each block of equal fitted value between them."""
+    from scipy.optimize import isotonic_regression  # (0.4-0.7 s to import: only where a fit is made)
+
     order = np.argsort(estimate, kind="stable")
     x = np.concatenate([[0.0], np.clip(estimate[order], 0.0, 1.0), [1.0]])
     y = np.concatenate([[0.0], np.clip(truth[order], 0.0, 1.0), [1.0]])

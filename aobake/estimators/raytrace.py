@@ -51,8 +51,12 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0)
 
 
-def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator) -> np.ndarray:
-    """(m, rays, 3) unit directions, cosine-distributed about each normal, stratified when rays is a square."""
+def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, dtype=np.float64) -> np.ndarray:
+    """(m, rays, 3) unit directions, cosine-distributed about each normal, stratified when rays is a square.
+
+    The uniforms are float64 whatever ``dtype``; the directions are made in ``dtype`` as one product of each
+    sample's local (x, y, z) with its frame (float32 for Embree: the truck's hidden texels at 2048^2, 30M
+    rays, 3.5 -> 1.1 s)."""
     m = len(normals)
     side = int(round(np.sqrt(rays)))
     if side * side == rays:
@@ -66,14 +70,17 @@ def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator) 
     tangent = np.cross(normals, helper)
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     bitangent = np.cross(normals, tangent)
-    z = np.sqrt(np.maximum(1 - u1, 0))
-    return ((r * np.cos(phi))[..., None] * tangent[:, None] + (r * np.sin(phi))[..., None] * bitangent[:, None]
-            + z[..., None] * normals[:, None])
+    local = np.empty((m, rays, 3), dtype)
+    local[..., 0] = r * np.cos(phi)
+    local[..., 1] = r * np.sin(phi)
+    local[..., 2] = np.sqrt(np.maximum(1 - u1, 0))
+    frame = np.stack([tangent, bitangent, normals], axis=1).astype(dtype)  # (m, 3, 3): rows t, b, n
+    return np.matmul(local, frame)
 
 
 def _visible(scene, points, normals, radius, rays, rng):
-    dirs = cosine_directions(normals, rays, rng).reshape(-1, 3)
-    origins = np.repeat(points + normals * (OFFSET * radius), rays, axis=0)
-    hit = scene.run(origins.astype(np.float32), dirs.astype(np.float32),
+    dirs = cosine_directions(normals, rays, rng, np.float32).reshape(-1, 3)
+    origins = np.repeat((points + normals * (OFFSET * radius)).astype(np.float32), rays, axis=0)
+    hit = scene.run(origins, dirs,
                     dists=np.full(len(origins), radius, np.float32), query="OCCLUDED")
     return 1.0 - (np.asarray(hit).reshape(-1, rays) != -1).mean(axis=1)
