@@ -41,9 +41,10 @@ def test_a_fit_that_does_not_help_on_held_out_samples_is_not_applied():
     estimate = rng.random(4000)
     truth = np.clip(estimate + rng.normal(0, 0.05, len(estimate)), 0, 1)  # already right, but for noise
     fit = fit_to_rays(estimate, np.arange(len(estimate)), lambda rows: truth[rows], 256)
-    if not fit.applied:
-        assert np.array_equal(fit(estimate), estimate)
     assert fit.held_out_after >= fit.held_out_before - 0.002  # nothing to gain: at most noise
+    exact = fit_to_rays(estimate, np.arange(len(estimate)), lambda rows: estimate[rows], 256)
+    assert exact.held_out_before == 0 and not exact.applied  # (already the rays' answer: no map can help)
+    assert np.array_equal(exact(estimate), estimate)
     few = fit_to_rays(estimate, np.arange(10), lambda rows: truth[rows], 256)
     assert not few.applied and np.array_equal(few(estimate), estimate)
 

@@ -219,11 +219,10 @@ def test_numpy_grid_reads_and_calcao_equal_the_kernels(dense_lookup):
     from aobake.fields.exact import ExactSdf
     from aobake.fields.grid import _trilinear, _trilinear_numpy, sample_grid
     from aobake.io.load import load_scene
+    from aobake.sampling.vertices import vertex_samples
 
     scene = load_scene(asset("spot/spot_triangulated.obj"))
     exact = ExactSdf(scene.vertices, scene.faces)
-    from aobake.sampling.vertices import vertex_samples
-
     normals = vertex_samples(scene).normals
     radius = 0.1
     grid = sample_grid(exact, scene.vertices, normals, radius)

@@ -8,13 +8,14 @@ ray tracer's answer corrects that, and it is one curve per scene, so a few sampl
 1. ``FIT_SAMPLES`` active samples, evenly spaced over the bake's order (deterministic), are ray traced with
    ``rays`` stratified rays (a fixed seed);
 2. the map is the monotone (isotonic) regression of those values on the estimate, anchored at (0, 0) and
-   (1, 1) so an open plane stays exactly 1 and full occlusion 0, and read piecewise linearly between
+   (1, 1) so an estimate of 1 stays exactly 1 and one of 0 stays 0, and read piecewise linearly between
    the centres of its blocks (no flat steps: a gradient stays a gradient);
 3. guard: the map is first fitted on every other sample and checked on the rest; unless it lowers the
    held-out mean error, the estimate is kept as it is (``applied`` false, said in the report).
 
 Monotone and bounded, it keeps the estimate's order (what is darker stays darker) and its range [0, 1].
-The cost is ``FIT_SAMPLES`` x ``rays`` rays (2048 x 256 = 0.5M rays: about 0.2 s on 2 cores).
+The cost is ``FIT_SAMPLES`` x ``rays`` rays (2048 x 256 = 0.5M rays: 0.2-0.9 s on 2 cores, docs/accuracy.md)
+and scipy.optimize's import.
 """
 
 from __future__ import annotations

@@ -56,7 +56,7 @@ def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, 
 
     The uniforms are float64 whatever ``dtype``; the directions are made in ``dtype`` as one product of each
     sample's local (x, y, z) with its frame (float32 for Embree: the truck's hidden texels at 2048^2, 30M
-    rays, 3.5 -> 1.1 s)."""
+    rays, 3.5 -> 2.3 s under cProfile)."""
     m = len(normals)
     side = int(round(np.sqrt(rays)))
     if side * side == rays:
