@@ -7,16 +7,39 @@ import json
 import os
 import subprocess
 import sys
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
 
-from aobake.core.jit import SMALL
+from aobake.core import jit
+from aobake.core.jit import SMALL, use_kernel
 from aobake.geometry.bounds import row_bounds
 from aobake.io.scene import _cross_kernel
 from aobake.fields.grid import _cells_of_taps, _mark_cells_of_taps, _tap_keys
 
 from conftest import ROOT, asset
+
+
+@contextmanager
+def as_before_numba():
+    """The paths a process takes before numba has started: ``use_kernel`` by ``SMALL`` alone."""
+    started, jit._started = jit._started, False
+    try:
+        yield
+    finally:
+        jit._started = started or jit._started
+
+
+def test_kernels_run_from_small_rows_on_or_once_numba_has_started():
+    with as_before_numba():
+        assert not use_kernel(SMALL - 1) and use_kernel(SMALL)
+    code = ("import numpy as np; from aobake.core.jit import use_kernel; from aobake.io.scene import _cross_kernel; "
+            "before = use_kernel(1); out = np.empty((1, 3)); "
+            "_cross_kernel(np.eye(3), np.array([[0, 1, 2]]), out); "  # a kernel is called: numba starts
+            "print(before, use_kernel(1), out.tolist())")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False", "True", "[[1.0,", "1.0,", "1.0]]"], done.stdout + done.stderr
 
 
 @pytest.mark.parametrize("name, field", [("spot/spot_triangulated.obj", "taps"), ("alligator.obj", "grid")])
@@ -65,7 +88,8 @@ def test_numpy_tap_cells_equal_the_kernels():
     heights[:3] = cell * np.array([1.0, 2.0, 3.0])
     keys = np.empty(len(points) * len(heights), np.int64)
     _tap_keys(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), keys)
-    assert np.array_equal(_cells_of_taps(points, normals, heights, center, origin, cell, shape), keys)
+    with as_before_numba():
+        assert np.array_equal(_cells_of_taps(points, normals, heights, center, origin, cell, shape), keys)
     # marking the cells of the taps (the kernel's path: over SMALL taps) marks exactly these keys
     many = -(-SMALL // keys.size) + 1
     mark = np.zeros(int(np.prod(shape)), bool)
@@ -82,7 +106,8 @@ def test_row_bounds_equal_numpys_min_and_max(odd):
         if odd is not None:
             points[rows // 3, 1] = odd
         want = np.stack([points.min(axis=0), points.max(axis=0)])
-        assert np.array_equal(row_bounds(points), want, equal_nan=True)
+        with as_before_numba():
+            assert np.array_equal(row_bounds(points), want, equal_nan=True)
     # a column's extremes in the last rows of the last block
     points = np.zeros((SMALL * 3 + 1, 3))
     points[-1] = [-1.0, 2.0, 3.0]
@@ -239,6 +264,7 @@ def test_numpy_grid_reads_and_calcao_equal_the_kernels(dense_lookup):
     _trilinear_numpy(local, shape, grid.cells, lookup, grid.corners, grid.values, out[1])
     assert np.array_equal(out[0], out[1], equal_nan=True) and 0 < np.isnan(out[0]).sum() < len(local)
     fused = calcao.calc_ao(grid, scene.vertices, normals, radius, march=calcao._march)  # the kernel's pass
-    loop = calcao.calc_ao(grid, scene.vertices, normals, radius)  # (few taps: numpy's loop)
+    with as_before_numba():
+        loop = calcao.calc_ao(grid, scene.vertices, normals, radius)  # (few taps: numpy's loop)
     assert np.array_equal(fused.ao, loop.ao) and fused.evaluations == loop.evaluations
     assert fused.ao.min() < 0.9

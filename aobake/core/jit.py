@@ -1,8 +1,8 @@
 """numba's ``njit``, applied when a kernel is first called.
 
-Importing numba costs about 0.2 s, and its first call (loading a kernel from the cache) another 0.2 s:
-more than the rest of a small vertex bake, which calls no kernel at all (its two, the face cross products
-and the taps' cell keys, have numpy paths for inputs under ``SMALL``).  A module writes
+Importing numba costs about 0.4 s, and its first call (loading a kernel from the cache) another 0.6 s:
+more than the rest of a small vertex bake, which calls no kernel at all (its kernels have numpy paths, which
+``use_kernel`` picks under ``SMALL`` rows until numba has started).  A module writes
 ``from aobake.core.jit import njit, prange`` and decorates its kernels as it would with numba's; the decorator only
 records the options.  On a kernel's first call numba is imported and, in the kernel's module, ``prange``
 becomes numba's and every deferred kernel a numba dispatcher (so kernels that call kernels compile as
@@ -14,8 +14,13 @@ from __future__ import annotations
 import functools
 import threading
 
-SMALL = 1 << 18   # rows under which a kernel with a numpy path takes it (numpy's cost < numba's 0.4 s start)
+# Rows under which a kernel with a numpy path takes it, until numba has started (``use_kernel``).  Measured
+# on ogre.obj's vertex bake (311k taps, 187k nodes; 2 cores): numba's start (its import and the cached
+# kernels' load) costs about 1.3 s, the numpy paths 0.7 s more than the warm kernels; the slowest of them,
+# calcAO's march, 0.55 us a tap more: 1M taps still cost less than the start.
+SMALL = 1 << 20
 
+_started = False  # numba imported and a kernel made (then every kernel is cheap to call)
 prange = range    # outside a kernel; numba's prange inside one (set when the kernel compiles)
 _LOCK = threading.RLock()  # a threaded scheduler's workers may call a kernel first at the same time
 
@@ -44,8 +49,10 @@ class Deferred:
 def _compile_module(names: dict) -> None:
     """Give every deferred kernel of the module whose globals are ``names`` its numba dispatcher, and put the
     dispatchers (of its own kernels and of those it imported) in its globals, where numba resolves calls."""
+    global _started
     import numba
 
+    _started = True
     if names.get("prange") is range:
         names["prange"] = numba.prange
     own = {name: value for name, value in names.items() if isinstance(value, Deferred)
@@ -56,6 +63,13 @@ def _compile_module(names: dict) -> None:
             names[name] = made[id(value)] if id(value) in made else value.dispatcher()  # another module's
     for value in own.values():  # published last: another thread sees a dispatcher only once names are set
         value._dispatcher = made[id(value)]
+
+
+def use_kernel(rows: int) -> bool:
+    """Whether a kernel with a numpy path should run compiled on ``rows`` rows: from ``SMALL`` on, or at
+    any size once numba has started in this process (a batch's later files, a bake's later stages).  The
+    two paths give the same results, bit for bit (tests/test_jit.py)."""
+    return rows >= SMALL or _started
 
 
 def njit(**options):

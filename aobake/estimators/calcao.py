@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.jit import SMALL, njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.estimators.base import AoResult
 from aobake.fields import Field
 from aobake.fields.grid import SdfGrid, trilinear_at
@@ -71,7 +71,7 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
     live = np.flatnonzero(np.ones(n, bool) if active is None else active)
     evaluations = 0
     grid = getattr(field, "main", field)  # a GridPair's main grid: its extra cells are read below
-    if isinstance(grid, SdfGrid) and live.size and (march is not None or live.size * len(heights) >= SMALL):
+    if isinstance(grid, SdfGrid) and live.size and (march is not None or use_kernel(live.size * len(heights))):
         # (fewer taps: the loop below, the same results, without numba's start)
         evaluations, live = _fused(grid, points, normals, heights, live, occ, lift, s, falloff, strength,
                                    march or _march)

@@ -122,6 +122,16 @@ class ExactSdf:
             w[near] = self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0)
         return w
 
+    def clear_sign(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``sign`` at local points from the cheap expansion alone, and where that is certain (its
+        magnitude more than ``SIGN_MARGIN`` from 1/2).  Left uncertain: points where the winding number
+        itself is near 1/2, around the rims of open shells (on an open CAD part, ADIS16480.STL, a fifth of
+        its taps, whose full evaluation costs 150 us each)."""
+        if self.winding is None:
+            return np.ones(len(points)), np.ones(len(points), bool)
+        w = self.winding.winding_number(np.ascontiguousarray(points, np.float64), 1.0)
+        return inside_sign(w), np.abs(np.abs(w) - 0.5) >= SIGN_MARGIN
+
     def _closest_points(self):
         """The bounded closest-point scene of the faces (``geometry.closest``: the one the projection built
         for the same mesh, if any), built on first use; None without fcpw or faces."""

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aobake.core.budget import DENSE_LIMIT
-from aobake.core.jit import SMALL, njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.fields.exact import ExactSdf
 from aobake.fields.signs import grid_signs
 from aobake.fields.tapfield import TapField
@@ -85,7 +85,7 @@ class SdfGrid:
         local = np.ascontiguousarray((np.asarray(points, np.float64) - self.center - self.origin) / self.cell)
         out = np.empty(len(local))
         lookup = self.lookup if self.lookup is not None else np.zeros(0, np.int32)
-        read = _trilinear if len(local) >= SMALL else _trilinear_numpy  # (numba's start costs more below)
+        read = _trilinear if use_kernel(len(local)) else _trilinear_numpy  # (numba's start costs more below)
         read(local, np.asarray(self.shape, np.int64), self.cells, lookup, self.corners, self.values, out)
         return out
 
@@ -232,15 +232,22 @@ def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndar
                     heights: np.ndarray, limit: int = 4096) -> float:
     """The share of (up to ``limit`` samples') taps where the grid reads the wrong side of a surface by
     more than a quarter cell: walls thinner than a cell, whose inside the grid can't hold (near a
-    crease the grid may also flip a sign, but only by a hair)."""
+    crease the grid may also flip a sign, but only by a hair).
+
+    Only taps whose side is certain count (``ExactSdf.clear_sign``): a thin wall's inside has a winding
+    number near 1 and its outside near 0, while a tap whose winding number is near 1/2 (beside an open
+    shell's rim) is on no side a thin wall could hide; computing those at full accuracy cost ADIS16480.STL's
+    vertex bake 0.55 of this check's 0.85 s."""
     if not len(points):
         return 0.0
     pick = np.linspace(0, len(points) - 1, min(len(points), limit)).astype(np.int64)
     taps = (points[pick][None] + heights[:, None, None] * normals[pick][None]).reshape(-1, 3)
     g = grid(taps)
-    e = exact.band(taps - exact.center, float(np.abs(heights).max()) + 2 * grid.cell)  # taps are within reach
-    wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4)
-    return float(wrong.mean())
+    local = taps - exact.center
+    sign, certain = exact.clear_sign(local)
+    e = exact.unsigned_band(local, float(np.abs(heights).max()) + 2 * grid.cell) * sign  # taps are within reach
+    wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4) & certain
+    return float(wrong.sum() / max(1, certain.sum()))
 
 
 def _check_grid_memory(points: np.ndarray, radius: float, taps_per_point: int, cell_ratio: float) -> None:
@@ -264,8 +271,8 @@ def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
 
 def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:
     """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major): numpy's for fewer
-    than ``SMALL`` taps, else the kernel's (the same arithmetic, the same keys)."""
-    if len(points) * len(heights) < SMALL:
+    while ``use_kernel`` says no, else the kernel's (the same arithmetic, the same keys)."""
+    if not use_kernel(len(points) * len(heights)):
         tap = points[:, None, :] + heights[None, :, None] * normals[:, None, :]
         c = np.floor(((tap - center) - origin) / cell).astype(np.int64)
         return (c[..., 0] + shape[0] * (c[..., 1] + shape[1] * c[..., 2])).ravel()
@@ -276,7 +283,7 @@ def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.
 
 def _mark_cells_of_taps(points, normals, heights, center, origin, cell, shape, mark) -> None:
     """mark[key] = True at the cell key of every tap (``_cells_of_taps``'s keys), without storing them."""
-    if len(points) * len(heights) < SMALL:
+    if not use_kernel(len(points) * len(heights)):
         mark[_cells_of_taps(points, normals, heights, center, origin, cell, shape)] = True
     else:
         _tap_marks(points, normals, heights, center, origin, cell, np.asarray(shape, np.int64), mark)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core.budget import DENSE_LIMIT
-from aobake.core.jit import SMALL, njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.fields.exact import ExactSdf, inside_sign
 
 NEAR_CELLS = 2.0    # grid nodes nearer a surface than this many cells get their own winding number (grid_signs)
@@ -36,7 +36,7 @@ def grid_signs(exact: ExactSdf, ijk: np.ndarray, distance: np.ndarray, origin: n
     ijk = np.ascontiguousarray(ijk, np.int64)
     free = (distance >= NEAR_CELLS * cell) & (ijk & 1).astype(bool).any(axis=1)
     mark = np.zeros(int(np.prod(span)), np.bool_)
-    small = len(ijk) < SMALL  # (numpy's passes, the kernels' result: numba's start costs more here)
+    small = not use_kernel(len(ijk))  # (numpy's passes, the kernels' result: numba's start costs more here)
     (_mark_sign_nodes_numpy if small else _mark_sign_nodes)(ijk, free, span, mark)
     needed = np.flatnonzero(mark)
     del mark

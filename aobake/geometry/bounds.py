@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.jit import SMALL, njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 
 
 def row_bounds(points: np.ndarray) -> np.ndarray:
@@ -14,7 +14,7 @@ def row_bounds(points: np.ndarray) -> np.ndarray:
     2048^2 bake's 2.2M texel points: 30 -> 5 ms), numpy's for a column holding a NaN or an infinity; under
     it one strided numpy pass per column, 4x faster than ``min(axis=0)`` on millions of rows.
     """
-    if len(points) >= SMALL and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3:
+    if use_kernel(len(points)) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3:
         blocks = np.empty((BOUNDS_BLOCKS, 3, 3))
         _bounds_kernel(points, blocks)
         out = np.stack([blocks[:, 0].min(axis=0), blocks[:, 1].max(axis=0)])

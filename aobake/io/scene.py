@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aobake.core.jit import SMALL, njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.geometry.bounds import row_bounds
 from aobake.io.gltf import Document
 
@@ -139,7 +139,7 @@ class Scene:
 
     @cached_property
     def _face_cross(self) -> np.ndarray:
-        if len(self.faces) < SMALL:  # no kernel: numba's start-up costs more than np.cross here
+        if not use_kernel(len(self.faces)):  # no kernel: numba's start-up costs more than np.cross here
             v = self.vertices
             a = v[self.faces[:, 0]]
             out = np.cross(v[self.faces[:, 1]] - a, v[self.faces[:, 2]] - a)
