@@ -42,11 +42,12 @@ def test_kernels_run_from_small_rows_on_or_once_numba_has_started():
     assert done.stdout.split() == ["False", "True", "[[1.0,", "1.0,", "1.0]]"], done.stdout + done.stderr
 
 
-@pytest.mark.parametrize("name, field", [("spot/spot_triangulated.obj", "taps"), ("alligator.obj", "grid")])
-def test_a_small_vertex_bake_never_imports_numba(name, field, tmp_path):
-    out = tmp_path / "out.glb"  # (auto takes the exact taps for the cow, a grid for the alligator's sheet)
-    code = ("import json, sys, aobake; "
-            f"r = aobake.bake({str(asset(name))!r}, {str(out)!r}); "
+@pytest.mark.parametrize("name, method, field", [("spot/spot_triangulated.obj", "auto", "taps"),
+                                                ("alligator.obj", "auto", "taps"), ("alligator.obj", "grid", "grid")])
+def test_a_small_vertex_bake_never_imports_numba(name, method, field, tmp_path):
+    out = tmp_path / "out.glb"  # (auto takes the exact taps for the cow and the alligator's sheet: its grid's
+    code = ("import json, sys, aobake; "  # 15k nodes and thin-wall check's 16k exact reads cost more than 16k taps)
+            f"r = aobake.bake({str(asset(name))!r}, {str(out)!r}, method={method!r}); "
             "print(json.dumps([('numba' in sys.modules), r.counts['samples'], r.counts.get('tap_field', False)]))")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     numba_loaded, samples, taps = json.loads(done.stdout.strip().splitlines()[-1])

@@ -24,6 +24,7 @@ from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_
 # bakes of the shared assets: median 1.07 (0.52 to 2.34); at 1.0 auto picks the faster field on 8 of the 9
 # (the alligator's grid costs 0.22 s against its taps' 0.12 s).
 TAP_COST = 1.0
+THIN_CHECK_SAMPLES = 4096  # samples whose taps a grid's thin-wall check reads exactly (``thin_wall_share``)
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
@@ -143,7 +144,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
     ``points`` are (N, 3); ``normals`` the directions d: (N, 3), (P, N, 3) or a ``TapPattern`` (P sets
     of N, made one at a time); ``heights`` the K tap distances.  The N x P x K taps are never stored, only
     the keys of their cells.  ``taps_if_fewer``: a ``TapField`` instead where the taps cost no more than
-    the grid's nodes (``TAP_COST``).
+    the grid's nodes and its thin-wall check's exact reads (``TAP_COST``; the check reads as many values as
+    the taps themselves on a small bake: the alligator's sheet, 16k taps, 12k nodes).
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     count, direction = _direction_sets(normals)
@@ -178,7 +180,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
         cells = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         nodes, corners = np.unique((cells[:, None] + offsets[None, :]).ravel(), return_inverse=True)
         corners = corners.reshape(-1, 8).astype(np.int64)
-    if taps_if_fewer and taps * TAP_COST <= len(nodes):
+    checked = min(len(points), THIN_CHECK_SAMPLES) * len(heights)
+    if taps_if_fewer and taps * TAP_COST <= len(nodes) + checked:
         return TapField(exact, reach, len(nodes), dense)
     ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
     node_pos = ijk * cell + origin
@@ -229,7 +232,7 @@ def auto_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius:
 
 
 def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndarray, normals: np.ndarray,
-                    heights: np.ndarray, limit: int = 4096) -> float:
+                    heights: np.ndarray, limit: int = THIN_CHECK_SAMPLES) -> float:
     """The share of (up to ``limit`` samples') taps where the grid reads the wrong side of a surface by
     more than a quarter cell: walls thinner than a cell, whose inside the grid can't hold (near a
     crease the grid may also flip a sign, but only by a hair).
