@@ -41,7 +41,7 @@ def crops(path: Path, size: int, rays: int) -> list[tuple[str, str]]:
     from aobake.io.image import encode_png
     from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.estimators.raytrace import lift_directions, raytrace_ao
     from aobake.core.settings import DEFAULTS
     from aobake.sampling.texels import ao_images
 
@@ -54,7 +54,7 @@ def crops(path: Path, size: int, rays: int) -> list[tuple[str, str]]:
         "default": evaluate(scene, s, base, radius),
         "exact": evaluate(scene, s, base.replace(method="exact"), radius),
         "ray-traced": raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active,
-                                  seed=1).ao,
+                                  seed=1, lift=lift_directions(s)).ao,
     }
     pictures = {k: ao_images(where.texels, v, where.plan, base.texture_padding)[0] for k, v in images.items()}
     covered = pictures["default"].covered

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from aobake.core.settings import DEFAULTS  # noqa: E402
-from aobake.estimators.raytrace import raytrace_ao  # noqa: E402
+from aobake.estimators.raytrace import lift_directions, raytrace_ao  # noqa: E402
 from aobake.io.load import load_scene  # noqa: E402
 from aobake.pipeline import resolve_radius  # noqa: E402
 from aobake.tools.study import _Samples, evaluate, machine  # noqa: E402
@@ -93,7 +93,8 @@ def run(name, texture, reference_rays):
     occluders = scene.occluder_faces(False)
 
     def rays(k, seed):
-        return raytrace_ao(scene.vertices, occluders, s.points, s.normals, radius, k, on, seed=seed).ao
+        return raytrace_ao(scene.vertices, occluders, s.points, s.normals, radius, k, on, seed=seed,
+                           lift=lift_directions(s)).ao
 
     ref = rays(reference_rays, 1)
     t = time.perf_counter()

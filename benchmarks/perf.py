@@ -99,7 +99,7 @@ def peer(path: Path, size: int, rays: int, seed: int = 0) -> dict:
     from aobake.io.image import encode_png
     from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.estimators.raytrace import lift_directions, raytrace_ao
     from aobake.sampling.vertices import vertex_samples
     from aobake.core.settings import DEFAULTS
     from aobake.sampling.texels import ao_images, texel_samples
@@ -115,7 +115,7 @@ def peer(path: Path, size: int, rays: int, seed: int = 0) -> dict:
         texels = texel_samples(scene, plan, vertices.normals)
         samples = texels.samples
     ao = raytrace_ao(scene.vertices, scene.faces, samples.points, samples.normals, radius, rays,
-                     active=samples.active, seed=seed).ao
+                     active=samples.active, seed=seed, lift=lift_directions(samples)).ao
     if texels is not None:
         for image in ao_images(texels, ao, plan, settings.texture_padding):
             encode_png(image.values)
@@ -136,7 +136,7 @@ def noise_free_rays(path: Path, limit: float = NOISE_LIMIT) -> dict:
     deviation for Gaussian noise: it understated the noise; both are recorded.)"""
     from aobake.io.load import load_scene
     from aobake.pipeline import resolve_radius
-    from aobake.estimators.raytrace import raytrace_ao
+    from aobake.estimators.raytrace import lift_directions, raytrace_ao
     from aobake.sampling.vertices import vertex_samples
     from aobake.core.settings import DEFAULTS
 
@@ -145,8 +145,10 @@ def noise_free_rays(path: Path, limit: float = NOISE_LIMIT) -> dict:
     radius = resolve_radius(DEFAULTS, scene)
     seen, mean_abs = {}, {}
     for rays in (64, 256, 1024, 4096):  # squares: the stratified counts (others are plain random)
-        a = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=1).ao
-        b = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=2).ao
+        a = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=1,
+                        lift=lift_directions(s)).ao
+        b = raytrace_ao(scene.vertices, scene.faces, s.points, s.normals, radius, rays, s.active, seed=2,
+                        lift=lift_directions(s)).ao
         diff = (a - b)[s.active]
         seen[rays] = float(np.sqrt(np.mean(diff ** 2) / 2))
         mean_abs[rays] = float(np.abs(diff).mean() / np.sqrt(2))

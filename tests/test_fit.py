@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 import aobake
 from aobake.estimators.fit import FIT_SAMPLES, fit_to_rays, monotone_map
-from aobake.estimators.raytrace import raytrace_ao
+from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.io.load import load_scene
 from aobake.pipeline import resolve_radius
 from aobake.core.settings import DEFAULTS
@@ -53,7 +53,7 @@ def _reference(scene, rays=1024):
     samples = vertex_samples(scene)
     radius = resolve_radius(DEFAULTS, scene)
     ao = raytrace_ao(scene.vertices, scene.occluder_faces(False), samples.points, samples.normals, radius, rays,
-                     samples.active, seed=1).ao
+                     samples.active, seed=1, lift=lift_directions(samples)).ao
     return ao, samples.active
 
 

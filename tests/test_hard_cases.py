@@ -232,3 +232,58 @@ def test_zero_and_non_finite_normals_are_recomputed(tmp_path):
     assert np.isfinite(a).all()
     assert np.abs(a[:3] - b[:3]).max() < 1e-6
     assert any("3 normal(s) zero or not finite: recomputed" in w for w in report.warnings)
+
+
+def _flat_step(tmp_path):
+    """A floor (z = 0, x in [0, 10], normal +z) and a wall rising from its edge (x = 0, normal +x), one
+    part, flat shaded: the edge's vertices are split, one copy per face with that face's normal."""
+    ys = [-10.0, -1.0, 0.0, 1.0, 10.0]
+    floor = np.array([(x, y, 0.0) for y in ys for x in (0.0, 10.0)])
+    wall = np.array([(0.0, y, z) for y in ys for z in (0.0, 10.0)])
+    strips = [(2 * k, 2 * k + 1, 2 * k + 3, 2 * k + 2) for k in range(len(ys) - 1)]
+    faces = [(a, b, c) for a, b, c, d in strips] + [(a, c, d) for a, b, c, d in strips]
+    faces += [(len(floor) + a, len(floor) + d, len(floor) + c) for a, b, c, d in strips]
+    faces += [(len(floor) + a, len(floor) + c, len(floor) + b) for a, b, c, d in strips]
+    normals = np.vstack([np.tile([0.0, 0.0, 1.0], (len(floor), 1)), np.tile([1.0, 0.0, 0.0], (len(wall), 1))])
+    path = write_gltf(tmp_path / "step.glb", [dict(vertices=np.vstack([floor, wall]), faces=np.array(faces),
+                                                   normals=normals)])
+    edge = [2, 4, 6] + [len(floor) + i for i in (2, 4, 6)]  # the floor's and the wall's copies at y = -1, 0, 1
+    return path, edge
+
+
+def test_rays_from_a_hard_edge_vertex_see_the_other_face_as_a_ray_tracer_should(tmp_path):
+    """A vertex of a concave 90-degree edge sees half its hemisphere (the other face blocks the rest):
+    AO 1/2 exactly, by symmetry.  Lifted along its own normal the copy stayed in the other face's plane and
+    Embree counted every ray as a hit at t = 0 (AO 0); the rays now start off both faces (the mean normal
+    of the position).  kenney-city's building, all hard edges: its vertex AO read 0.396 against 0.550."""
+    from aobake import compute_ao
+
+    path, edge = _flat_step(tmp_path)
+    ao = compute_ao(path, DEFAULTS.replace(method="raytrace", rays=1024, radius=1.0)).vertex_ao
+    assert np.abs(ao[edge] - 0.5).max() < 0.02, ao[edge]
+    cones = compute_ao(path, DEFAULTS.replace(method="cones", radius=1.0)).vertex_ao  # (its hidden rays: the same)
+    assert np.isfinite(cones).all() and ((0 <= cones) & (cones <= 1)).all()
+
+
+def test_rays_from_a_convex_hard_edge_vertex_are_free():
+    """A flat-shaded cube alone: every vertex's hemisphere (about its face's normal) is free of the cube."""
+    import trimesh
+
+    from aobake.estimators.raytrace import lift_directions, raytrace_ao
+    from aobake.sampling.vertices import Samples
+
+    cube = trimesh.creation.box()
+    cube.unmerge_vertices()
+    corners = np.hstack([cube.vertices[cube.faces.ravel()], np.repeat(cube.face_normals, 3, axis=0)])
+    corners = np.unique(corners.round(9), axis=0)  # 24 vertices: each corner once per face, as a file has them
+    points, normals = corners[:, :3], corners[:, 3:]
+    samples = Samples(points, normals, np.ones(len(points), bool), part=np.zeros(len(points), np.int64),
+                      at_vertices=True)
+    lift = lift_directions(samples)
+    assert np.allclose(np.abs(lift), 1 / np.sqrt(3))  # a corner's three faces: the diagonal
+    ao = raytrace_ao(np.asarray(cube.vertices), np.asarray(cube.faces), points, normals, 0.5, 256, lift=lift).ao
+    assert (ao == 1.0).all()
+    turned = Samples(points, -normals, np.ones(len(points), bool), part=np.zeros(len(points), np.int64),
+                     at_vertices=True)
+    lift = lift_directions(turned)  # the mean of turned normals leans with them: still off the surface
+    assert ((lift * -normals).sum(axis=1) > 0).all()

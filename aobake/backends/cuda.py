@@ -19,6 +19,7 @@ from aobake.core.errors import ResourceError
 from aobake.estimators.base import AoResult
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
+from aobake.estimators.raytrace import lift_directions
 from aobake.geometry.rays import OFFSET
 
 INSTALL = "pip install 'aobake[cuda]' (CuPy for CUDA 12; with a CUDA 13 driver: pip install cupy-cuda13x)"
@@ -105,5 +106,6 @@ class GpuRayTraced:
         on = np.flatnonzero(samples.active)
         if len(faces) and len(on):
             center, bvh = self._bvh(vertices, faces)
-            ao[on] = bvh.visible(samples.points - center, samples.normals, on, radius, settings.rays, OFFSET)
+            ao[on] = bvh.visible(samples.points - center, samples.normals, on, radius, settings.rays, OFFSET,
+                                 lifts=lift_directions(samples))
         return AoResult(ao=ao, evaluations=int(len(on) * settings.rays), stopped=0)

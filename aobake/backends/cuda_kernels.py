@@ -85,21 +85,23 @@ class GpuClosest:
         return out
 
     def visible(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, radius: float, rays: int,
-                offset: float, seed: int = 0) -> np.ndarray:
+                offset: float, seed: int = 0, lifts: np.ndarray | None = None) -> np.ndarray:
         """(len(rows),) the share of ``rays`` cosine-weighted rays from ``points[rows]`` (centred as the
-        vertices, lifted ``offset`` radii along the normal) that meet no triangle within ``radius``."""
+        vertices, lifted ``offset`` radii along ``lifts``, default the normals) that meet no triangle within
+        ``radius``."""
         import cupy as cp
 
         side = int(round(np.sqrt(rays)))
         side = side if side * side == rays else 0
         p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
+        lift = n if lifts is None else cp.asarray(np.ascontiguousarray(lifts, np.float64))
         out = np.empty(len(rows))
         chunk = max(1, CHUNK * 16 // max(rays, 1))
         for start in range(0, len(rows), chunk):
             r = cp.asarray(np.asarray(rows[start:start + chunk], np.int64))
             o = cp.empty(len(r))
             _launch("visible", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
-                    r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
+                    lift, r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
                     np.uint32(seed), o)
             out[start:start + len(r)] = cp.asnumpy(o)
         return out

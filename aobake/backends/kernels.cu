@@ -199,7 +199,8 @@ __device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, flo
 // The share of ``rays`` cosine-weighted rays (stratified on a side x side grid when rays is a square,
 // jittered by a counter hash of (seed, sample, ray): deterministic) that leave p within ``radius``.
 __global__ void visible(const float* tri, const long long* order, int n, const int* left, const int* right,
-                        const float* box, const double* points, const double* normals, const long long* rows, int m,
+                        const float* box, const double* points, const double* normals, const double* lifts,
+                        const long long* rows, int m,
                         int rays, int side, float radius, float offset, unsigned int seed, double* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
@@ -210,8 +211,10 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
     double tl = sqrt(tx * tx + ty * ty + tz * tz);
     tx /= tl; ty /= tl; tz /= tl;
     double bx = ny * tz - nz * ty, by = nz * tx - nx * tz, bz = nx * ty - ny * tx;
-    float ox = (float)(points[3 * i] + nx * offset * radius), oy = (float)(points[3 * i + 1] + ny * offset * radius);
-    float oz = (float)(points[3 * i + 2] + nz * offset * radius);
+    // lifted along ``lifts`` (estimators.raytrace.lift_directions), as the CPU's rays are
+    float ox = (float)(points[3 * i] + lifts[3 * i] * offset * radius);
+    float oy = (float)(points[3 * i + 1] + lifts[3 * i + 1] * offset * radius);
+    float oz = (float)(points[3 * i + 2] + lifts[3 * i + 2] * offset * radius);
     int open = 0;
     int stack[STACK];
     for (int j = 0; j < rays; j++) {

@@ -37,7 +37,7 @@ from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
 from aobake.analysis.hidden import hidden_samples
-from aobake.estimators.raytrace import raytrace_ao
+from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
 from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
@@ -62,6 +62,7 @@ class Cones:
         hidden = hidden_samples(occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
                                 samples.active, radius, float(cone_steps(radius, settings.cone_steps)[0]))
         fits = ()
+        lift = lift_directions(samples) if settings.fit_rays or len(hidden.rows) else None
         if settings.fit_rays:  # the field's own samples (not the hidden ones, ray traced below)
             seen = samples.active.copy()
             seen[hidden.rows] = False
@@ -69,13 +70,14 @@ class Cones:
             def trace(rows):
                 return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows],
                                    samples.normals[rows], radius, settings.fit_rays, seed=FIT_SEED,
-                                   built=hidden.scene).ao
+                                   built=hidden.scene, lift=lift[rows]).ao
             fit = fit_to_rays(ao, np.flatnonzero(seen), trace, settings.fit_rays)
             ao[seen] = fit(ao[seen])
             fits = (fit.describe(),)
         if len(hidden.rows):
             ao[hidden.rows] = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[hidden.rows],
-                                          samples.normals[hidden.rows], radius, HIDDEN_RAYS, built=hidden.scene).ao
+                                          samples.normals[hidden.rows], radius, HIDDEN_RAYS, built=hidden.scene,
+                                          lift=lift[hidden.rows]).ao
         if settings.sky:
             ao = ao * (0.5 + 0.5 * (samples.normals @ np.asarray(settings.up_vector, np.float64)))
             ao[~samples.active] = 1.0

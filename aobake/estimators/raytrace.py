@@ -31,13 +31,46 @@ class RayTraced:
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
-                           settings.rays, samples.active)
+                           settings.rays, samples.active, lift=lift_directions(samples))
+
+
+def lift_directions(samples) -> np.ndarray:
+    """Along what each sample's rays start off the surface (``OFFSET`` radii): a vertex sample's the mean of
+    the probe normals of the samples at its exact position within its part, its own normal where that mean
+    leans away from it (a turned normal) or vanishes; other samples' their normals.
+
+    A vertex of a hard edge is split, one copy per face group, each with its face's normal.  Lifted along
+    its own normal, a copy stays in the plane of the other face, and every ray "hits" that face at t = 0:
+    Embree counts those (the truck's vertex AO read 0.573 where a ray test without them gave 0.665).  Lifted
+    along the mean normal it is off both faces: at a convex edge the hemisphere is free of the other face,
+    as it is at the edge itself, and at a concave one the rays into the other face meet it."""
+    normals = samples.normals
+    if not samples.at_vertices or not len(normals):
+        return normals
+    from aobake.sampling.vertices import _groups_of_equal_rows
+
+    part = np.zeros(len(normals)) if samples.part is None else samples.part.astype(np.float64)
+    group = _groups_of_equal_rows(np.column_stack([part, samples.points]))
+    if group.max() + 1 == len(group):  # no shared positions
+        return normals
+    mean = np.zeros((int(group.max()) + 1, 3))
+    for axis in range(3):
+        mean[:, axis] = np.bincount(group, weights=normals[:, axis], minlength=len(mean))
+    lift = mean[group]
+    length = np.linalg.norm(lift, axis=1)
+    good = (length > 1e-9) & ((lift * normals).sum(axis=1) > 1e-6 * np.maximum(length, 1e-300))
+    lift[good] /= length[good, None]
+    lift[~good] = normals[~good]
+    return lift
 
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
-                rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None) -> AoResult:
+                rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None,
+                lift: np.ndarray | None = None) -> AoResult:
     """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces); ``built``:
-    their ``embree_scene`` if the caller has it."""
+    their ``embree_scene`` if the caller has it; ``lift``: the directions the rays' origins are lifted
+    along (``lift_directions``; default the normals)."""
+    lift = normals if lift is None else lift
     scene, center = built if built is not None else embree_scene(vertices, faces)
     n = len(points)
     on = np.flatnonzero(np.ones(n, bool) if active is None else active)
@@ -47,7 +80,7 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         if len(faces):
-            ao[idx] = _visible(scene, points[idx] - center, normals[idx], radius, rays, rng)
+            ao[idx] = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng)
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0)
 
 
@@ -78,9 +111,9 @@ def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, 
     return np.matmul(local, frame)
 
 
-def _visible(scene, points, normals, radius, rays, rng):
+def _visible(scene, points, normals, lift, radius, rays, rng):
     dirs = cosine_directions(normals, rays, rng, np.float32).reshape(-1, 3)
-    origins = np.repeat((points + normals * (OFFSET * radius)).astype(np.float32), rays, axis=0)
+    origins = np.repeat((points + lift * (OFFSET * radius)).astype(np.float32), rays, axis=0)
     hit = scene.run(origins, dirs,
                     dists=np.full(len(origins), radius, np.float32), query="OCCLUDED")
     return 1.0 - (np.asarray(hit).reshape(-1, rays) != -1).mean(axis=1)

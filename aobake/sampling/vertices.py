@@ -31,6 +31,7 @@ class Samples:
     repaired: how many file normals were zero/non-finite and were recomputed.
     unusable: how many used vertices had no usable normal at all.
     part:     (N,) int64 index into ``Scene.parts`` of each sample's part (None: not known).
+    at_vertices: one sample per mesh vertex, so samples may share a position (hard edges, UV seams).
     """
 
     points: np.ndarray
@@ -39,6 +40,7 @@ class Samples:
     repaired: int = 0
     unusable: int = 0
     part: np.ndarray | None = None
+    at_vertices: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.points)
@@ -71,7 +73,7 @@ def vertex_samples(scene: Scene) -> Samples:
     normals[~usable] = 0.0
     part = np.repeat(np.arange(len(scene.parts)), [p.vertex_count for p in scene.parts])
     return Samples(points=scene.vertices.copy(), normals=normals, active=usable,
-                   repaired=repaired, unusable=int((used & ~usable).sum()), part=part)
+                   repaired=repaired, unusable=int((used & ~usable).sum()), part=part, at_vertices=True)
 
 
 def largest_face_normal(scene: Scene) -> np.ndarray:

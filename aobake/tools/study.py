@@ -38,7 +38,7 @@ from aobake.analysis.shells import classify_parts
 from aobake.backends import estimator_for
 from aobake.core.settings import DEFAULTS, BakeSettings
 from aobake.estimators.base import evaluate as evaluate_stage
-from aobake.estimators.raytrace import raytrace_ao
+from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.build import build_field, exact_sdf
 from aobake.fields.exact import ExactSdf
 from aobake.io.load import load_scene
@@ -161,7 +161,7 @@ def study(path: str | Path, texture: int | None = None, configs: list[Config] | 
     t0 = time.perf_counter()
     s1 = located[1].samples
     ref_rt = raytrace_ao(scene.vertices, scene.occluder_faces(False), s1.points, s1.normals, radius,
-                         reference_rays, s1.active, seed=1).ao  # not the configurations' seed
+                         reference_rays, s1.active, seed=1, lift=lift_directions(s1)).ao  # not the configurations' seed
     keys, ref_rt_values = located[1].values(ref_rt)
     say(f"ray-traced reference ({reference_rays} rays): {time.perf_counter() - t0:.1f} s")
     exact = exact_sdf(scene, base, classify_parts(scene, base))
