@@ -57,7 +57,7 @@ def make_report(scene, samples, occlusions, result, written, settings, radius, t
     return BakeReport(
         input=str(scene.source), outputs=tuple(str(p) for p in written.files), settings=settings.to_dict(),
         radius=radius, counts=counts, timings=dict(times),
-        ao={"min": float(values.min()), "mean": float(values.mean()), "max": float(values.max())},
+        ao=_summary(values),
         warnings=tuple(warnings), changes=written.changes,
         uv=tuple(g.describe() for g in plan.groups) if plan else ())
 
@@ -91,3 +91,10 @@ def _summed(counts: list[dict]) -> dict:
             if isinstance(value, int) and not isinstance(value, bool) and isinstance(out.get(key), int):
                 out[key] += value
     return out
+
+
+def _summary(values: np.ndarray) -> dict:
+    """min, mean and max of the AO values, the mean kept between them (numpy's mean of values equal to
+    the last bits can round past the max: the alligator's 3,208 values of 1 - 7e-9)."""
+    lo, hi = float(values.min()), float(values.max())
+    return {"min": lo, "mean": min(max(float(values.mean()), lo), hi), "max": hi}

@@ -102,3 +102,13 @@ def test_the_command_line_calls_the_api(tmp_path, monkeypatch):
     result = CliRunner().invoke(main, ["bake", str(SAMPLE), str(tmp_path / "o.glb"), "--taps", "7", "-q"])
     assert result.exit_code == 0, result.output
     assert len(calls) == 1 and calls[0].taps == 7
+
+
+def test_the_reports_mean_stays_between_min_and_max():
+    """numpy's mean of 3,208 equal values (the alligator's AO by its exact taps) rounds past their max."""
+    from aobake.report import _summary
+
+    values = np.full(3208, 0.9999999926136574)
+    assert values.mean() > values.max()  # (the rounding this guards against)
+    summary = _summary(values)
+    assert summary["min"] <= summary["mean"] <= summary["max"] == values.max()
