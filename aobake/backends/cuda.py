@@ -17,9 +17,9 @@ import numpy as np
 from aobake.core import registry
 from aobake.core.errors import ResourceError
 from aobake.estimators.base import AoResult
+from aobake.estimators.raytrace import lift_directions
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
-from aobake.estimators.raytrace import lift_directions
 from aobake.geometry.rays import OFFSET
 
 INSTALL = "pip install 'aobake[cuda]' (CuPy for CUDA 12; with a CUDA 13 driver: pip install cupy-cuda13x)"

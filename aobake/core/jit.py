@@ -16,7 +16,7 @@ import threading
 
 # Rows under which a kernel with a numpy path takes it, until numba has started (``use_kernel``).  Measured
 # on ogre.obj's vertex bake (311k taps, 187k nodes; 2 cores): numba's start (its import and the cached
-# kernels' load) costs about 1.3 s, the numpy paths 0.7 s more than the warm kernels; the slowest of them,
+# kernels' load) costs about 1 s, the numpy paths 0.7 s more than the warm kernels; the slowest of them,
 # calcAO's march, 0.55 us a tap more: 1M taps still cost less than the start.
 SMALL = 1 << 20
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from aobake.estimators.base import AoResult
 from aobake.geometry.rays import OFFSET, embree_scene
+from aobake.sampling.vertices import groups_of_equal_rows
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
 
@@ -47,10 +48,8 @@ def lift_directions(samples) -> np.ndarray:
     normals = samples.normals
     if not samples.at_vertices or not len(normals):
         return normals
-    from aobake.sampling.vertices import _groups_of_equal_rows
-
     part = np.zeros(len(normals)) if samples.part is None else samples.part.astype(np.float64)
-    group = _groups_of_equal_rows(np.column_stack([part, samples.points]))
+    group = groups_of_equal_rows(np.column_stack([part, samples.points]))
     if group.max() + 1 == len(group):  # no shared positions
         return normals
     mean = np.zeros((int(group.max()) + 1, 3))

@@ -105,19 +105,19 @@ class ExactSdf:
         """-1 inside (|winding number| > 1/2), +1 outside, at local points."""
         return inside_sign(self.winding_number(points))
 
-    def winding_number(self, points: np.ndarray) -> np.ndarray:
+    def winding_number(self, points: np.ndarray, settle: bool = True) -> np.ndarray:
         """The generalized winding number of the solid at local points (0 everywhere without one).
 
         The fast winding number's cheaper expansion (accuracy 1: 4x faster on the truck's large
         triangles; its error there under 0.24) is re-evaluated at libigl's default accuracy wherever its
         magnitude falls within ``SIGN_MARGIN`` of the 1/2 threshold, so only values that could flip the
-        sign pay the full cost.
+        sign pay the full cost; ``settle=False``: the cheap values alone.
         """
         if self.winding is None:
             return np.zeros(len(points))
         q = np.ascontiguousarray(points, np.float64)
         w = self.winding.winding_number(q, 1.0)
-        near = np.abs(np.abs(w) - 0.5) < SIGN_MARGIN
+        near = _doubtful(w) if settle else np.zeros(0, bool)
         if near.any():
             w[near] = self.winding.winding_number(np.ascontiguousarray(q[near]), 2.0)
         return w
@@ -127,10 +127,8 @@ class ExactSdf:
         magnitude more than ``SIGN_MARGIN`` from 1/2).  Left uncertain: points where the winding number
         itself is near 1/2, around the rims of open shells (on an open CAD part, ADIS16480.STL, a fifth of
         its taps, whose full evaluation costs 150 us each)."""
-        if self.winding is None:
-            return np.ones(len(points)), np.ones(len(points), bool)
-        w = self.winding.winding_number(np.ascontiguousarray(points, np.float64), 1.0)
-        return inside_sign(w), np.abs(np.abs(w) - 0.5) >= SIGN_MARGIN
+        w = self.winding_number(points, settle=False)
+        return inside_sign(w), ~_doubtful(w)
 
     def _closest_points(self):
         """The bounded closest-point scene of the faces (``geometry.closest``: the one the projection built
@@ -156,6 +154,11 @@ class ExactSdf:
         q = np.ascontiguousarray(points, np.float64)
         d2, _, _ = self.tree().squared_distance(self.vertices, self.faces, q)
         return np.sqrt(np.maximum(d2, 0.0))
+
+
+def _doubtful(w: np.ndarray) -> np.ndarray:
+    """Where the cheap expansion's winding number could lie on either side of 1/2 (``SIGN_MARGIN``)."""
+    return np.abs(np.abs(w) - 0.5) < SIGN_MARGIN
 
 
 def inside_sign(w: np.ndarray) -> np.ndarray:

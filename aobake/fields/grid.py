@@ -273,8 +273,8 @@ def _cell_keys(ijk: np.ndarray, shape) -> np.ndarray:
 
 
 def _cells_of_taps(points, normals, heights, center, origin, cell, shape) -> np.ndarray:
-    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major): numpy's for fewer
-    while ``use_kernel`` says no, else the kernel's (the same arithmetic, the same keys)."""
+    """The cell key of every tap points[p] + heights[k] * normals[p] (taps p-major): numpy's where
+    ``use_kernel`` says no, else the kernel's (the same arithmetic, the same keys)."""
     if not use_kernel(len(points) * len(heights)):
         tap = points[:, None, :] + heights[None, :, None] * normals[:, None, :]
         c = np.floor(((tap - center) - origin) / cell).astype(np.int64)

@@ -89,7 +89,7 @@ def largest_face_normal(scene: Scene) -> np.ndarray:
     return out
 
 
-def _groups_of_equal_rows(rows: np.ndarray) -> np.ndarray:
+def groups_of_equal_rows(rows: np.ndarray) -> np.ndarray:
     """A group index per row, equal rows sharing one (numbered in sorted order, as np.unique's inverse),
     by lexsort: 4x faster than np.unique(axis=0) on a million rows."""
     if not len(rows):
@@ -120,7 +120,7 @@ def face_area_normals(scene: Scene, merge_positions: bool = True) -> np.ndarray:
         bounds = row_bounds(v) if len(v) else np.zeros((2, 3))
         lo = bounds[0]
         quantum = max(float(np.linalg.norm(bounds[1] - bounds[0])), 1e-300) * 1e-9
-        group = _groups_of_equal_rows(np.column_stack([part_of, np.round((v - lo) / quantum)]))
+        group = groups_of_equal_rows(np.column_stack([part_of, np.round((v - lo) / quantum)]))
     else:
         group = np.arange(len(v))
     n_groups = int(group.max()) + 1 if len(group) else 0
