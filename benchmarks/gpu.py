@@ -1,20 +1,28 @@
 """The CUDA backend against the CPU path, stage by stage, on the issue's workloads (one command on a GPU
 machine):
 
-    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2]
+    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile]
 
 For each workload, a bake through ``compute_ao`` with ``device="cpu"`` and with ``device="cuda"`` on the same
 machine: the stages' seconds (load, uv, samples, sdf, ao), the SDF stage split into the band's closest
 points and the winding-number signs, and how far the AO of the two paths lies apart.  A small bake first
-compiles the CUDA kernels (CuPy caches them on disk), so the figures exclude compilation.
+compiles the CUDA kernels (CuPy caches them on disk), so the figures exclude compilation.  ``--profile``
+adds the CUDA run's own cProfile (the functions of the most cumulative time, beyond the timed one).
+
+igea at 8192^2 is baked on a given layout: ``igea_uv.glb`` in the assets folder (igea.ply with xatlas's
+layout, as ``aobake bake igea.ply out.glb --texture 8192`` makes it), else igea.ply with the layout made
+in the run (the uv stage, outside the aim).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import cProfile
+import io
 import os
 import platform
+import pstats
 import sys
 import time
 import traceback
@@ -88,7 +96,7 @@ def decimated(scene, faces: int = 5000) -> Path:
     return out
 
 
-def run(scene, changes: dict, runs: int, high=None):
+def run(scene, changes: dict, runs: int, high=None, profile=False):
     rows = {}
     for device in ("cpu", "cuda"):
         best = None
@@ -102,7 +110,19 @@ def run(scene, changes: dict, runs: int, high=None):
             if best is None or total < best[0]["total"]:
                 best = (figures, baked)
         rows[device] = best
+    if profile:
+        profiler = cProfile.Profile()
+        profiler.runcall(compute_ao, scene, DEFAULTS.replace(device="cuda", **changes), high=high)
+        text = io.StringIO()
+        pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(28)
+        print("\n".join(line for line in text.getvalue().splitlines() if line.strip())[-6000:], flush=True)
     return rows
+
+
+def igea(assets: Path):
+    """igea with its layout given (``igea_uv.glb``) where that travelled, else igea.ply."""
+    given = assets / "igea_uv.glb"
+    return load_scene(given if given.exists() else assets / "igea.ply")
 
 
 def main() -> None:
@@ -110,6 +130,7 @@ def main() -> None:
     parser.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--only", default="", help="comma-separated words: the workloads whose label has one")
+    parser.add_argument("--profile", action="store_true", help="print each CUDA run's cProfile too")
     args = parser.parse_args()
     import cupy
 
@@ -127,7 +148,8 @@ def main() -> None:
             ("truck 2048^2 cones", truck, {"texture": 2048, "method": "cones"}),
             ("truck 2048^2 raytrace 256", truck, {"texture": 2048, "method": "raytrace", "rays": 256}),
             ("truck per vertex cones", truck, {"method": "cones"}),
-            ("bunny 1.1M -> 5k 4096^2", lambda: load_scene(decimated(bunny)), {"texture": 4096})]
+            ("bunny 1.1M -> 5k 4096^2", lambda: load_scene(decimated(bunny)), {"texture": 4096}),
+            ("igea 8192^2 calcAO", lambda: igea(args.assets), {"texture": 8192})]
     stages = ("uv", "samples", "sdf", "band", "signs", "ao", "total")
     print(f"{'workload':26s} {'device':6s} " + " ".join(f"{s:>8s}" for s in stages) + "   max|dAO|  mean|dAO|",
           flush=True)
@@ -138,7 +160,7 @@ def main() -> None:
             high = [bunny.source] if "->" in label else None
             try:  # (one workload failing leaves the others' figures)
                 scene = scene() if callable(scene) else scene
-                rows = run(scene, changes, args.runs, high)
+                rows = run(scene, changes, args.runs, high, args.profile)
             except Exception:
                 print(f"{label}: failed", flush=True)
                 traceback.print_exc()

@@ -283,6 +283,12 @@ def test_rays_from_a_convex_hard_edge_vertex_are_free():
     assert np.allclose(np.abs(lift), 1 / np.sqrt(3))  # a corner's three faces: the diagonal
     ao = raytrace_ao(np.asarray(cube.vertices), np.asarray(cube.faces), points, normals, 0.5, 256, lift=lift).ao
     assert (ao == 1.0).all()
+    top = np.where(normals[:, 2] > 0.5, 1, 0)  # the top face another part (a material of its own): the truck has
+    split = Samples(points, normals, np.ones(len(points), bool), part=top, at_vertices=True)  # such seams
+    lift = lift_directions(split)  # across parts too: within its part the top's copy had only its own normal,
+    assert np.allclose(np.abs(lift), 1 / np.sqrt(3))  # which leaves it in the side faces' planes (AO 0 there)
+    ao = raytrace_ao(np.asarray(cube.vertices), np.asarray(cube.faces), points, normals, 0.5, 256, lift=lift).ao
+    assert (ao == 1.0).all()
     turned = Samples(points, -normals, np.ones(len(points), bool), part=np.zeros(len(points), np.int64),
                      at_vertices=True)
     lift = lift_directions(turned)  # the mean of turned normals leans with them: still off the surface

@@ -37,30 +37,39 @@ class RayTraced:
 
 def lift_directions(samples) -> np.ndarray:
     """Along what each sample's rays start off the surface (``OFFSET`` radii): a vertex sample's the mean of
-    the probe normals of the samples at its exact position within its part, its own normal where that mean
-    leans away from it (a turned normal) or vanishes; other samples' their normals.
+    the probe normals of the samples at its exact position across parts, else (where that mean leans away
+    from its own normal, or vanishes) within its part, else its own normal; other samples' their normals.
 
     A vertex of a hard edge is split, one copy per face group, each with its face's normal.  Lifted along
     its own normal, a copy stays in the plane of the other face, and every ray "hits" that face at t = 0:
     Embree counts those (the truck's vertex AO read 0.573 where a ray test without them gave 0.665).  Lifted
     along the mean normal it is off both faces: at a convex edge the hemisphere is free of the other face,
-    as it is at the edge itself, and at a concave one the rays into the other face meet it."""
+    as it is at the edge itself, and at a concave one the rays into the other face meet it.  The faces may
+    lie in different parts (the truck's body is several primitives, one per material: 4% of its rays
+    from such seams still hit at t = 0: its 1024-ray reference 0.601 -> 0.626); where parts
+    meet back to back (two boxes stacked) the mean across them may vanish, and the part's own is used."""
     normals = samples.normals
     if not samples.at_vertices or not len(normals):
         return normals
+    lift = normals.copy()
     part = np.zeros(len(normals)) if samples.part is None else samples.part.astype(np.float64)
-    group = groups_of_equal_rows(np.column_stack([part, samples.points]))
-    if group.max() + 1 == len(group):  # no shared positions
-        return normals
+    for key in (np.column_stack([part, samples.points]), samples.points):  # within its part, then across parts
+        mean, good = _mean_normals(normals, groups_of_equal_rows(key))
+        lift[good] = mean[good]
+    return lift
+
+
+def _mean_normals(normals, group):
+    """The unit mean of ``normals`` over each row's group, and where it is usable (it leans toward the row's
+    own normal)."""
     mean = np.zeros((int(group.max()) + 1, 3))
     for axis in range(3):
         mean[:, axis] = np.bincount(group, weights=normals[:, axis], minlength=len(mean))
-    lift = mean[group]
-    length = np.linalg.norm(lift, axis=1)
-    good = (length > 1e-9) & ((lift * normals).sum(axis=1) > 1e-6 * np.maximum(length, 1e-300))
-    lift[good] /= length[good, None]
-    lift[~good] = normals[~good]
-    return lift
+    mean = mean[group]
+    length = np.linalg.norm(mean, axis=1)
+    good = (length > 1e-9) & ((mean * normals).sum(axis=1) > 1e-6 * np.maximum(length, 1e-300))
+    mean[good] /= length[good, None]
+    return mean, good
 
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
