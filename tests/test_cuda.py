@@ -52,6 +52,39 @@ def test_gpu_closest_points_match_fcpw():
 
 
 @gpu
+@pytest.mark.parametrize("name", ["stanford-bunny.obj", "CesiumMilkTruck.glb"])
+def test_gpu_winding_numbers_match_libigl(name):
+    """The GPU's first-order winding numbers against libigl's at its accuracy 4, near the surface (a grid's
+    nodes) and through the box: within the errors ``GpuWinding`` states, and the field's signs equal
+    wherever the winding number is not within 0.05 of 1/2 (the truck's open shells have such points)."""
+    import igl
+
+    from aobake.backends.cuda_kernels import GpuWinding
+    from aobake.fields.exact import ExactSdf
+
+    scene = load_scene(asset(name))
+    v = np.ascontiguousarray(scene.vertices - scene.bounds.mean(axis=0))
+    f = np.ascontiguousarray(scene.faces, np.int64)
+    rng = np.random.default_rng(3)
+    tri = v[f[rng.integers(0, len(f), 40_000)]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-300
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    near = (tri * rng.dirichlet([1, 1, 1], len(tri))[:, :, None]).sum(axis=1)
+    near += normal * rng.uniform(-0.05, 0.05, (len(tri), 1)) * size
+    points = np.ascontiguousarray(np.vstack([near, v.min(axis=0) + rng.random((10_000, 3)) * (v.max(axis=0) - v.min(axis=0))]))
+    reference = igl.FastWindingNumberBVH()
+    reference.init(v, f)
+    want = reference.winding_number(points, 4.0)
+    tree = GpuWinding(v, f)
+    assert np.abs(tree.winding_number(points, 1.0) - want).max() < 0.1
+    assert np.abs(tree.winding_number(points, 2.0) - want).max() < 0.01
+    cpu, on_gpu = ExactSdf(v, f), ExactSdf(v, f, winding=GpuWinding)
+    clear = np.abs(np.abs(want) - 0.5) > 0.05
+    assert (cpu.sign(points)[clear] == on_gpu.sign(points)[clear]).all()
+
+
+@gpu
 @pytest.mark.parametrize("name, changes", [("stanford-bunny.obj", {}), ("CesiumMilkTruck.glb", {}),
                                            ("CesiumMilkTruck.glb", {"texture": 256}),
                                            ("CesiumMilkTruck.glb", {"method": "cones"}),

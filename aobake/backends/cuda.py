@@ -2,8 +2,9 @@
 calcAO and the cones through the grid, and ``raytrace``'s rays, on an NVIDIA GPU (``cuda_kernels``).
 
 What runs where (the rest is the CPU backend's, shared code, so every rule of a bake holds alike): the
-grid's cells and node keys, the winding-number signs (libigl), the cones' hidden-sample rays (Embree) and
-the texture stages stay on the CPU.  Results equal the CPU path's within float32 rounding of
+winding-number signs run on the GPU too (``GpuWinding``, a first-order fast winding number over the same
+BVH: libigl's tree took most of the 1.1M bunny's sdf stage to build); the grid's cells and node keys, the
+cones' hidden-sample rays (Embree) and the texture stages stay on the CPU.  Results equal the CPU path's within float32 rounding of
 the band distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no
 fused multiply-adds).
 """
@@ -60,24 +61,44 @@ def gpu_closest(vertices, faces):
     return GpuClosest(vertices, faces) if len(faces) else None
 
 
+def gpu_winding(vertices, faces):
+    from aobake.backends.cuda_kernels import GpuWinding
+
+    return GpuWinding(vertices, faces)
+
+
 class CudaBackend:
     name = "cuda"
+    winding = staticmethod(gpu_winding)  # what builds the field's winding numbers (None: libigl's, on the CPU)
 
     def unavailable(self) -> str | None:
         return cuda_unavailable()
 
     @card_sized
     def build_field(self, scene, samples, radius: float, settings):
-        return build_field(scene, samples, radius, settings, closest=gpu_closest)
+        return build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
 
     def estimator(self, name: str):
         from aobake.backends import cuda_kernels
 
         if name == "raytrace":
             return GpuRayTraced()
-        kernels = {"calcao": {"march": card_sized(cuda_kernels.march)},
-                   "cones": {"trace": card_sized(cuda_kernels.trace)}}
-        return registry.load(registry.ESTIMATORS, name)(**kernels.get(name, {}))
+        kernels = {"calcao": {"march": cuda_kernels.march}, "cones": {"trace": cuda_kernels.trace}}
+        return CardSized(registry.load(registry.ESTIMATORS, name)(**kernels.get(name, {})))
+
+
+class CardSized:
+    """An estimator whose GPU work (its kernels, and the field's trees that taps wait for, built in threads
+    of their own) turns the GPU running out of memory into a clear ``ResourceError`` (``card_sized``)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __call__(self, *args, **kwargs):
+        return card_sized(self.inner.__call__)(*args, **kwargs)
 
 
 class GpuRayTraced:

@@ -5,6 +5,8 @@ benchmark runs on a machine that has neither numba nor the geometry libraries.
   BVH built on the GPU (Karras 2012: Morton codes of the triangles' centroids, one thread per internal
   node, boxes refitted bottom-up) and a stack traversal per query, nearer child first.  float32 on
   centred coordinates, as fcpw's search on the CPU.
+- ``GpuWinding``: the winding numbers that sign the field, through the same BVH (a first-order fast
+  winding number), in place of libigl's tree, whose build on the CPU was most of the 1.1M bunny's sdf stage.
 - ``march``: calcAO through a ``SdfGrid`` (``estimators.calcao._march``), and ``trace``: the cones through it
   (``estimators.cones._trace``), in float64, compiled without fused multiply-adds, so every tap's
   arithmetic is the CPU kernels' bit for bit and lands in the cell built for it.
@@ -65,11 +67,11 @@ class GpuClosest:
         nodes = 2 * n - 1
         self.left = cp.full(max(n - 1, 1), -1, cp.int32)
         self.right = cp.full(max(n - 1, 1), -1, cp.int32)
-        parent = cp.full(nodes, -1, cp.int32)
-        _launch("hierarchy", n - 1, key, np.int32(n), self.left, self.right, parent)
+        self.parent = cp.full(nodes, -1, cp.int32)
+        _launch("hierarchy", n - 1, key, np.int32(n), self.left, self.right, self.parent)
         self.box = cp.zeros(6 * nodes, cp.float32)
         arrived = cp.zeros(max(n - 1, 1), cp.int32)
-        _launch("refit", n, tri, self.order, np.int32(n), self.left, self.right, parent, arrived, self.box)
+        _launch("refit", n, tri, self.order, np.int32(n), self.left, self.right, self.parent, arrived, self.box)
 
     def query(self, points: np.ndarray, limit: float) -> np.ndarray:
         import cupy as cp
@@ -104,6 +106,42 @@ class GpuClosest:
                     lift, r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
                     np.uint32(seed), o)
             out[start:start + len(r)] = cp.asnumpy(o)
+        return out
+
+
+BETA = {1.0: 2.0, 2.0: 6.0}  # libigl's accuracy -> the first-order expansion's beta of a like error (GpuWinding)
+
+
+class GpuWinding(GpuClosest):
+    """The generalized winding number of ``faces`` on the GPU, through the same linear BVH: the first-order
+    fast winding number (``kernels.cu``'s ``winding``), with the interface of libigl's
+    ``FastWindingNumberBVH.winding_number(points, accuracy)`` that ``fields.exact.ExactSdf`` calls.
+
+    ``accuracy`` 1 (ExactSdf's cheap pass) and 2 (its settled values near 1/2) map to beta 2 and 6
+    (``BETA``).  Against libigl at accuracy 4, on 25,000 points near and around the surface (a numba port
+    of the same expansion): beta 2 errs by at most 0.025 on the truck and 0.075 on stanford-bunny.obj
+    (libigl's accuracy 1: 0.55 and 0.15), beta 4 by 0.004 and 0.017, within ExactSdf's ``SIGN_MARGIN``."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        import cupy as cp
+
+        super().__init__(vertices, faces)
+        self.moment = cp.zeros(7 * (2 * self.n - 1), cp.float64)
+        arrived = cp.zeros(max(self.n - 1, 1), cp.int32)
+        _launch("moments", self.n, self.tri, self.order, np.int32(self.n), self.left, self.right, self.parent,
+                arrived, self.moment)
+
+    def winding_number(self, points: np.ndarray, accuracy: float = 2.0) -> np.ndarray:
+        import cupy as cp
+
+        beta = BETA.get(float(accuracy), 2.0 * float(accuracy))
+        out = np.empty(len(points))
+        for start in range(0, len(points), CHUNK):
+            q = cp.asarray(np.ascontiguousarray(points[start:start + CHUNK], np.float64))
+            w = cp.empty(len(q))
+            _launch("winding", len(q), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box,
+                    self.moment, q, np.int32(len(q)), np.float64(beta), w)
+            out[start:start + len(q)] = cp.asnumpy(w)
         return out
 
 

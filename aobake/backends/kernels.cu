@@ -161,6 +161,82 @@ __global__ void closest(const float* tri, const long long* order, int n, const i
     out[q] = sqrtf(best);
 }
 
+// The generalized winding number (Barill et al. 2018, "Fast winding numbers for soups and clouds"), first
+// order: each node holds the sum of its triangles' area vectors and their area-weighted centroid, summed
+// bottom-up as refit's boxes are; a query takes a node's dipole term where it lies more than beta times
+// the node's radius (its centroid to the farthest box corner) from the centroid, and the exact solid
+// angle (Van Oosterom and Strackee 1983) of each leaf it reaches.  double on float32 corners.
+__global__ void moments(const float* tri, const long long* order, int n, const int* left, const int* right,
+                        const int* parent, int* arrived, double* mom) {
+    int t = blockIdx.x * blockDim.x + threadIdx.x;
+    if (t >= n) return;
+    int node = (n - 1) + t;
+    const float* v = tri + 9 * order[t];
+    double e1x = (double)v[3] - v[0], e1y = (double)v[4] - v[1], e1z = (double)v[5] - v[2];
+    double e2x = (double)v[6] - v[0], e2y = (double)v[7] - v[1], e2z = (double)v[8] - v[2];
+    double nx = 0.5 * (e1y * e2z - e1z * e2y), ny = 0.5 * (e1z * e2x - e1x * e2z), nz = 0.5 * (e1x * e2y - e1y * e2x);
+    double area = sqrt(nx * nx + ny * ny + nz * nz);
+    double* m = mom + 7 * node;
+    m[0] = nx; m[1] = ny; m[2] = nz;
+    for (int a = 0; a < 3; a++) m[3 + a] = area * (((double)v[a] + v[3 + a]) + v[6 + a]) / 3.0;
+    m[6] = area;
+    if (n == 1) return;
+    __threadfence();
+    int p = parent[node];
+    while (p >= 0) {
+        if (atomicAdd(&arrived[p], 1) == 0) return;  // (as refit: the second child to arrive sums)
+        __threadfence();
+        int a = left[p], b = right[p];
+        for (int k = 0; k < 7; k++) mom[7 * p + k] = __ldcg(&mom[7 * a + k]) + __ldcg(&mom[7 * b + k]);
+        __threadfence();
+        p = parent[p];
+    }
+}
+
+__device__ inline double solid_angle(const float* v, double x, double y, double z) {
+    double ax = v[0] - x, ay = v[1] - y, az = v[2] - z;
+    double bx = v[3] - x, by = v[4] - y, bz = v[5] - z;
+    double cx = v[6] - x, cy = v[7] - y, cz = v[8] - z;
+    double la = sqrt(ax * ax + ay * ay + az * az), lb = sqrt(bx * bx + by * by + bz * bz);
+    double lc = sqrt(cx * cx + cy * cy + cz * cz);
+    double det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx);
+    double den = la * lb * lc + (ax * bx + ay * by + az * bz) * lc + (ax * cx + ay * cy + az * cz) * lb
+               + (bx * cx + by * cy + bz * cz) * la;
+    return 2.0 * atan2(det, den);
+}
+
+__device__ inline double dipole(const double* m, const float* b, double x, double y, double z, double beta2,
+                                bool force, bool* far) {
+    double cx, cy, cz;
+    if (m[6] > 0.0) { cx = m[3] / m[6]; cy = m[4] / m[6]; cz = m[5] / m[6]; }
+    else { cx = 0.5 * ((double)b[0] + b[3]); cy = 0.5 * ((double)b[1] + b[4]); cz = 0.5 * ((double)b[2] + b[5]); }
+    double rx = fmax(cx - b[0], b[3] - cx), ry = fmax(cy - b[1], b[4] - cy), rz = fmax(cz - b[2], b[5] - cz);
+    double dx = cx - x, dy = cy - y, dz = cz - z;
+    double d2 = dx * dx + dy * dy + dz * dz;
+    *far = force || d2 > beta2 * (rx * rx + ry * ry + rz * rz);
+    return *far && d2 > 0.0 ? (m[0] * dx + m[1] * dy + m[2] * dz) / (d2 * sqrt(d2)) : 0.0;
+}
+
+__global__ void winding(const float* tri, const long long* order, int n, const int* left, const int* right,
+                        const float* box, const double* mom, const double* points, int m, double beta,
+                        double* out) {
+    int q = blockIdx.x * blockDim.x + threadIdx.x;
+    if (q >= m) return;
+    double x = points[3 * q], y = points[3 * q + 1], z = points[3 * q + 2];
+    double omega = 0.0, beta2 = beta * beta;
+    int stack[STACK];
+    int top = 0;
+    stack[top++] = 0;  // (one triangle: node 0 is its leaf)
+    while (top > 0) {
+        int node = stack[--top];
+        if (node >= n - 1) { omega += solid_angle(tri + 9 * order[node - (n - 1)], x, y, z); continue; }
+        bool far;  // (a full stack, never at a BVH's depths, takes the dipole rather than losing the subtree)
+        omega += dipole(mom + 7 * node, box + 6 * node, x, y, z, beta2, top >= STACK - 1, &far);
+        if (!far) { stack[top++] = left[node]; stack[top++] = right[node]; }
+    }
+    out[q] = omega / (4.0 * 3.141592653589793);
+}
+
 __device__ inline unsigned int mix(unsigned int x) {  // a 32-bit integer hash (lowbias32)
     x ^= x >> 16; x *= 0x7feb352dU; x ^= x >> 15; x *= 0x846ca68bU; x ^= x >> 16;
     return x;

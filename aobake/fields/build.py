@@ -19,21 +19,22 @@ from aobake.fields.occlusion import Occlusion
 from aobake.geometry.taps import pattern_heights
 
 
-def exact_sdf(scene, settings, shells: Shells, closest=None) -> ExactSdf:
-    """The exact SDF of the occluders, signed by the winding number of all but rooms and sheets (``closest``:
-    ``ExactSdf``'s)."""
+def exact_sdf(scene, settings, shells: Shells, closest=None, winding=None) -> ExactSdf:
+    """The exact SDF of the occluders, signed by the winding number of all but rooms and sheets (``closest``,
+    ``winding``: ``ExactSdf``'s)."""
     return ExactSdf(scene.vertices, scene.occluder_faces(settings.blend_occludes),
                     scene.occluder_faces(settings.blend_occludes, exclude=shells.rooms + shells.sheets),
-                    band=registry.METHODS[settings.method].field in ("auto", "grid"), closest=closest)
+                    band=registry.METHODS[settings.method].field in ("auto", "grid"), closest=closest,
+                    winding=winding)
 
 
 def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None" = None,
-                closest=None) -> Occlusion:
+                closest=None, winding=None) -> Occlusion:
     """The occluders of ``scene`` and the field for ``samples``, with the probe normals (inside-out solids
     and inward vertex normals turned outward).
 
-    ``exact``: reuse an exact SDF already built for the same scene and settings; ``closest``: what builds
-    the band's closest-point search (``ExactSdf``'s).
+    ``exact``: reuse an exact SDF already built for the same scene and settings; ``closest``, ``winding``:
+    what builds the band's closest-point search and the winding number's (``ExactSdf``'s).
     """
     occluders = scene.occluder_faces(settings.blend_occludes)
     shells = classify_parts(scene, settings)
@@ -46,7 +47,7 @@ def build_field(scene, samples, radius: float, settings, exact: "ExactSdf | None
     kind = registry.METHODS[settings.method].field
     if kind is None:  # the estimator reads the triangles alone
         return Occlusion(occluders, None, None, **common)
-    exact = exact if exact is not None else exact_sdf(scene, settings, shells, closest)
+    exact = exact if exact is not None else exact_sdf(scene, settings, shells, closest, winding)
     if not samples.active.any():
         kind = "exact"  # nothing to build a grid over
     on = samples.active

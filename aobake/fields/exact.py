@@ -10,7 +10,7 @@ scene's centre first, so far-from-origin assets keep their precision.
 
 from __future__ import annotations
 
-import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import igl
 import numpy as np
@@ -27,13 +27,15 @@ class ExactSdf:
     """The exact signed distance to a triangle mesh, callable on (N, 3) world points."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, solid_faces: np.ndarray | None = None,
-                 band: bool = False, closest=None):
+                 band: bool = False, closest=None, winding=None):
         """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``).
 
-        ``band``: ``band`` will be called, so its closest-point tree is built now, in a thread beside the
-        winding number's (the two builds overlap: 1.1M faces 1.65 -> 1.4 s).  ``closest``: what builds the
+        ``band``: ``band`` will be called, so its closest-point tree and the winding number's are built now,
+        each in a thread of its own, while the caller goes on (marking a grid's cells): both libraries
+        release the GIL, and each tree is waited for where it is first used.  ``closest``: what builds the
         band's bounded closest-point search from (vertices, faces) (default ``geometry.closest.closest_points``,
-        fcpw; the CUDA backend's runs on the GPU)."""
+        fcpw); ``winding``: what builds the winding number's from (vertices, solid faces) (default libigl's
+        ``FastWindingNumberBVH``).  The CUDA backend's both run on the GPU."""
         self.center = row_bounds(vertices).mean(axis=0) if len(vertices) else np.zeros(3)
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
@@ -41,17 +43,19 @@ class ExactSdf:
         self.queries = 0
         # Trees are built once (rebuilding per call cost ~1.3 s on 1.1M triangles), and only when used: a
         # grid bake reads distances through ``band`` alone, and never builds libigl's AABB tree (1.1 s).
-        self._tree = self.winding = self._fcpw = None
+        self._tree = None
         self._closest = closest or closest_points
-        building = None
-        if band and len(self.faces):
-            building = threading.Thread(target=self._closest_points, daemon=True)
-            building.start()
-        if len(self.solid):  # the winding number's tree, also built once
-            self.winding = igl.FastWindingNumberBVH()
-            self.winding.init(self.vertices, self.solid)
-        if building is not None:
-            building.join()
+        self._fcpw = _Built(self._closest, self.vertices, self.faces, when="thread" if band else "first use") \
+            if len(self.faces) else None
+        self._winding = (_Built(winding or _libigl_winding, self.vertices, self.solid,
+                                 when="thread" if band else "now")
+                         if len(self.solid) else None)
+
+    @property
+    def winding(self):
+        """The winding number's tree (libigl's ``FastWindingNumberBVH`` or the backend's), None without a
+        solid."""
+        return None if self._winding is None else self._winding.result()
 
     exact_at_taps = True  # the reference: exact at any point
 
@@ -132,10 +136,8 @@ class ExactSdf:
 
     def _closest_points(self):
         """The bounded closest-point scene of the faces (``geometry.closest``: the one the projection built
-        for the same mesh, if any), built on first use; None without fcpw or faces."""
-        if self._fcpw is None:
-            self._fcpw = self._closest(self.vertices, self.faces) if len(self.faces) else None
-        return self._fcpw
+        for the same mesh, if any); None without fcpw or faces."""
+        return None if self._fcpw is None else self._fcpw.result()
 
     def local(self, points: np.ndarray) -> np.ndarray:
         """Signed distance at points already shifted by ``-center``."""
@@ -169,3 +171,29 @@ def inside_sign(w: np.ndarray) -> np.ndarray:
 def exact_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings) -> ExactSdf:
     """The field "exact" (registry.FIELDS): the exact SDF itself, read at every tap."""
     return exact
+
+
+def _libigl_winding(vertices: np.ndarray, faces: np.ndarray):
+    tree = igl.FastWindingNumberBVH()
+    tree.init(vertices, faces)
+    return tree
+
+
+class _Built:
+    """What ``build(*args)`` makes, built ``when``: "now", in a "thread" of its own (waited for at the first
+    ``result()``, which raises what the build raised) or at the "first use"."""
+
+    def __init__(self, build, *args, when: str):
+        self._build, self._args, self._future, self._done = build, args, None, False
+        if when == "now":
+            self.result()
+        elif when == "thread":
+            pool = ThreadPoolExecutor(max_workers=1)
+            self._future = pool.submit(build, *args)
+            pool.shutdown(wait=False)
+
+    def result(self):
+        if not self._done:
+            self._value = self._future.result() if self._future is not None else self._build(*self._args)
+            self._done, self._future, self._args = True, None, ()
+        return self._value
