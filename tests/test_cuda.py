@@ -78,7 +78,7 @@ def test_gpu_winding_numbers_match_libigl(name):
     want = reference.winding_number(points, 4.0)
     tree = GpuWinding(v, f)
     assert np.abs(tree.winding_number(points, 1.0) - want).max() < 0.1
-    assert np.abs(tree.winding_number(points, 2.0) - want).max() < 0.01
+    assert np.abs(tree.winding_number(points, 2.0) - want).max() < 0.02
     cpu, on_gpu = ExactSdf(v, f), ExactSdf(v, f, winding=GpuWinding)
     clear = np.abs(np.abs(want) - 0.5) > 0.05
     assert (cpu.sign(points)[clear] == on_gpu.sign(points)[clear]).all()

@@ -120,7 +120,8 @@ class GpuWinding(GpuClosest):
     ``accuracy`` 1 (ExactSdf's cheap pass) and 2 (its settled values near 1/2) map to beta 2 and 6
     (``BETA``).  Against libigl at accuracy 4, on 25,000 points near and around the surface (a numba port
     of the same expansion): beta 2 errs by at most 0.025 on the truck and 0.075 on stanford-bunny.obj
-    (libigl's accuracy 1: 0.55 and 0.15), beta 4 by 0.004 and 0.017, within ExactSdf's ``SIGN_MARGIN``."""
+    (libigl's accuracy 1: 0.55 and 0.15), beta 6 by 0.007 on the bunny (libigl's accuracy 2: 0.004), well
+    within ExactSdf's ``SIGN_MARGIN``."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         import cupy as cp
