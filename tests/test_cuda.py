@@ -18,7 +18,29 @@ from aobake.tools.cli import main
 from conftest import ROOT, asset
 
 MISSING = cuda_unavailable()
-gpu = pytest.mark.skipif(MISSING is not None, reason=f"no CUDA here ({MISSING})")
+gpu = pytest.mark.usefixtures("gpu_or_emulated")  # on a GPU where there is one, else its kernels on the CPU
+
+
+@pytest.fixture(scope="session")
+def kernels_on_cpu(tmp_path_factory):
+    import cuda_emulation
+
+    return cuda_emulation.build(tmp_path_factory.mktemp("cuda"))
+
+
+@pytest.fixture
+def gpu_or_emulated(request, monkeypatch):
+    """"gpu" where CuPy finds one; else "emulated": the CUDA kernels compiled for the CPU and run one thread
+    after another (tests/cuda_emulation.py), so CI checks them too; else the test skips, saying why."""
+    if MISSING is None:
+        return "gpu"
+    import cuda_emulation
+
+    why = cuda_emulation.unavailable()
+    if why:
+        pytest.skip(f"no CUDA here ({MISSING}), and {why}")
+    cuda_emulation.install(monkeypatch, request.getfixturevalue("kernels_on_cpu"))
+    return "emulated"
 
 
 @pytest.mark.skipif(MISSING is None, reason="a CUDA GPU is here: --device cuda runs")
@@ -109,14 +131,17 @@ def test_gpu_rays_agree_with_embree_within_noise():
     settings = DEFAULTS.replace(method="raytrace", rays=256)
     cpu = compute_ao(scene, settings.replace(device="cpu")).vertex_ao
     gpu_ao = compute_ao(scene, settings.replace(device="cuda")).vertex_ao
-    noise = np.sqrt(2 * np.maximum(cpu * (1 - cpu), 1e-4) / 256)  # two independent 256-ray estimates
+    pooled = (cpu + gpu_ao) / 2  # two independent 256-ray estimates of one share: the pooled proportion's
+    noise = np.sqrt(2 * pooled * (1 - pooled) / 256)  # noise (an estimate of 0 or 1 alone says no noise)
     assert abs(cpu.mean() - gpu_ao.mean()) < 0.005
     assert np.mean(np.abs(cpu - gpu_ao) < 4 * noise + 1e-9) > 0.99
     assert (compute_ao(scene, settings.replace(device="cuda")).vertex_ao == gpu_ao).all()  # deterministic
 
 
 @gpu
-def test_a_card_too_small_is_a_clear_error():
+def test_a_card_too_small_is_a_clear_error(gpu_or_emulated):
+    if gpu_or_emulated == "emulated":
+        pytest.skip("a card's memory limit needs a GPU (the emulated kernels run in host memory)")
     import cupy
 
     from aobake.core.errors import ResourceError

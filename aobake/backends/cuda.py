@@ -2,9 +2,9 @@
 calcAO and the cones through the grid, and ``raytrace``'s rays, on an NVIDIA GPU (``cuda_kernels``).
 
 What runs where (the rest is the CPU backend's, shared code, so every rule of a bake holds alike): the
-winding-number signs run on the GPU too (``GpuWinding``, a first-order fast winding number over the same
-BVH: libigl's tree took most of the 1.1M bunny's sdf stage to build); the grid's cells and node keys, the
-cones' hidden-sample rays (Embree) and the texture stages stay on the CPU.  Results equal the CPU path's within float32 rounding of
+grid's cells and node keys, the winding-number signs (libigl; ``GpuWinding`` is their GPU counterpart, not
+yet the default: ``CudaBackend.winding``), the cones' hidden-sample rays (Embree) and the texture stages
+stay on the CPU.  Results equal the CPU path's within float32 rounding of
 the band distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no
 fused multiply-adds).
 """
@@ -21,7 +21,7 @@ from aobake.estimators.base import AoResult
 from aobake.estimators.raytrace import lift_directions
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
-from aobake.geometry.rays import OFFSET
+from aobake.geometry.rays import NEAR, OFFSET
 
 INSTALL = "pip install 'aobake[cuda]' (CuPy for CUDA 12; with a CUDA 13 driver: pip install cupy-cuda13x)"
 
@@ -69,7 +69,11 @@ def gpu_winding(vertices, faces):
 
 class CudaBackend:
     name = "cuda"
-    winding = staticmethod(gpu_winding)  # what builds the field's winding numbers (None: libigl's, on the CPU)
+    # What builds the field's winding numbers: libigl's, on the CPU (None), by default.  ``gpu_winding`` takes
+    # the 1.1M bunny's tree build off the CPU, but near 1/2 (the rims of open shells: stanford-bunny.obj's
+    # base) its first-order values and libigl's land on either side of the threshold, and the bakes differ
+    # there (benchmarks/gpu.py --gpu-signs measures it; tests/test_cuda.py checks its values).
+    winding = None
 
     def unavailable(self) -> str | None:
         return cuda_unavailable()
@@ -104,7 +108,7 @@ class CardSized:
 class GpuRayTraced:
     """The estimator "raytrace" on the GPU: ``settings.rays`` cosine-weighted rays per sample (stratified
     as the CPU's, jittered by a counter hash: deterministic) through the linear BVH, lifted off the surface
-    as Embree's are (``geometry.rays.OFFSET``).  Another random sequence than the CPU's: the two agree
+    as Embree's are (``geometry.rays.OFFSET``, hits from ``NEAR`` on).  Another random sequence than the CPU's: the two agree
     within Monte-Carlo noise."""
 
     name = "raytrace"
@@ -128,5 +132,5 @@ class GpuRayTraced:
         if len(faces) and len(on):
             center, bvh = self._bvh(vertices, faces)
             ao[on] = bvh.visible(samples.points - center, samples.normals, on, radius, settings.rays, OFFSET,
-                                 lifts=lift_directions(samples))
+                                 lifts=lift_directions(samples), near=NEAR)
         return AoResult(ao=ao, evaluations=int(len(on) * settings.rays), stopped=0)

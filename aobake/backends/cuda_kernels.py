@@ -6,7 +6,8 @@ benchmark runs on a machine that has neither numba nor the geometry libraries.
   node, boxes refitted bottom-up) and a stack traversal per query, nearer child first.  float32 on
   centred coordinates, as fcpw's search on the CPU.
 - ``GpuWinding``: the winding numbers that sign the field, through the same BVH (a first-order fast
-  winding number), in place of libigl's tree, whose build on the CPU was most of the 1.1M bunny's sdf stage.
+  winding number), the GPU's counterpart of libigl's tree, whose build on the CPU was most of the 1.1M
+  bunny's sdf stage (not yet the default: ``backends.cuda.CudaBackend.winding``).
 - ``march``: calcAO through a ``SdfGrid`` (``estimators.calcao._march``), and ``trace``: the cones through it
   (``estimators.cones._trace``), in float64, compiled without fused multiply-adds, so every tap's
   arithmetic is the CPU kernels' bit for bit and lands in the cell built for it.
@@ -87,10 +88,10 @@ class GpuClosest:
         return out
 
     def visible(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, radius: float, rays: int,
-                offset: float, seed: int = 0, lifts: np.ndarray | None = None) -> np.ndarray:
+                offset: float, seed: int = 0, lifts: np.ndarray | None = None, near: float = 0.0) -> np.ndarray:
         """(len(rows),) the share of ``rays`` cosine-weighted rays from ``points[rows]`` (centred as the
-        vertices, lifted ``offset`` radii along ``lifts``, default the normals) that meet no triangle within
-        ``radius``."""
+        vertices, lifted ``offset`` radii along ``lifts``, default the normals) that meet no triangle between
+        ``near`` radii and ``radius``."""
         import cupy as cp
 
         side = int(round(np.sqrt(rays)))
@@ -104,7 +105,7 @@ class GpuClosest:
             o = cp.empty(len(r))
             _launch("visible", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
                     lift, r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
-                    np.uint32(seed), o)
+                    np.float32(near), np.uint32(seed), o)
             out[start:start + len(r)] = cp.asnumpy(o)
         return out
 

@@ -253,9 +253,9 @@ __device__ inline bool box_hit(const float* b, float ox, float oy, float oz, flo
     return hi >= fmaxf(lo, 0.0f) && lo <= tmax;
 }
 
-// Moller-Trumbore: does the ray o + t d, 0 < t < tmax, cross triangle v (either side)?
+// Moller-Trumbore: does the ray o + t d, tmin < t < tmax, cross triangle v (either side)?
 __device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, float dx, float dy, float dz,
-                               float tmax) {
+                               float tmin, float tmax) {
     float e1x = v[3] - v[0], e1y = v[4] - v[1], e1z = v[5] - v[2];
     float e2x = v[6] - v[0], e2y = v[7] - v[1], e2z = v[8] - v[2];
     float px = dy * e2z - dz * e2y, py = dz * e2x - dx * e2z, pz = dx * e2y - dy * e2x;
@@ -269,7 +269,7 @@ __device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, flo
     float w = (dx * qx + dy * qy + dz * qz) * inv;
     if (w < 0.0f || u + w > 1.0f) return false;
     float t = (e2x * qx + e2y * qy + e2z * qz) * inv;
-    return t > 0.0f && t < tmax;
+    return t > tmin && t < tmax;
 }
 
 // The share of ``rays`` cosine-weighted rays (stratified on a side x side grid when rays is a square,
@@ -277,7 +277,8 @@ __device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, flo
 __global__ void visible(const float* tri, const long long* order, int n, const int* left, const int* right,
                         const float* box, const double* points, const double* normals, const double* lifts,
                         const long long* rows, int m,
-                        int rays, int side, float radius, float offset, unsigned int seed, double* out) {
+                        int rays, int side, float radius, float offset, float near, unsigned int seed,
+                        double* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
     long long i = rows[q];
@@ -305,14 +306,14 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
         float ix = 1.0f / dx, iy = 1.0f / dy, iz = 1.0f / dz;
         bool hit = false;
         if (n == 1) {
-            hit = tri_hit(tri + 9 * order[0], ox, oy, oz, dx, dy, dz, radius);
+            hit = tri_hit(tri + 9 * order[0], ox, oy, oz, dx, dy, dz, near * radius, radius);
         } else {
             int top = 0;
             stack[top++] = 0;
             while (top > 0 && !hit) {
                 int node = stack[--top];
                 if (node >= n - 1) {
-                    hit = tri_hit(tri + 9 * order[node - (n - 1)], ox, oy, oz, dx, dy, dz, radius);
+                    hit = tri_hit(tri + 9 * order[node - (n - 1)], ox, oy, oz, dx, dy, dz, near * radius, radius);
                     continue;
                 }
                 if (!box_hit(box + 6 * node, ox, oy, oz, ix, iy, iz, radius)) continue;

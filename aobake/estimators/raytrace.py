@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.estimators.base import AoResult
-from aobake.geometry.rays import OFFSET, embree_scene
+from aobake.geometry.rays import NEAR, OFFSET, embree_scene
 from aobake.sampling.vertices import groups_of_equal_rows
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
@@ -122,6 +122,7 @@ def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, 
 def _visible(scene, points, normals, lift, radius, rays, rng):
     dirs = cosine_directions(normals, rays, rng, np.float32).reshape(-1, 3)
     origins = np.repeat((points + lift * (OFFSET * radius)).astype(np.float32), rays, axis=0)
+    origins += dirs * np.float32(NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
     hit = scene.run(origins, dirs,
-                    dists=np.full(len(origins), radius, np.float32), query="OCCLUDED")
+                    dists=np.full(len(origins), radius * (1 - NEAR), np.float32), query="OCCLUDED")
     return 1.0 - (np.asarray(hit).reshape(-1, rays) != -1).mean(axis=1)
