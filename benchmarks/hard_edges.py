@@ -5,7 +5,9 @@
 Each vertex bake's reference (``raytrace_ao``, 1024 stratified rays, seed 1, the study's) with the rays
 lifted along each vertex's own normal, as before commit 5586c10, and along the mean normal of its position
 (``estimators.raytrace.lift_directions``): mean AO of both, the mean change, and the share of vertices that
-moved by more than 0.1.  Meshes without split vertices print no change.
+moved by more than 0.1.  Meshes without split vertices print no change.  Both columns count hits from
+``geometry.rays.NEAR`` on (since commit 9ec2eb0): lifted along its own normal a vertex of a concave edge now
+reads light rather than black (its rays into the other face start in it and pass through).
 """
 
 from __future__ import annotations
