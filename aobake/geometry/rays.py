@@ -8,7 +8,7 @@ import numpy as np
 from aobake.core.errors import SettingsError
 
 OFFSET = 1e-4  # rays start this fraction of R off the surface along its normal (no self-hits)
-NEAR = 1e-5    # and count hits from this fraction of R along the ray: a ray that starts in a face (a vertex
+NEAR = 1e-6    # and count hits from this fraction of R along the ray: a ray that starts in a face (a vertex
                # where faces of other parts meet flat, as at the foot of a sheet) does not hit it at t = 0
 
 
