@@ -1,7 +1,7 @@
 """The CUDA backend against the CPU path, stage by stage, on the issue's workloads (one command on a GPU
 machine):
 
-    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--gpu-signs]
+    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--cpu-signs]
 
 For each workload, a bake through ``compute_ao`` with ``device="cpu"`` and with ``device="cuda"`` on the same
 machine: the stages' seconds (load, uv, samples, sdf, ao), the SDF stage split into the band's closest
@@ -131,14 +131,14 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--only", default="", help="comma-separated words: the workloads whose label has one")
     parser.add_argument("--profile", action="store_true", help="print each CUDA run's cProfile too")
-    parser.add_argument("--gpu-signs", action="store_true", help="the CUDA runs' winding numbers on the GPU too")
+    parser.add_argument("--cpu-signs", action="store_true", help="the CUDA runs' winding numbers by libigl, on the CPU")
     args = parser.parse_args()
     import cupy
 
-    from aobake.backends.cuda import CudaBackend, gpu_winding
+    from aobake.backends.cuda import CudaBackend
 
-    if args.gpu_signs:
-        CudaBackend.winding = staticmethod(gpu_winding)
+    if args.cpu_signs:
+        CudaBackend.winding = None
     props = cupy.cuda.runtime.getDeviceProperties(0)
     print(f"GPU: {props['name'].decode()}, CPU: {platform.processor() or platform.machine()} x {os.cpu_count()}, "
           f"CuPy {cupy.__version__}", flush=True)

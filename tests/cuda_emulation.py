@@ -24,7 +24,7 @@ KERNELS = Path(__file__).resolve().parents[1] / "aobake" / "backends" / "kernels
 HEADER = r"""
 #include <math.h>
 struct Dim { unsigned x; };
-static Dim blockIdx, threadIdx, blockDim;
+static thread_local Dim blockIdx, threadIdx, blockDim;  // (per host thread: the trees build in threads of their own)
 #define __global__
 #define __device__
 static inline int atomicAdd(int* p, int v) { int o = *p; *p += v; return o; }

@@ -2,9 +2,9 @@
 calcAO and the cones through the grid, and ``raytrace``'s rays, on an NVIDIA GPU (``cuda_kernels``).
 
 What runs where (the rest is the CPU backend's, shared code, so every rule of a bake holds alike): the
-grid's cells and node keys, the winding-number signs (libigl; ``GpuWinding`` is their GPU counterpart, not
-yet the default: ``CudaBackend.winding``), the cones' hidden-sample rays (Embree) and the texture stages
-stay on the CPU.  Results equal the CPU path's within float32 rounding of
+grid's cells and node keys, the cones' hidden-sample rays (Embree) and the texture stages stay on the CPU;
+the winding-number signs run on the GPU (``GpuWinding``; libigl's on the CPU with ``CudaBackend.winding``
+None).  Results equal the CPU path's within float32 rounding of
 the band distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no
 fused multiply-adds).
 """
@@ -69,11 +69,10 @@ def gpu_winding(vertices, faces):
 
 class CudaBackend:
     name = "cuda"
-    # What builds the field's winding numbers: libigl's, on the CPU (None), by default.  ``gpu_winding`` takes
-    # the 1.1M bunny's tree build off the CPU, but near 1/2 (the rims of open shells: stanford-bunny.obj's
-    # base) its first-order values and libigl's land on either side of the threshold, and the bakes differ
-    # there (benchmarks/gpu.py --gpu-signs measures it; tests/test_cuda.py checks its values).
-    winding = None
+    # What builds the field's winding numbers: ``GpuWinding`` (its tree is built on the GPU, where libigl's
+    # build on the CPU was most of the 1.1M bunny's sdf stage); None: libigl's, on the CPU
+    # (benchmarks/gpu.py --cpu-signs measures the difference).
+    winding = staticmethod(gpu_winding)
 
     def unavailable(self) -> str | None:
         return cuda_unavailable()

@@ -7,7 +7,7 @@ benchmark runs on a machine that has neither numba nor the geometry libraries.
   centred coordinates, as fcpw's search on the CPU.
 - ``GpuWinding``: the winding numbers that sign the field, through the same BVH (a first-order fast
   winding number), the GPU's counterpart of libigl's tree, whose build on the CPU was most of the 1.1M
-  bunny's sdf stage (not yet the default: ``backends.cuda.CudaBackend.winding``).
+  bunny's sdf stage (``backends.cuda.CudaBackend.winding``).
 - ``march``: calcAO through a ``SdfGrid`` (``estimators.calcao._march``), and ``trace``: the cones through it
   (``estimators.cones._trace``), in float64, compiled without fused multiply-adds, so every tap's
   arithmetic is the CPU kernels' bit for bit and lands in the cell built for it.
