@@ -5,7 +5,10 @@ where there is no GPU (CI): the kernels' arithmetic, their BVHs and the Python g
 CPU path; what only a GPU shows (races between threads, memory limits, NVRTC itself) is not.
 
 A bottom-up pass (``refit``, ``moments``) stays valid run in sequence: the first child to arrive at a node
-leaves, the second, later in the sequence, finds the first's result written.
+leaves, the second, later in the sequence, finds the first's result written.  The built-ins
+(``blockIdx``...) are per host thread: ``fields.exact.ExactSdf`` builds its two trees in threads of their
+own, and shared ones let one tree's kernels write into the other's (the GPU-signed bake of
+stanford-bunny.obj differed from the CPU's by up to 1.0 at 15,000 vertices).
 """
 
 from __future__ import annotations
