@@ -293,3 +293,31 @@ def test_rays_from_a_convex_hard_edge_vertex_are_free():
                      at_vertices=True)
     lift = lift_directions(turned)  # the mean of turned normals leans with them: still off the surface
     assert ((lift * -normals).sum(axis=1) > 0).all()
+
+
+@pytest.mark.parametrize("name", ["ADIS16480.STL", "mode5.gltf", "CesiumMilkTruck.glb"])
+def test_the_cheap_signs_hold_with_room_to_spare_on_open_shells(name):
+    """The winding number's cheap expansion decides a tap's side alone only more than ``SIGN_MARGIN`` from
+    1/2; on the taps of open CAD shells it errs by up to 0.46 (ADIS16480.STL), and with a margin of 0.25
+    one tap's cheap value lay 0.001 short of the wrong side.  Against libigl at accuracy 4: every point it
+    calls clear is at least 0.1 away from flipping, and the settled signs are the accurate ones wherever w
+    is not 1/2 itself."""
+    from aobake.analysis.shells import classify_parts
+    from aobake.fields.build import exact_sdf
+    from aobake.geometry.taps import tap_heights
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset(name))
+    samples = vertex_samples(scene)
+    exact = exact_sdf(scene, DEFAULTS, classify_parts(scene, DEFAULTS))
+    heights = tap_heights(0.1 * scene.diagonal, DEFAULTS.taps)
+    on = samples.active
+    taps = (samples.points[on, None] + samples.normals[on, None] * heights[None, :, None]).reshape(-1, 3)
+    taps = np.ascontiguousarray(taps[np.random.default_rng(0).permutation(len(taps))[:30_000]] - exact.center)
+    accurate = exact.winding.winding_number(taps, 4.0)
+    cheap = exact.winding.winding_number(taps, 1.0)
+    sign, clear = exact.clear_sign(taps)
+    room = np.abs(np.abs(cheap[clear]) - 0.5) - np.abs(cheap[clear] - accurate[clear])
+    assert room.min() > 0.1
+    decided = np.abs(np.abs(accurate) - 0.5) > 0.01  # (open rims put taps where w is 1/2 itself: 0.5% of mode5's)
+    assert (exact.sign(taps)[decided] == np.where(np.abs(accurate) > 0.5, -1.0, 1.0)[decided]).all()

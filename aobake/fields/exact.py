@@ -20,7 +20,11 @@ from aobake.geometry.closest import closest_points
 
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
-SIGN_MARGIN = 0.25  # |winding number| within this of 1/2 is re-evaluated (the cheap expansion's error < 0.24)
+# |winding number| within this of 1/2 is re-evaluated: the cheap expansion errs by up to 0.46 on the taps of
+# open CAD shells (ADIS16480.STL; 0.27 mode5, 0.22 the truck), and a margin of 0.25 left a tap 0.001 short of
+# the wrong side; 0.35 leaves every clear tap of those 0.2 or more (tests/test_hard_cases.py) for a few
+# percent more taps settled (ADIS16480 10.5 -> 10.9%, the truck 7.1 -> 8.0%).
+SIGN_MARGIN = 0.35
 
 
 class ExactSdf:
@@ -113,7 +117,7 @@ class ExactSdf:
         """The generalized winding number of the solid at local points (0 everywhere without one).
 
         The fast winding number's cheaper expansion (accuracy 1: 4x faster on the truck's large
-        triangles; its error there under 0.24) is re-evaluated at libigl's default accuracy wherever its
+        triangles; its error on taps up to 0.46, ``SIGN_MARGIN``) is re-evaluated at libigl's default accuracy wherever its
         magnitude falls within ``SIGN_MARGIN`` of the 1/2 threshold, so only values that could flip the
         sign pay the full cost; ``settle=False``: the cheap values alone.
         """
