@@ -1,7 +1,7 @@
 """The CUDA backend against the CPU path, stage by stage, on the issue's workloads (one command on a GPU
 machine):
 
-    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--cpu-signs]
+    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--cpu-signs] [--no-cpu raytrace]
 
 For each workload, a bake through ``compute_ao`` with ``device="cpu"`` and with ``device="cuda"`` on the same
 machine: the stages' seconds (load, uv, samples, sdf, ao), the SDF stage split into the band's closest
@@ -96,9 +96,9 @@ def decimated(scene, faces: int = 5000) -> Path:
     return out
 
 
-def run(scene, changes: dict, runs: int, high=None, profile=False):
+def run(scene, changes: dict, runs: int, high=None, profile=False, cpu=True):
     rows = {}
-    for device in ("cpu", "cuda"):
+    for device in ("cpu", "cuda") if cpu else ("cuda",):
         best = None
         for _ in range(runs):
             SPENT.clear()
@@ -131,6 +131,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--only", default="", help="comma-separated words: the workloads whose label has one")
     parser.add_argument("--profile", action="store_true", help="print each CUDA run's cProfile too")
+    parser.add_argument("--no-cpu", default="", help="comma-separated words: the workloads run on the GPU alone")
     parser.add_argument("--cpu-signs", action="store_true", help="the CUDA runs' winding numbers by libigl, on the CPU")
     args = parser.parse_args()
     import cupy
@@ -165,10 +166,15 @@ def main() -> None:
             high = [bunny.source] if "->" in label else None
             try:  # (one workload failing leaves the others' figures)
                 scene = scene() if callable(scene) else scene
-                rows = run(scene, changes, args.runs, high, args.profile)
+                cpu_too = not (args.no_cpu and any(word in label for word in args.no_cpu.split(",")))
+                rows = run(scene, changes, args.runs, high, args.profile, cpu_too)
             except Exception:
                 print(f"{label}: failed", flush=True)
                 traceback.print_exc()
+                continue
+            if "cpu" not in rows:
+                figures = rows["cuda"][0]
+                print(f"{label:26s} {'cuda':6s} " + " ".join(f"{figures.get(s, 0.0):8.3f}" for s in stages), flush=True)
                 continue
             cpu, gpu = rows["cpu"][1], rows["cuda"][1]
             if cpu.images:
