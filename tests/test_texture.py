@@ -562,6 +562,42 @@ def test_coverage_counts_are_the_strict_samples_counted(seed):
     assert np.array_equal(counts.ravel(), np.bincount(hits.sample, minlength=32 * 24))
 
 
+
+def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit():
+    """The kernels that scatter into images run parallel over bands of rows (``jit.row_bands``): any cut
+    into bands (here seven, two of them empty) gives what one serial band gives, the sums in the same
+    order; and a texel's kept hits weigh 1 in all."""
+    from aobake.sampling.raster import _count_pass, _sample_ranges
+    from aobake.sampling.texels import _nearest_kernel, _texel_sums
+
+    rng = np.random.default_rng(5)
+    width, height, n = 40, 30, 2
+    row = width * n
+    tri = rng.uniform(-2, 42, size=(80, 3, 2))
+    k0, span = _sample_ranges(tri, width, height, 1, 0.0)
+    sample = rng.integers(0, row * height * n, 5000)
+    dist = np.round(rng.random(5000), 1)  # ties: several hits at their sample's least distance
+    texel, ao = rng.integers(0, width * height, 5000), np.linspace(0.0, 1.0, 5000) ** 3
+    size = int(sample.max()) + 1
+    texel_rows = {1: np.array([0, height]), 7: np.array([0, 0, 2, 9, 9, 18, 29, height])}
+
+    def run(cut):
+        rows = texel_rows[cut]
+        keep, weight = np.empty(len(sample), np.bool_), np.empty(len(sample))
+        _nearest_kernel(sample, dist, size, row, n, width, np.minimum(rows * row * n, size), keep, weight)
+        counts = np.zeros(width * height, np.int32)
+        _count_pass(tri, k0, span, width, rows * width, counts)
+        total, weights = np.zeros((height, width)), np.zeros((height, width))
+        _texel_sums(np.zeros(5000, np.int64), texel, weight + 0.1, ao, 0, rows * width, total, weights)
+        return keep, weight, counts, total, weights
+
+    one, seven = run(1), run(7)
+    for a, b in zip(one, seven):
+        assert np.array_equal(a, b)
+    keep, weight = one[:2]
+    kept_texels = np.unique(sample[keep] // row // n * width + sample[keep] % row // n)
+    assert keep.sum() < len(sample) and np.isclose(weight.sum(), len(kept_texels))
+
 def _two_material_scene(tmp_path):
     """A floor and a wall standing on it, each with its own material and non-overlapping UVs."""
     floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(

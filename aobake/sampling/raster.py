@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aobake.core.jit import njit, prange
+from aobake.core.jit import njit, prange, row_bands
 
 CONSERVATIVE_REACH = 0.5 * np.sqrt(2.0)  # half a texel's diagonal: every texel a triangle touches
 MIN_UV_AREA = 1e-12  # twice the texel-space area below which a UV triangle has no interior
@@ -127,16 +127,25 @@ def _raster_pass(tri, k0, span, n, reach, strict, row, covered, mark, counts, fi
             counts[t] = kept
 
 
-@njit(cache=True)
-def _count_pass(tri, k0, span, row, counts):
+@njit(cache=True, parallel=True)
+def _count_pass(tri, k0, span, row, bands, counts):
     """counts[sample] += 1 for every triangle whose interior holds the sample (``_raster_pass``'s strict
-    test; serial: the increments would race)."""
-    for t in range(len(tri)):
-        ax, ay, e0x, e0y, e1x, e1y, den = _edges(tri, t)
-        if not (abs(den) > MIN_UV_AREA):
-            continue
-        for j in range(span[t, 1]):
-            ky = k0[t, 1] + j
+    test), parallel over ``bands`` of sample rows (``jit.row_bands``: the increments would race across
+    triangles, not across rows)."""
+    for b in prange(len(bands) - 1):
+        y0, y1 = bands[b] // row, bands[b + 1] // row
+        for t in range(len(tri)):
+            lo, hi = max(k0[t, 1], y0), min(k0[t, 1] + span[t, 1], y1)
+            if lo < hi:
+                _count_rows(tri, t, k0, span, row, lo, hi, counts)
+
+
+@njit(cache=True, inline="always")
+def _count_rows(tri, t, k0, span, row, lo, hi, counts):
+    """``_count_pass`` for triangle ``t`` over sample rows [lo, hi)."""
+    ax, ay, e0x, e0y, e1x, e1y, den = _edges(tri, t)
+    if abs(den) > MIN_UV_AREA:
+        for ky in range(lo, hi):
             py = ky + 0.5 - ay
             for i in range(span[t, 0]):
                 kx = k0[t, 0] + i
@@ -208,5 +217,5 @@ def coverage_counts(tri: np.ndarray, width: int, height: int) -> np.ndarray:
     tri = np.ascontiguousarray(tri, np.float64)
     k0, span = _sample_ranges(tri, width, height, 1, 0.0)
     counts = np.zeros(width * height, np.int32)
-    _count_pass(tri, k0, span, width, counts)
+    _count_pass(tri, k0, span, width, row_bands(height, width), counts)
     return counts.reshape(height, width)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aobake.core import budget
-from aobake.core.jit import njit, prange
+from aobake.core.jit import njit, prange, row_bands
 from aobake.io.scene import Scene
 from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
 from aobake.sampling.vertices import Samples
@@ -136,27 +136,36 @@ def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int)
         return np.zeros(0, bool), np.zeros(0)
     keep = np.empty(len(sample), np.bool_)
     weight = np.empty(len(sample))
-    _nearest_kernel(sample, dist, int(sample.max()) + 1, row, n, width, keep, weight)
+    size = int(sample.max()) + 1
+    bands = row_bands(-(-size // (row * n)), row * n, size)  # whole texel rows: a texel's samples in one band
+    _nearest_kernel(sample, dist, size, row, n, width, bands, keep, weight)
     return keep, weight
 
 
-@njit(cache=True)
-def _nearest_kernel(sample, dist, size, row, n, width, keep, weight):
-    """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2)."""
+@njit(cache=True, parallel=True)
+def _nearest_kernel(sample, dist, size, row, n, width, bands, keep, weight):
+    """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2), the
+    scattering ones parallel over ``bands`` of texel rows (``jit.row_bands``; serial, igea's 8192^2 map
+    spent 3.4 s here on 2 cores)."""
     best = np.full(size, np.inf)
-    for i in range(len(sample)):
-        if dist[i] < best[sample[i]]:
-            best[sample[i]] = dist[i]
     count = np.zeros(size, np.int32)
-    for i in range(len(sample)):
-        keep[i] = dist[i] <= best[sample[i]] + 1e-9
-        if keep[i]:
-            count[sample[i]] += 1
     covered = np.zeros(_texel(size - 1, row, n, width) + 1, np.int32)
-    for s in range(size):
-        if count[s]:
-            covered[_texel(s, row, n, width)] += 1
-    for i in range(len(sample)):
+    for b in prange(len(bands) - 1):
+        lo, hi = bands[b], bands[b + 1]
+        for i in range(len(sample)):
+            s = sample[i]
+            if lo <= s < hi and dist[i] < best[s]:
+                best[s] = dist[i]
+        for i in range(len(sample)):
+            s = sample[i]
+            if lo <= s < hi:
+                keep[i] = dist[i] <= best[s] + 1e-9
+                if keep[i]:
+                    count[s] += 1
+        for s in range(lo, hi):
+            if count[s]:
+                covered[_texel(s, row, n, width)] += 1
+    for i in prange(len(sample)):
         weight[i] = 1.0 / (count[sample[i]] * covered[_texel(sample[i], row, n, width)]) if keep[i] else 0.0
 
 
@@ -202,7 +211,8 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
     for g, group in enumerate(plan.groups):
         values = np.zeros((group.height, group.width))
         weight = np.zeros((group.height, group.width))
-        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g, values, weight)
+        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g,
+                    row_bands(group.height, group.width), values, weight)
         covered = weight > 0.5
         if covered.any() and not covered.all():
             d2, iy, ix = nearest_covered(covered)
@@ -220,14 +230,18 @@ def _means(total: np.ndarray, weight: np.ndarray) -> np.ndarray:
     return np.clip(values, 0, 1).astype(np.float32)
 
 
-@njit(cache=True)
-def _texel_sums(image, texel, weight, ao, g, total, weights):
-    """total[texel] += weight * ao and weights[texel] += weight over the samples of image ``g``."""
+@njit(cache=True, parallel=True)
+def _texel_sums(image, texel, weight, ao, g, bands, total, weights):
+    """total[texel] += weight * ao and weights[texel] += weight over the samples of image ``g``, parallel
+    over ``bands`` of texel rows (``jit.row_bands``), each summing in the samples' order."""
     flat_total, flat_weight = total.reshape(-1), weights.reshape(-1)
-    for s in range(len(texel)):
-        if image[s] == g:
-            flat_total[texel[s]] += weight[s] * ao[s]
-            flat_weight[texel[s]] += weight[s]
+    for b in prange(len(bands) - 1):
+        lo, hi = bands[b], bands[b + 1]
+        for s in range(len(texel)):
+            t = texel[s]
+            if lo <= t < hi and image[s] == g:
+                flat_total[t] += weight[s] * ao[s]
+                flat_weight[t] += weight[s]
 
 
 @njit(cache=True, parallel=True)
