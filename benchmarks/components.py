@@ -15,6 +15,9 @@ alternative it replaced, on the same inputs, in one process.
 5. Auto's choice: on every vertex bake of the study set, the SDF and AO stages through the grid against
    the exact taps (``TapField``), in process, and the cost of one tap against one node that makes both
    equal (``grid.TAP_COST``: auto takes the taps where taps x TAP_COST <= nodes).
+6. ``--bands [GLB]``: the texture kernels that scatter into the image (the samples' nearest hits, the UV
+   check's counts) in one band of rows (serial) against ``jit.row_bands`` (parallel), on a model's own UV
+   layout at 8192^2 (default the truck; benchmarks/gpu_bundle.py makes igea's): median of 5 each.
 """
 
 from __future__ import annotations
@@ -181,12 +184,52 @@ def auto_choice(assets: Path) -> None:
           f"(grid.TAP_COST = {grid.TAP_COST})")
 
 
+def bands(path: Path, size: int = 8192, runs: int = 5) -> None:
+    """Seconds of the scattering texture kernels in one band of rows against ``jit.row_bands``."""
+    import trimesh
+
+    from aobake.core.jit import row_bands
+    from aobake.sampling.raster import _count_pass, _sample_ranges
+    from aobake.sampling.texels import _nearest_kernel
+
+    mesh = trimesh.load(path, force="mesh", process=False)
+    tri = mesh.visual.uv[mesh.faces] * [size, -size] + [0, size]  # glTF's v runs down the image
+    hits = rasterize(tri, size, size, 1, CONSERVATIVE_REACH)
+    end = int(hits.sample.max()) + 1
+    keep, weight = np.empty(len(hits.sample), np.bool_), np.empty(len(hits.sample))
+    check = size // 8  # the UV check's size (``uv.check_uv_set``: at most 1024^2)
+    k0, span = _sample_ranges(tri / 8, check, check, 1, 0.0)
+    counts = np.zeros(check * check, np.int32)
+    kernels = {
+        "nearest hits": lambda cut: _nearest_kernel(hits.sample, hits.dist, end, size, 1, size, cut, keep, weight),
+        "UV check counts": lambda cut: _count_pass(tri / 8, k0, span, check, cut, counts)}
+    cuts = {"nearest hits": (np.array([0, end]), row_bands(-(-end // size), size, end)),
+            "UV check counts": (np.array([0, check * check]), row_bands(check, check))}
+    print(f"{path.name} at {size}^2, {len(hits.sample):,d} hits: one band against {len(cuts['nearest hits'][1]) - 1} bands")
+    for name, kernel in kernels.items():
+        seconds = {}
+        for label, cut in zip(("one band", "banded"), cuts[name]):
+            kernel(cut)  # compiled, warm
+            times = []
+            for _ in range(runs):
+                t = time.perf_counter()
+                kernel(cut)
+                times.append(time.perf_counter() - t)
+            seconds[label] = float(np.median(times))
+        print(f"  {name:16s} one band {seconds['one band']:.3f} s, banded {seconds['banded']:.3f} s "
+              f"({seconds['one band'] / seconds['banded']:.2f}x)", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
     ap.add_argument("--igea", action="store_true", help="also xatlas on igea.ply whole (about 3 minutes)")
     ap.add_argument("--auto", action="store_true", help="only auto's choice (section 5)")
+    ap.add_argument("--bands", nargs="?", const="", metavar="GLB", help="only the banded kernels (section 6)")
     args = ap.parse_args()
+    if args.bands is not None:
+        bands(Path(args.bands) if args.bands else args.assets / "CesiumMilkTruck.glb")
+        return
     auto_choice(args.assets)
     if args.auto:
         return
