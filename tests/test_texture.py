@@ -563,7 +563,8 @@ def test_coverage_counts_are_the_strict_samples_counted(seed):
 
 
 
-def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit():
+@pytest.mark.parametrize("n", [1, 2])
+def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit(n):
     """The kernels that scatter into images run parallel over bands of rows (``jit.row_bands``): any cut
     into bands (here seven, two of them empty) gives what one serial band gives, the sums in the same
     order; and a texel's kept hits weigh 1 in all."""
@@ -571,7 +572,7 @@ def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit():
     from aobake.sampling.texels import _nearest_kernel, _texel_sums
 
     rng = np.random.default_rng(5)
-    width, height, n = 40, 30, 2
+    width, height = 40, 30
     row = width * n
     tri = rng.uniform(-2, 42, size=(80, 3, 2))
     k0, span = _sample_ranges(tri, width, height, 1, 0.0)

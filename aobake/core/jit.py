@@ -79,14 +79,14 @@ def njit(**options):
 
 def row_bands(rows: int, stride: int, end: int | None = None):
     """Bounds of bands of whole rows for a kernel whose rows' increments would race (a scatter into an
-    image): ``rows`` rows of ``stride`` flat indices each cut into twice as many bands as numba has threads
-    (for balance; one band on one thread), as flat indices from 0 to ``end`` (default rows * stride).  Each
-    band reads every input row and writes only its own, so the kernel is parallel and its sums keep the
-    serial order, bit for bit."""
+    image): ``rows`` rows of ``stride`` flat indices each cut into as many bands as numba has threads, as
+    flat indices from 0 to ``end`` (default rows * stride).  Each band reads every input row and writes
+    only its own, so the kernel is parallel and its sums keep the serial order, bit for bit (twice as many
+    bands, for balance, cost more in reading than they gained: benchmarks/components.py --bands)."""
     import numba
     import numpy as np
 
-    count = max(1, min(rows, 2 * numba.get_num_threads() if numba.get_num_threads() > 1 else 1))
+    count = max(1, min(rows, numba.get_num_threads()))
     bounds = np.unique(np.linspace(0, rows, count + 1).round().astype(np.int64)) * stride
     bounds[-1] = rows * stride if end is None else end
     return bounds

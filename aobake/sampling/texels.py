@@ -147,11 +147,13 @@ def _nearest_kernel(sample, dist, size, row, n, width, bands, keep, weight):
     """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2), the
     scattering ones parallel over ``bands`` of texel rows (``jit.row_bands``; serial, igea's 8192^2 map
     spent 3.4 s here on 2 cores)."""
-    best = np.full(size, np.inf)
-    count = np.zeros(size, np.int32)
-    covered = np.zeros(_texel(size - 1, row, n, width) + 1, np.int32)
+    best = np.empty(size)  # filled band by band, in parallel (a serial fill of 8192^2 costs 0.2 s)
+    count = np.empty(size, np.int32)
+    covered = np.zeros(_texel(size - 1, row, n, width) + 1 if n > 1 else 0, np.int32)  # n = 1: one sample a texel
     for b in prange(len(bands) - 1):
         lo, hi = bands[b], bands[b + 1]
+        best[lo:hi] = np.inf
+        count[lo:hi] = 0
         for i in range(len(sample)):
             s = sample[i]
             if lo <= s < hi and dist[i] < best[s]:
@@ -162,11 +164,17 @@ def _nearest_kernel(sample, dist, size, row, n, width, bands, keep, weight):
                 keep[i] = dist[i] <= best[s] + 1e-9
                 if keep[i]:
                     count[s] += 1
-        for s in range(lo, hi):
-            if count[s]:
-                covered[_texel(s, row, n, width)] += 1
+        if n > 1:
+            for s in range(lo, hi):
+                if count[s]:
+                    covered[_texel(s, row, n, width)] += 1
     for i in prange(len(sample)):
-        weight[i] = 1.0 / (count[sample[i]] * covered[_texel(sample[i], row, n, width)]) if keep[i] else 0.0
+        if not keep[i]:
+            weight[i] = 0.0
+        elif n > 1:
+            weight[i] = 1.0 / (count[sample[i]] * covered[_texel(sample[i], row, n, width)])
+        else:
+            weight[i] = 1.0 / count[sample[i]]
 
 
 @njit(cache=True, inline="always")
