@@ -198,11 +198,12 @@ def bands(path: Path, size: int = 8192, runs: int = 5) -> None:
     end = int(hits.sample.max()) + 1
     keep, weight = np.empty(len(hits.sample), np.bool_), np.empty(len(hits.sample))
     check = size // 8  # the UV check's size (``uv.check_uv_set``: at most 1024^2)
-    k0, span = _sample_ranges(tri / 8, check, check, 1, 0.0)
+    small = tri / 8
+    k0, span = _sample_ranges(small, check, check, 1, 0.0)
     counts = np.zeros(check * check, np.int32)
     kernels = {
         "nearest hits": lambda cut: _nearest_kernel(hits.sample, hits.dist, end, size, 1, size, cut, keep, weight),
-        "UV check counts": lambda cut: _count_pass(tri / 8, k0, span, check, cut, counts)}
+        "UV check counts": lambda cut: _count_pass(small, k0, span, check, cut, counts)}
     cuts = {"nearest hits": (np.array([0, end]), row_bands(-(-end // size), size, end)),
             "UV check counts": (np.array([0, check * check]), row_bands(check, check))}
     print(f"{path.name} at {size}^2, {len(hits.sample):,d} hits: one band against {len(cuts['nearest hits'][1]) - 1} bands")

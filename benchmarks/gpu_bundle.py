@@ -111,6 +111,9 @@ def main() -> None:
     parser.add_argument("--python", default="3.12", help="the GPU machine's Python version")
     parser.add_argument("--out", type=Path, default=ROOT)
     args = parser.parse_args()
+    missing = [name for name in ("CesiumMilkTruck.glb", "stanford-bunny.obj", "igea.ply") if not (args.assets / name).exists()]
+    if missing:
+        parser.error(f"{args.assets}: no {', '.join(missing)} (--assets names the shared assets folder)")
     download(args.out / ".whl", args.python)
     assets = args.out / ".gpu" / "assets"
     assets.mkdir(parents=True, exist_ok=True)

@@ -562,7 +562,6 @@ def test_coverage_counts_are_the_strict_samples_counted(seed):
     assert np.array_equal(counts.ravel(), np.bincount(hits.sample, minlength=32 * 24))
 
 
-
 @pytest.mark.parametrize("n", [1, 2])
 def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit(n):
     """The kernels that scatter into images run parallel over bands of rows (``jit.row_bands``): any cut
@@ -598,6 +597,7 @@ def test_the_banded_scatter_kernels_equal_one_band_bit_for_bit(n):
     keep, weight = one[:2]
     kept_texels = np.unique(sample[keep] // row // n * width + sample[keep] % row // n)
     assert keep.sum() < len(sample) and np.isclose(weight.sum(), len(kept_texels))
+
 
 def _two_material_scene(tmp_path):
     """A floor and a wall standing on it, each with its own material and non-overlapping UVs."""

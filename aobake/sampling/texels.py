@@ -145,9 +145,9 @@ def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int)
 @njit(cache=True, parallel=True)
 def _nearest_kernel(sample, dist, size, row, n, width, bands, keep, weight):
     """Passes over dense per-sample and per-texel arrays (a lexsort of 10M rows cost 0.5 s at 2048^2), the
-    scattering ones parallel over ``bands`` of texel rows (``jit.row_bands``; serial, igea's 8192^2 map
-    spent 3.4 s here on 2 cores)."""
-    best = np.empty(size)  # filled band by band, in parallel (a serial fill of 8192^2 costs 0.2 s)
+    scattering ones parallel over ``bands`` of texel rows (``jit.row_bands``; benchmarks/components.py
+    --bands: igea's 8192^2 layout, 2 cores, 1.9 s in one band, 0.9 s banded)."""
+    best = np.empty(size)  # filled band by band, in parallel
     count = np.empty(size, np.int32)
     covered = np.zeros(_texel(size - 1, row, n, width) + 1 if n > 1 else 0, np.int32)  # n = 1: one sample a texel
     for b in prange(len(bands) - 1):
