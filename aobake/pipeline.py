@@ -19,7 +19,7 @@ from aobake.backends import backend
 from aobake.baked import Baked, Computed
 from aobake.core import registry
 from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low
-from aobake.estimators.base import combined, evaluate
+from aobake.estimators.stage import combined, evaluate
 from aobake.io.files import check_folder, check_output
 from aobake.io.load import load_scene
 from aobake.io.scene import Scene

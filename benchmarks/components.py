@@ -151,7 +151,7 @@ AUTO_WORKLOADS = ["stanford-bunny.obj", "fandisk.obj", "CesiumMilkTruck.glb", "t
 
 def auto_choice(assets: Path) -> None:
     """Seconds of the sdf + ao stages through the grid and through the exact taps (best of 2 each)."""
-    from aobake.estimators.base import evaluate
+    from aobake.estimators.stage import evaluate
     from aobake.backends import estimator_for
     from aobake.fields import grid
 

@@ -115,7 +115,7 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 def test_the_graph_sees_the_imports():
     """The walker finds what the pipeline really imports (so the tests below can fail)."""
     g = graph()
-    assert {"aobake.io.load", "aobake.estimators.base", "aobake.backends", "aobake.core.registry"} <= g["aobake.pipeline"]
+    assert {"aobake.io.load", "aobake.estimators.stage", "aobake.backends", "aobake.core.registry"} <= g["aobake.pipeline"]
     assert "aobake.fields.occlusion" not in g["aobake.pipeline"]
     assert "aobake.core.budget" in g["aobake.fields.grid"]  # a lazy import inside a function counts
     assert "aobake.core.registry" in g["aobake.core.settings"]  # "from aobake.core import registry": the module

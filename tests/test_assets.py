@@ -36,7 +36,7 @@ def test_auto_reads_the_taps_exactly_where_they_are_fewer_than_nodes():
     """method auto: spot's 3k vertices have fewer taps than their grid would have nodes, so the taps are
     read exactly (AO = method exact's, up to float32 distances); its 512^2 texels have more: the grid."""
     from aobake.backends import estimator_for
-    from aobake.estimators.base import evaluate
+    from aobake.estimators.stage import evaluate
     from aobake.pipeline import resolve_radius
     from aobake.sampling.vertices import vertex_samples
     from aobake.fields.build import build_field

@@ -130,31 +130,6 @@ def test_the_grid_holds_every_cone_tap_and_reads_as_the_exact_field():
     assert np.abs(g - e).mean() < 1 / 255 and np.all((g >= 0) & (g <= 1))
 
 
-def test_samples_hidden_from_the_field_get_the_ray_tracers_answer(tmp_path):
-    """A box sunk into another (its vertices inside the big box: no light) and a thin plate hovering a
-    hair above a floor (vertices under it: the field's first read lies past the plate): there the cones
-    give what the ray tracer gives (inside the big box, rays escape beyond R too), counted in the report;
-    calcAO, which reads the field alone (0 inside a solid, clear past the plate), does not."""
-    big = box_mesh((0, 0.05, 0), (1, 1, 1))  # (off the floor: faces coincident with it hide nothing)
-    sunk = box_mesh((0.8, 0.3, 0.3), (1.3, 0.6, 0.6))
-    floor = box_mesh((-1, -0.2, -1), (3, 0, 2))
-    floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(floor.vertices, floor.faces, 0.1))
-    plate = box_mesh((1.6, 0.002, -0.4), (2.4, 0.012, 0.4))
-    path = _write(trimesh.util.concatenate([big, sunk, floor, plate]))
-    cones = aobake.compute_ao(path, method="cones", radius=0.5)
-    rays = aobake.compute_ao(path, method="raytrace", rays=1024, radius=0.5)
-    calc = aobake.compute_ao(path, radius=0.5)
-    v = cones.scene.vertices
-    inside = (np.abs(v[:, 0] - 0.8) < 1e-6) & (v[:, 1] > 0.29) & (v[:, 1] < 0.61)
-    under = (np.abs(v[:, 1]) < 1e-6) & (v[:, 0] > 1.7) & (v[:, 0] < 2.3) & (np.abs(v[:, 2]) < 0.3)
-    assert inside.sum() >= 4 and under.sum() >= 4
-    for where in (inside, under):
-        np.testing.assert_allclose(cones.vertex_ao[where], rays.vertex_ao[where], atol=0.12)  # (64 rays' noise)
-        assert np.abs(calc.vertex_ao[where] - rays.vertex_ao[where]).mean() > 0.15
-    assert rays.vertex_ao[under].max() < 0.2 and calc.vertex_ao[under].min() > 0.5
-    assert cones.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
-
-
 def test_quality_best_bakes_with_the_cones_from_the_command_line(tmp_path):
     out, report = tmp_path / "best.glb", tmp_path / "r.json"
     done = CliRunner().invoke(main, ["bake", str(ROOT / "samples" / "blocks.glb"), str(out), "--quality", "best",

@@ -103,7 +103,7 @@ def test_normals_pointing_into_a_solid_are_turned(tmp_path):
 def test_inconsistent_winding_on_a_real_scan():
     """bunny.ply: 125 non-manifold edges, 87 duplicate faces, inconsistent winding."""
     from aobake.backends import estimator_for
-    from aobake.estimators.base import evaluate
+    from aobake.estimators.stage import evaluate
     from aobake.sampling.vertices import vertex_samples
     from aobake.fields.build import build_field
 
@@ -120,7 +120,7 @@ def test_inconsistent_winding_on_a_real_scan():
 def test_flat_sheet_has_no_black_side():
     """alligator.obj: an exactly flat single-sided sheet, 1000 units wide; nothing occludes it."""
     from aobake.backends import estimator_for
-    from aobake.estimators.base import evaluate
+    from aobake.estimators.stage import evaluate
     from aobake.sampling.vertices import vertex_samples
     from aobake.fields.build import build_field
 

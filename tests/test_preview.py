@@ -52,7 +52,8 @@ def test_every_vertex_encoding_renders_the_baked_values(tmp_path, encoding):
     """The floor top is one quad: a viewer interpolates its 4 vertex values linearly in x."""
     src = floor_and_wall_scene(tmp_path / "fw.glb")
     out = tmp_path / f"fw_{encoding}.glb"
-    bake(src, out, DEFAULTS.replace(radius=R, method="exact", encoding=encoding))
+    # (calcAO's own value at the wall's foot: the ray tracer's there would be 0.5, estimators.stage)
+    bake(src, out, DEFAULTS.replace(radius=R, method="exact", encoding=encoding, hidden_rays=0))
     look = read_look(out)
     assert look.sources()[0] == {"color": "COLOR_0", "uv": "occlusionTexture", "attribute": "_OCCLUSION"}[encoding]
     frame = render(look, WEST, 192)

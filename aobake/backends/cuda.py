@@ -111,6 +111,7 @@ class GpuRayTraced:
     within Monte-Carlo noise."""
 
     name = "raytrace"
+    sees_hidden = True  # its rays see what a field can't (``estimators.stage``)
 
     def __init__(self):
         self._built = (None, None)  # (the occluders it was built for, (centre, BVH)): the two-sided back pass reuses it

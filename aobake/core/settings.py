@@ -48,10 +48,12 @@ RANGES: dict[str, tuple[float, float]] = {
     "cones": (4, 256),
     "cone_steps": (1, 32),
     "fit_rays": (0, 4096),
+    "hidden_rays": (0, 4096),
     "ray_front": (0.0, 1e12),
     "ray_back": (0.0, 1e12),
 }
-INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps", "fit_rays")
+INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps", "fit_rays",
+            "hidden_rays")
 PROBE_COUNTS = (1, 5, 9)
 
 
@@ -84,6 +86,9 @@ class BakeSettings:
     fit_rays:        with method "cones": fit its AO per scene to ray tracing at this many
                      rays on 2,048 samples (a monotone map, checked on held-out samples:
                      estimators/fit.py); 0: the cones alone.
+    hidden_rays:     rays for each sample a field can't see (inside another solid, under a
+                     layer nearer than the first tap: estimators/stage.py), whatever the
+                     estimator that reads a field; 0: the field's own answer there.
     probes:          calcAO probes per sample: 1 (along the normal, the
                      original), 5 or 9 (spread over the hemisphere, cosine-weighted).
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
@@ -158,6 +163,7 @@ class BakeSettings:
     cones: int = 9
     cone_steps: int = 4
     fit_rays: int = 0
+    hidden_rays: int = 16
     probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"
@@ -290,7 +296,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "high": {"cell_ratio": 1 / 24},
     "exact": {"method": "exact"},
-    "best": {"method": "cones", "fit_rays": 256},
+    "best": {"method": "cones", "fit_rays": 256, "hidden_rays": 64},
 }
 
 

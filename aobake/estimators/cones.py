@@ -16,13 +16,9 @@ as visible as its narrowest point.  No cone dips below the tangent plane (``cone
 gives exactly 1; d only falls as geometry is added, and ``disc`` is monotone, so added geometry never
 raises AO.  The grid holds values at every cone's taps (``geometry.taps.tap_pattern``).
 
-What a field cannot see, rays do.  A sample whose ray along its normal (from just off the surface, as the
-ray tracer's) meets a back face (it lies inside a solid: a part sunk into another) or any surface nearer
-than the first step (a layer over it: a decal, a panel a hair above) is hidden from the field, whose first
-read lies past what hides it (``analysis.hidden``).  Such samples are ray traced (``HIDDEN_RAYS``
-stratified rays, a fixed seed: deterministic), so there the cones give the ray tracer's answer.  635 of the
-milk truck's 3,564 vertices are such (18%); the bunny has none.  The check costs an Embree scene of the
-occluders and one ray per sample.
+What a field cannot see, rays do: the AO stage (``estimators.stage``) ray traces the samples hidden from
+the field (inside a solid, under a layer nearer than the first step) for every estimator, and hands the
+cones only the others.  635 of the milk truck's 3,564 vertices are such (18%); the bunny has none.
 
 With ``fit_rays`` (``--quality best``), the cones' own values are then fitted to ray tracing on a few
 samples (``estimators.fit``: one monotone curve per scene, checked on held-out samples): the cones give the
@@ -36,13 +32,11 @@ import numpy as np
 from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
-from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
 from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
 CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
-HIDDEN_RAYS = 64  # stratified rays for the samples the field cannot see (hidden or covered)
 
 
 class Cones:
@@ -59,30 +53,21 @@ class Cones:
         result = cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
                          steps=settings.cone_steps, active=samples.active, trace=self.trace)
         ao = result.ao.copy()
-        hidden = hidden_samples(occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
-                                samples.active, radius, float(cone_steps(radius, settings.cone_steps)[0]))
         fits = ()
-        lift = lift_directions(samples) if settings.fit_rays or len(hidden.rows) else None
-        if settings.fit_rays:  # the field's own samples (not the hidden ones, ray traced below)
-            seen = samples.active.copy()
-            seen[hidden.rows] = False
+        if settings.fit_rays:  # on the field's own samples: the AO stage leaves out (and ray traces) the hidden
+            lift = lift_directions(samples)
 
             def trace(rows):
                 return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows],
                                    samples.normals[rows], radius, settings.fit_rays, seed=FIT_SEED,
-                                   built=hidden.scene, lift=lift[rows]).ao
-            fit = fit_to_rays(ao, np.flatnonzero(seen), trace, settings.fit_rays)
-            ao[seen] = fit(ao[seen])
+                                   built=occlusion.rays, lift=lift[rows]).ao
+            fit = fit_to_rays(ao, np.flatnonzero(samples.active), trace, settings.fit_rays)
+            ao[samples.active] = fit(ao[samples.active])
             fits = (fit.describe(),)
-        if len(hidden.rows):
-            ao[hidden.rows] = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[hidden.rows],
-                                          samples.normals[hidden.rows], radius, HIDDEN_RAYS, built=hidden.scene,
-                                          lift=lift[hidden.rows]).ao
         if settings.sky:
             ao = ao * (0.5 + 0.5 * (samples.normals @ np.asarray(settings.up_vector, np.float64)))
             ao[~samples.active] = 1.0
-        return AoResult(ao=ao, evaluations=result.evaluations + len(hidden.rows) * HIDDEN_RAYS,
-                        stopped=result.stopped, hidden=len(hidden.rows), fits=fits)
+        return AoResult(ao=ao, evaluations=result.evaluations, stopped=result.stopped, fits=fits)
 
 
 def disc(x: np.ndarray) -> np.ndarray:
@@ -94,7 +79,7 @@ def disc(x: np.ndarray) -> np.ndarray:
 def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 9, steps: int = 4,
             active: np.ndarray | None = None, trace=None) -> AoResult:
     """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field`` (the field
-    alone: ``Cones`` adds the hidden samples' rays and the sky term)."""
+    alone: ``Cones`` adds a fit to rays and the sky term)."""
     n = len(points)
     _, weights, alpha = cone_set(cones)
     t = cone_steps(radius, steps)

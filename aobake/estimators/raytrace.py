@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult
-from aobake.geometry.rays import NEAR, OFFSET, embree_scene
+from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
 from aobake.sampling.vertices import groups_of_equal_rows
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
@@ -29,6 +30,7 @@ class RayTraced:
     occluding triangles."""
 
     name = "raytrace"
+    sees_hidden = True  # its rays see what a field can't (``estimators.stage``)
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
@@ -74,10 +76,14 @@ def _mean_normals(normals, group):
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
                 rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None,
-                lift: np.ndarray | None = None) -> AoResult:
+                lift: np.ndarray | None = None, by_point: float | None = None) -> AoResult:
     """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces); ``built``:
     their ``embree_scene`` if the caller has it; ``lift``: the directions the rays' origins are lifted
-    along (``lift_directions``; default the normals)."""
+    along (``lift_directions``; default the normals).
+
+    ``by_point``: each sample's rays are drawn from a hash of its position on a grid of this step (world
+    units) and ``seed`` (``point_uniforms``), not from one sequence: samples at the same point (the two
+    sides of a UV seam read the edge's points) get the same rays, so the same AO, whatever their order."""
     lift = normals if lift is None else lift
     scene, center = built if built is not None else embree_scene(vertices, faces)
     n = len(points)
@@ -88,41 +94,89 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         if len(faces):
-            ao[idx] = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng)
+            uniforms = None if by_point is None else point_uniforms(points[idx], rays, by_point, seed)
+            ao[idx] = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng, uniforms)
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0)
 
 
-def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, dtype=np.float64) -> np.ndarray:
+def point_uniforms(points: np.ndarray, rays: int, step: float, seed: int = 0):
+    """(u1, u2), each (N, rays) in [0, 1): a hash (splitmix64) of each point's cell on a grid of ``step``,
+    the ray and ``seed``; the same point gives the same numbers."""
+    cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
+    u1, u2 = np.empty((len(cells), rays)), np.empty((len(cells), rays))
+    _hash_uniforms(cells, np.uint64(seed), u1, u2)
+    return u1, u2
+
+
+@njit(cache=True, parallel=True)
+def _hash_uniforms(cells, seed, u1, u2):
+    for i in prange(cells.shape[0]):
+        h = seed
+        for a in range(3):
+            h = _mix(h ^ np.uint64(cells[i, a] & 0x7FFFFFFFFFFFFFFF) ^ np.uint64(a << 61))
+        for k in range(u1.shape[1]):
+            u1[i, k] = (_mix(h ^ np.uint64(2 * k + 1)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+            u2[i, k] = (_mix(h ^ np.uint64(2 * k + 2)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, inline="always")
+def _mix(z):
+    """splitmix64's finaliser."""
+    z = (z + np.uint64(0x9E3779B97F4A7C15))
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, dtype=np.float64,
+                      uniforms=None) -> np.ndarray:
     """(m, rays, 3) unit directions, cosine-distributed about each normal, stratified when rays is a square.
 
-    The uniforms are float64 whatever ``dtype``; the directions are made in ``dtype`` as one product of each
-    sample's local (x, y, z) with its frame (float32 for Embree: the truck's hidden texels at 2048^2, 30M
-    rays, 3.5 -> 2.3 s under cProfile)."""
+    The uniforms are float64, drawn from ``rng`` in one sequence (whatever the threads), whatever ``dtype``,
+    or ``uniforms`` (u1, u2) given;
+    the directions are made from them by a compiled kernel, parallel over samples (float32 for Embree).
+    numpy's temporaries took 1.25 s of the 1.7 s that 150k samples x 64 rays cost (the truck's hidden
+    texels at 2048^2); the kernel takes under 0.1 s."""
     m = len(normals)
     side = int(round(np.sqrt(rays)))
-    if side * side == rays:
-        cells = np.arange(rays)
-        u1 = (cells // side + rng.random((m, rays))) / side
-        u2 = (cells % side + rng.random((m, rays))) / side
-    else:
-        u1, u2 = rng.random((m, rays)), rng.random((m, rays))
-    r, phi = np.sqrt(u1), 2 * np.pi * u2
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    tangent = np.cross(normals, helper)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-    bitangent = np.cross(normals, tangent)
-    local = np.empty((m, rays, 3), dtype)
-    local[..., 0] = r * np.cos(phi)
-    local[..., 1] = r * np.sin(phi)
-    local[..., 2] = np.sqrt(np.maximum(1 - u1, 0))
-    frame = np.stack([tangent, bitangent, normals], axis=1).astype(dtype)  # (m, 3, 3): rows t, b, n
-    return np.matmul(local, frame)
+    u1, u2 = (rng.random((m, rays)), rng.random((m, rays))) if uniforms is None else uniforms
+    out = np.empty((m, rays, 3), dtype)
+    _cosine_kernel(np.ascontiguousarray(normals, np.float64), u1, u2, side if side * side == rays else 0, out)
+    return out
 
 
-def _visible(scene, points, normals, lift, radius, rays, rng):
-    dirs = cosine_directions(normals, rays, rng, np.float32).reshape(-1, 3)
+@njit(cache=True, parallel=True)
+def _cosine_kernel(normals, u1, u2, side, out):
+    """out[i, k]: the direction of uniforms (u1, u2)[i, k] (moved into stratum k of a side x side grid when
+    ``side``) in the frame (t, b, n) of normals[i] (t = n x (x or y axis), b = n x t)."""
+    for i in prange(normals.shape[0]):
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        hx, hy = (1.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0)
+        tx, ty, tz = -nz * hy, nz * hx, nx * hy - ny * hx  # n x h, with h = (hx, hy, 0)
+        length = np.sqrt(tx * tx + ty * ty + tz * tz)
+        tx, ty, tz = tx / length, ty / length, tz / length
+        bx, by, bz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+        for k in range(u1.shape[1]):
+            a, c = u1[i, k], u2[i, k]
+            if side:
+                a = (k // side + a) / side
+                c = (k % side + c) / side
+            r, phi = np.sqrt(a), 2.0 * np.pi * c
+            x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(max(1.0 - a, 0.0))
+            out[i, k, 0] = x * tx + y * bx + z * nx
+            out[i, k, 1] = x * ty + y * by + z * ny
+            out[i, k, 2] = x * tz + y * bz + z * nz
+
+
+def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None):
+    dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
     origins = np.repeat((points + lift * (OFFSET * radius)).astype(np.float32), rays, axis=0)
     origins += dirs * np.float32(NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
-    hit = scene.run(origins, dirs,
-                    dists=np.full(len(origins), radius * (1 - NEAR), np.float32), query="OCCLUDED")
-    return 1.0 - (np.asarray(hit).reshape(-1, rays) != -1).mean(axis=1)
+    blocked = np.empty(len(origins), np.bool_)
+
+    def block(rows):  # the directions are drawn above, in one sequence: threads change no result
+        hit = scene.run(origins[rows], dirs[rows], dists=np.full(rows.stop - rows.start, radius * (1 - NEAR),
+                                                                 np.float32), query="OCCLUDED")
+        blocked[rows] = np.asarray(hit) != -1
+    in_threads(len(origins), block)
+    return 1.0 - blocked.reshape(-1, rays).mean(axis=1)

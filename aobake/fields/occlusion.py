@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
+from functools import cached_property
 
 import numpy as np
+
+from aobake.geometry.rays import embree_scene
 
 THIN_WALL_WARNING = 0.01  # share of checked taps on the wrong side of a thin wall that earns a warning
 
@@ -39,6 +42,12 @@ class Occlusion:
     inverted: tuple[int, ...] = ()
     flipped: int = 0
     thin_taps: int = 0  # the bake's taps estimated to read the wrong side of a thin wall (thin x all taps)
+
+    @cached_property
+    def rays(self):
+        """The occluders' Embree scene, ``geometry.rays.embree_scene`` (scene, centre): built on first use, and
+        shared by whatever traces rays against them (the hidden samples, a fit to rays)."""
+        return embree_scene(self.vertices, self.occluders)
 
     def counts(self) -> dict:
         out = {} if self.exact is None else {"exact_sdf_queries": int(self.exact.queries)}

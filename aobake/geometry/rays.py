@@ -3,11 +3,15 @@ high-to-low bakes and the preview's primary rays.  Embree comes through embreex 
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from aobake.core.errors import SettingsError
 
 OFFSET = 1e-4  # rays start this fraction of R off the surface along its normal (no self-hits)
+BLOCK_RAYS = 1 << 16  # at least this many rays to a thread (``in_threads``)
 NEAR = 1e-6    # and count hits from this fraction of R along the ray: a ray that starts in a face (a vertex
                # where faces of other parts meet flat, as at the foot of a sheet) does not hit it at t = 0
 
@@ -26,3 +30,17 @@ def embree_scene(vertices: np.ndarray, faces: np.ndarray):
     if len(faces):
         TriangleMesh(scene, (vertices - center).astype(np.float32), faces.astype(np.int32))
     return scene, center
+
+
+def in_threads(n: int, block, per_item: int = 1) -> None:
+    """``block(rows)`` over ``n`` items in contiguous slices, one per core, each at least ``BLOCK_RAYS`` rays
+    (``per_item`` rays an item): embreex releases the GIL (2M rays against igea: 5.3 s in one call, 2.9 s in
+    two threads).  ``block`` writes its rows' results itself."""
+    threads = max(1, min(os.cpu_count() or 1, n * per_item // BLOCK_RAYS))
+    edges = np.linspace(0, n, threads + 1).astype(np.int64)
+    blocks = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    if len(blocks) == 1:
+        block(blocks[0])
+        return
+    with ThreadPoolExecutor(len(blocks)) as pool:
+        list(pool.map(block, blocks))

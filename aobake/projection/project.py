@@ -16,8 +16,6 @@ group's samples see only their group's high-poly faces.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import igl
@@ -25,12 +23,11 @@ import numpy as np
 
 from aobake.core.jit import njit, prange
 from aobake.geometry.closest import closest_points
-from aobake.geometry.rays import embree_scene
+from aobake.geometry.rays import embree_scene, in_threads
 from aobake.io.scene import Scene
 from aobake.sampling.vertices import Samples, face_area_normals
 
 CHUNK = 1 << 21  # samples projected at a time (bounds temporaries to ~200 MB)
-BLOCK_RAYS = 1 << 16  # at least this many rays to a thread
 
 
 @dataclass(frozen=True)
@@ -160,8 +157,7 @@ def _cast(scene, points, directions, front, back, cage):
 
 def _first_hit(scene, origins, directions, limit):
     """(face or -1, (u, v), distance or inf) of rays from ``origins`` along unit ``directions``, at most
-    ``limit`` (a scalar or one per ray) long.  Blocks of rays run on every core: embreex releases the GIL
-    (2M rays against igea: 5.3 s in one call, 2.9 s in two threads)."""
+    ``limit`` (a scalar or one per ray) long, in blocks on every core (``rays.in_threads``)."""
     n = len(origins)
     origins, directions = np.array(origins, np.float32), np.array(directions, np.float32)
     limit = np.array(np.broadcast_to(np.asarray(limit, np.float32), (n,)))  # (embreex writes into it)
@@ -174,14 +170,7 @@ def _first_hit(scene, origins, directions, limit):
         uv[rows, 0], uv[rows, 1] = res["u"], res["v"]
         distance[rows] = np.where(face[rows] >= 0, res["tfar"], np.inf)
 
-    threads = max(1, min(os.cpu_count() or 1, n // BLOCK_RAYS))
-    edges = np.linspace(0, n, threads + 1).astype(np.int64)
-    blocks = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
-    if len(blocks) == 1:
-        block(blocks[0])
-    else:
-        with ThreadPoolExecutor(len(blocks)) as pool:
-            list(pool.map(block, blocks))
+    in_threads(n, block)
     return face, uv, distance
 
 

@@ -84,6 +84,10 @@ def main():
 @click.option("--fit-rays", type=_range("fit_rays"), default=DEFAULTS.fit_rays, show_default=True,
               help="With --method cones: fit its AO per scene to ray tracing at this many rays on 2,048 samples "
                    "(monotone, checked on held-out samples); 0: the cones alone. --quality best: 256.")
+@click.option("--hidden-rays", type=_range("hidden_rays"), default=DEFAULTS.hidden_rays, show_default=True,
+              help="Rays for each sample the field can't see (inside another solid, under a layer nearer than "
+                   "the first tap), with --method auto, grid, exact or cones; 0: the field's own answer there. "
+                   "--quality best: 64.")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
               show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
                                       "hemisphere.")

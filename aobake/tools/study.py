@@ -37,7 +37,7 @@ import numpy as np
 from aobake.analysis.shells import classify_parts
 from aobake.backends import estimator_for
 from aobake.core.settings import DEFAULTS, BakeSettings
-from aobake.estimators.base import evaluate as evaluate_stage
+from aobake.estimators.stage import evaluate as evaluate_stage
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.build import build_field, exact_sdf
 from aobake.fields.exact import ExactSdf

@@ -1,0 +1,103 @@
+"""The AO stage: an estimator over a bake's samples, with the rules every estimator shares.
+
+- **What a field can't see, rays do.**  A field is read at taps off the surface (calcAO's first at R/13,
+  the cones' first step too), so what lies nearer than that is past it: a sample inside another solid (a
+  part sunk into another; a texel on a chart's rim whose surface point lies inside the neighbouring part)
+  or under a layer a hair above it (a decal, a trim panel).  ``analysis.hidden`` finds them with one ray
+  each; they get the ray tracer's answer (``settings.hidden_rays`` stratified rays, 16 by default, 64 with
+  ``--quality best``, drawn from a hash of the sample's position: deterministic, and the same at the same
+  point, so both sides of a UV seam, which read the edge's points, agree),
+  whatever the estimator, so no rim of a part that touches or sinks into another reads black, and a map's
+  seams agree with a ray-traced bake there (docs/accuracy.md, "Chart rims").  The ray tracer itself needs
+  no such help (``sees_hidden``).
+- **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from aobake.analysis.hidden import hidden_samples
+from aobake.estimators.base import AoResult, Estimator
+from aobake.estimators.raytrace import lift_directions, raytrace_ao
+from aobake.geometry.taps import tap_heights
+
+POINT_STEP = 1e-6  # the grid (in R) whose cells seed the hidden samples' rays: one point, one answer
+SCREEN = 0.95     # samples reading more than this share of the first read's height there are not hidden
+
+
+def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) -> AoResult:
+    """The AO stage: ``estimator`` at ``samples`` along the probe normals ``occlusion`` chose, the samples
+    its field can't see ray traced.  Samples of two-sided sheets (``occlusion.back``) get the mean of their
+    front and back AO."""
+    normals = samples.normals if occlusion.normals is None else occlusion.normals
+    front = _seen(estimator, occlusion, dataclasses.replace(samples, normals=normals), radius, settings)
+    back = occlusion.back
+    if not len(back):
+        return front
+    behind = _seen(estimator, occlusion, dataclasses.replace(samples, points=samples.points[back],
+                                                             normals=-normals[back], active=np.ones(len(back), bool),
+                                                             part=None), radius, settings)
+    ao = front.ao.copy()
+    ao[back] = 0.5 * (ao[back] + behind.ao)
+    return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped,
+                    hidden=front.hidden + behind.hidden, fits=front.fits + behind.fits)
+
+
+def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> AoResult:
+    """``estimator``'s AO where its field sees the sample, the ray tracer's where it can't."""
+    rays = settings.hidden_rays
+    if not rays or getattr(estimator, "sees_hidden", False) or occlusion.vertices is None:
+        return estimator(occlusion, samples, radius, settings)
+    first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step
+    rows = hidden_samples(occlusion.rays, occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
+                          _candidates(occlusion.field, samples, first), radius, first)
+    if not len(rows):
+        return estimator(occlusion, samples, radius, settings)
+    active = samples.active.copy()
+    active[rows] = False  # the estimator skips them (and a fit to rays leaves them out)
+    result = estimator(occlusion, dataclasses.replace(samples, active=active), radius, settings)
+    traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
+                         radius, rays, built=occlusion.rays, lift=lift_directions(samples)[rows],
+                         by_point=POINT_STEP * radius).ao
+    if settings.sky:
+        traced = traced * sky_factor(samples.normals[rows], settings.up_vector)
+    ao = result.ao.copy()
+    ao[rows] = traced
+    return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
+                               hidden=result.hidden + len(rows))
+
+
+def _candidates(field, samples, first: float) -> np.ndarray:
+    """The active samples that may be hidden: those where the field reads less than ``SCREEN`` x ``first`` at
+    the first read.  A hidden sample reads less than ``first`` there (with an exact field): inside a solid
+    whose wall the normal meets at t, the first read is inside it (t > first: negative) or within first - t of
+    that wall; under a face at t < first, within first - t of it.  So only these need the ray (on the truck's
+    2048^2 map 29% of the samples: 0.29 s of rays -> 0.09 s, and not one hidden sample missed); the margin
+    takes the grid's interpolation error.  Grids only: other fields would compute the reads exactly."""
+    active = samples.active
+    if field is None or getattr(field, "exact_at_taps", True) or not active.any():
+        return active  # (a field exact at the taps reads each point at a closest-point query's cost: rays are cheaper)
+    rows = np.flatnonzero(active)
+    candidate = np.zeros(len(active), bool)
+    candidate[rows] = field(samples.points[rows] + first * samples.normals[rows]) < SCREEN * first
+    return candidate
+
+
+def sky_factor(normals: np.ndarray, up) -> np.ndarray:
+    """calcAO's optional sky term, 0.5 + 0.5 n.up (``--sky``)."""
+    return 0.5 + 0.5 * (normals @ np.asarray(up, np.float64))
+
+
+def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
+    """One result of several (result, samples it was active for) over the same samples (bake groups)."""
+    if len(results) == 1:
+        return results[0][0]
+    ao = np.ones(len(results[0][0].ao))
+    for result, active in results:
+        ao[active] = result.ao[active]
+    return AoResult(ao=ao, evaluations=sum(r.evaluations for r, _ in results),
+                    stopped=sum(r.stopped for r, _ in results), hidden=sum(r.hidden for r, _ in results),
+                    fits=sum((r.fits for r, _ in results), ()))

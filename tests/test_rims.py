@@ -1,0 +1,64 @@
+"""Chart rims and hidden samples: what a sample no field can see holds, for every estimator
+(aobake/estimators/stage.py), measured against the ray tracer on the same samples and layouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import aobake
+
+from conftest import box_mesh
+
+FIELD_METHODS = ["auto", "grid", "exact", "cones"]
+
+
+def _write(mesh, tmp_path, name="m.ply"):
+    out = tmp_path / name
+    mesh.export(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def sunk_and_under(tmp_path_factory):
+    """A box sunk into another (its vertices inside the big box: rays escape beyond R, so not black) and a
+    thin plate hovering a hair above a floor (vertices under it: the field's first read lies past the plate)."""
+    big = box_mesh((0, 0.05, 0), (1, 1, 1))  # (off the floor: faces coincident with it hide nothing)
+    sunk = box_mesh((0.8, 0.3, 0.3), (1.3, 0.6, 0.6))
+    floor = box_mesh((-1, -0.2, -1), (3, 0, 2))
+    floor = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(floor.vertices, floor.faces, 0.1))
+    plate = box_mesh((1.6, 0.002, -0.4), (2.4, 0.012, 0.4))
+    path = _write(trimesh.util.concatenate([big, sunk, floor, plate]), tmp_path_factory.mktemp("hidden"))
+    rays = aobake.compute_ao(path, method="raytrace", rays=1024, radius=0.5)
+    v = rays.scene.vertices
+    inside = (np.abs(v[:, 0] - 0.8) < 1e-6) & (v[:, 1] > 0.29) & (v[:, 1] < 0.61)
+    under = (np.abs(v[:, 1]) < 1e-6) & (v[:, 0] > 1.7) & (v[:, 0] < 2.3) & (np.abs(v[:, 2]) < 0.3)
+    assert inside.sum() >= 4 and under.sum() >= 4
+    return path, rays, inside, under
+
+
+@pytest.mark.parametrize("method", FIELD_METHODS)
+def test_samples_hidden_from_the_field_get_the_ray_tracers_answer(sunk_and_under, method):
+    """Inside another solid and under a layer, every estimator that reads a field gives what the ray
+    tracer gives, counted in the report; with --hidden-rays 0 (the field alone: 0 inside a solid, clear
+    past the plate) it does not."""
+    path, rays, inside, under = sunk_and_under
+    baked = aobake.compute_ao(path, method=method, radius=0.5, hidden_rays=64)
+    alone = aobake.compute_ao(path, method=method, radius=0.5, hidden_rays=0)
+    for where in (inside, under):
+        np.testing.assert_allclose(baked.vertex_ao[where], rays.vertex_ao[where], atol=0.12)  # (64 rays' noise)
+    assert rays.vertex_ao[under].max() < 0.2 and alone.vertex_ao[under].min() > 0.5
+    if method != "cones":  # (the cones' visibility of a tap inside a solid is 0 too, but its other cones' not)
+        assert np.abs(alone.vertex_ao[inside] - rays.vertex_ao[inside]).mean() > 0.15
+    assert baked.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
+    assert alone.report.counts["hidden_samples_ray_traced"] == 0
+
+
+def test_the_default_bake_rays_hidden_samples_and_the_ray_tracer_needs_none(sunk_and_under):
+    path, rays, inside, under = sunk_and_under
+    default = aobake.compute_ao(path, radius=0.5)
+    assert default.report.settings["hidden_rays"] == 16
+    assert default.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
+    assert np.abs(default.vertex_ao[under] - rays.vertex_ao[under]).max() < 0.2
+    assert rays.report.counts["hidden_samples_ray_traced"] == 0
