@@ -137,20 +137,35 @@ def test_instances_get_their_own_ao(tmp_path):
 
 
 def test_existing_color_is_kept(tmp_path):
+    """A bake's own COLOR_0 is replaced on a re-bake (io.marks: no AO twice); colours the file had are kept
+    as COLOR_1 and multiplied, or refused with existing_color "error"."""
     scene, ao, out = baked("CesiumMilkTruck.glb", tmp_path, "color", ".glb")
-    src_doc = open_document(out)
-    # bake the output again: COLOR_0 now exists, the first one must survive as COLOR_1
     scene2 = load_scene(out)
     out2 = tmp_path / "again.glb"
     write_output(scene2, np.full(len(scene2.vertices), 0.5), out2, DEFAULTS)
-    doc2 = open_document(out2)
-    prim = doc2.gltf.meshes[0].primitives[0]
-    first = src_doc.accessor(src_doc.gltf.meshes[0].primitives[0].attributes.COLOR_0)
-    assert np.allclose(doc2.accessor(prim.attributes.COLOR_1), first)
-    assert np.allclose(doc2.accessor(prim.attributes.COLOR_0), first * 0.5, atol=1e-6)
+    prim = open_document(out2).gltf.meshes[0].primitives[0]
+    assert getattr(prim.attributes, "COLOR_1", None) is None
+    assert np.allclose(open_document(out2).accessor(prim.attributes.COLOR_0), 0.5, atol=1e-6)
+    # the file's own colours: the first bake's COLOR_0 with its mark dropped
+    doc = open_document(out)
+    for mesh in doc.gltf.meshes:
+        for primitive in mesh.primitives:
+            primitive.extras = {}
+    first = doc.accessor(doc.gltf.meshes[0].primitives[0].attributes.COLOR_0)
+    from aobake.io.gltf_write import gltf_files
+    painted = tmp_path / "painted.glb"
+    for path, data in gltf_files(doc, out, painted)[0].items():
+        path.write_bytes(data)
+    scene3 = load_scene(painted)
+    out3 = tmp_path / "painted_ao.glb"
+    write_output(scene3, np.full(len(scene3.vertices), 0.5), out3, DEFAULTS)
+    doc3 = open_document(out3)
+    prim = doc3.gltf.meshes[0].primitives[0]
+    assert np.allclose(doc3.accessor(prim.attributes.COLOR_1), first)
+    assert np.allclose(doc3.accessor(prim.attributes.COLOR_0), first * 0.5, atol=1e-6)
     from aobake.core.errors import OutputError
     with pytest.raises(OutputError, match="COLOR_0"):
-        write_output(scene2, np.ones(len(scene2.vertices)), tmp_path / "x.glb",
+        write_output(scene3, np.ones(len(scene3.vertices)), tmp_path / "x.glb",
                      DEFAULTS.replace(existing_color="error"))
     assert not (tmp_path / "x.glb").exists()
 

@@ -347,7 +347,7 @@ def test_pack_orm_keeps_roughness_and_metallic(tmp_path):
     src = asset("WaterBottle/PF_WaterBottle_MR.gltf")
     out = tmp_path / "bottle.gltf"
     report = bake(src, out, DEFAULTS.replace(texture=256, pack_orm=True))
-    assert any("own occlusion map multiplied" in c for c in report.changes)  # it had one: the ORM's R
+    assert any("own occlusion map multiplied" in w for w in report.warnings)  # it had one: the ORM's R
     assert not any("replaced" in w for w in report.warnings)
     doc = open_document(out)
     material = doc.gltf.materials[0]

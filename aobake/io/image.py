@@ -179,3 +179,23 @@ def _temporary(suffix: str):
         yield path
     finally:
         os.unlink(path)
+
+
+def bilinear(values: np.ndarray, uv: np.ndarray, repeat: bool = True) -> np.ndarray:
+    """``values`` (H, W) read at glTF UVs ``uv`` (N, 2) as a LINEAR sampler does (texel centres at
+    (i + 0.5) / W), repeating (glTF's default wrap) or clamped to the edge."""
+    height, width = values.shape
+    x, y = uv[:, 0] * width - 0.5, uv[:, 1] * height - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = x - x0, y - y0
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    x1, y1 = x0 + 1, y0 + 1
+    if repeat:
+        x0, x1, y0, y1 = x0 % width, x1 % width, y0 % height, y1 % height
+    else:
+        x0, x1 = np.clip(x0, 0, width - 1), np.clip(x1, 0, width - 1)
+        y0, y1 = np.clip(y0, 0, height - 1), np.clip(y1, 0, height - 1)
+    v = np.asarray(values, np.float64)
+    top = v[y0, x0] * (1 - fx) + v[y0, x1] * fx
+    bottom = v[y1, x0] * (1 - fx) + v[y1, x1] * fx
+    return top * (1 - fy) + bottom * fy

@@ -12,6 +12,11 @@ occlusion, as glTF defines it (1 + strength (R - 1)), times the baked AO, texel 
   goes into R of a copy of the artist's image (an ORM keeps G and B, and A, bit for bit); the material's
   occlusionTexture names the copy, with strength 1 (the strength is in the product).
 
+Every multiply says so in a warning (stderr), naming the material.  An artist's map is the material's
+occlusionTexture unless aobake wrote it (``io.marks``): aobake's own AO from an earlier bake is replaced,
+and where that bake multiplied into an artist's map, the artist's original (kept in the file) is
+multiplied again, so re-baking never compounds.
+
 ``replace`` writes the baked AO instead (reported), ``keep`` leaves such materials unbaked and ``error``
 refuses them; both are decided when the layout is planned (``sampling.uv.plan_uvs``).
 """
@@ -23,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aobake.core.settings import BakeSettings
-from aobake.io.image import decode_native, encode_native, image_bytes
+from aobake.io.image import bilinear, decode_native, encode_native, image_bytes
 from aobake.io.scene import Scene
 from aobake.output.pack import quantised
 from aobake.sampling.layout import source_key
@@ -40,12 +45,14 @@ class Multiplied:
     materials: the glTF materials whose own maps were multiplied in.
     orm:       the artist's image bytes with the product in R (same UV set and size), or None.
     notes:     what was done, in words.
+    warnings:  one line per material multiplied, for stderr: which, and how to replace instead.
     """
 
     values: np.ndarray
     materials: tuple[int, ...]
     orm: bytes | None
     notes: tuple[str, ...]
+    warnings: tuple[str, ...] = ()
 
 
 def multiplied(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], settings: BakeSettings) -> list:
@@ -90,7 +97,7 @@ def _multiply(scene: Scene, plan: UvPlan, g: int, image: AoImage) -> Multiplied 
         corner_uv = uv[layout.vertex_map[layout.faces]]  # (F, 3, 2) the artist's UVs at our faces' corners
         texel, bary, tri = _inside(layout.tri_uv * (width, height), width, height)
         at = np.einsum("nk,nkc->nc", bary, corner_uv[layout.tri_face[tri]])
-        factor.reshape(-1)[texel] = _bilinear(_occlusion(stored[0], info), at)
+        factor.reshape(-1)[texel] = bilinear(_occlusion(stored[0], info), at)
         if part.material not in materials:
             materials.append(part.material)
     if not materials:
@@ -107,11 +114,13 @@ def _multiply(scene: Scene, plan: UvPlan, g: int, image: AoImage) -> Multiplied 
         out = pixels.copy()  # the ORM case: the same texels; G, B and A kept bit for bit
         out[:, :, 0] = quantised(values, pixels.dtype)
         orm = encode_native(out, ".png")
+    said = []
     for m in materials:
         how = "into R of a copy of its image" if orm is not None else f"on {group.name}'s layout"
-        notes.append(f"material {m} {scene.document.gltf.materials[m].name or ''}: its own occlusion map "
-                     f"multiplied by the baked AO, {how} (--existing-occlusion multiply)")
-    return Multiplied(values, tuple(materials), orm, tuple(notes))
+        name = scene.document.gltf.materials[m].name
+        said.append(f"material {m}{f' {name!r}' if name else ''}: its own occlusion map multiplied by the baked "
+                    f"AO, {how}; --existing-occlusion replace writes the baked AO alone")
+    return Multiplied(values, tuple(materials), orm, tuple(notes), tuple(said))
 
 
 def _stored(scene: Scene, texture: int):
@@ -148,16 +157,3 @@ def _inside(tri: np.ndarray, width: int, height: int):
     u = ((b[:, 1] - c[:, 1]) * (x - c[:, 0]) + (c[:, 0] - b[:, 0]) * (y - c[:, 1])) / den
     v = ((c[:, 1] - a[:, 1]) * (x - c[:, 0]) + (a[:, 0] - c[:, 0]) * (y - c[:, 1])) / den
     return hits.sample, np.column_stack([u, v, 1 - u - v]), hits.tri
-
-
-def _bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """``image`` (H, W) read bilinearly at glTF UVs ``uv`` (N, 2), repeating."""
-    height, width = image.shape
-    x, y = uv[:, 0] * width - 0.5, uv[:, 1] * height - 0.5
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = x - x0, y - y0
-    x0, y0 = x0.astype(np.int64) % width, y0.astype(np.int64) % height
-    x1, y1 = (x0 + 1) % width, (y0 + 1) % height
-    top = image[y0, x0] * (1 - fx) + image[y0, x1] * fx
-    bottom = image[y1, x0] * (1 - fx) + image[y1, x1] * fx
-    return top * (1 - fy) + bottom * fy

@@ -81,16 +81,18 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
         files = packed_file(plan, artist, output, settings, maps_only=True)
         changes = [f"{plan.groups[0].name}: AO written into {settings.channel.upper()} of a copy of "
                    f"{Path(settings.pack_into).name}, {output.name} (its other channels kept)"]
-        return commit_files(files, tuple(changes), (), protected + [Path(settings.pack_into)])
+        said = tuple(line for p in products if p is not None for line in p.warnings)
+        return commit_files(files, tuple(changes), said, protected + [Path(settings.pack_into)])
     for image, path in zip(artist, map_paths(output, plan)):
         files[path] = encode_exr(image.values) if output.suffix.lower() == ".exr" else \
             encode_png(image.values, settings.bit_depth)
     changes = [f"{g.name}: {g.width}x{g.height} AO map {p.name} on " +
                (f"TEXCOORD_{g.texcoord}" if g.texcoord is not None else "a generated layout")
                for g, p in zip(plan.groups, files)]
+    warnings: list[str] = []
     if not generated:  # (the layout's writer says them with its own changes)
         changes += [note for p in products if p is not None for note in p.notes]
-    warnings: list[str] = []
+        warnings += [line for p in products if p is not None for line in p.warnings]
     if generated:
         layout = output.with_name(f"{output.stem}_layout.glb")
         more, layout_changes, layout_warnings, _ = texture_files(scene, plan, images, layout, settings, normals,

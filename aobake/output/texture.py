@@ -17,7 +17,8 @@
   roughness and B metallic kept) in a new image that both the
   metallicRoughness and occlusion textures then name.
 - An occlusionTexture the material already had is multiplied into the AO (``existing``,
-  ``--existing-occlusion multiply``, the default), or replaced, with a warning.
+  ``--existing-occlusion multiply``, the default), or replaced, with a warning.  aobake's own AO from an
+  earlier bake is replaced, never multiplied into: every occlusionTexture it wires is marked (``io.marks``).
 """
 
 from __future__ import annotations
@@ -31,16 +32,17 @@ import pygltflib
 
 from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
 from aobake.io.image import encode_exr, encode_png, read_texture_image
+from aobake.io.marks import marked, restore_colors
 from aobake.io.scene import Scene
 from aobake.core.settings import BakeSettings
 from aobake.sampling.texels import AoImage
 from aobake.sampling.layout import PartLayout
-from aobake.sampling.uv import UvPlan
+from aobake.sampling.uv import UvPlan, existing_occlusion
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.gltf_write import document_from_scene, gltf_files
 from aobake.output.existing import multiplied, with_artist_maps
 from aobake.output.pack import packed_file
-from aobake.output.vertex import give_plain_materials, occlusion_material
+from aobake.output.vertex import earlier_bakes, give_plain_materials, occlusion_material, replaced_earlier
 
 # Linear filtering with mipmaps.  A generated atlas is clamped (it never repeats);
 # an image on the asset's own UVs repeats, as its UVs were read modulo the tile.
@@ -71,11 +73,13 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
     rebuilt: dict = {}   # source primitive -> the TEXCOORD set its generated layout went to
     names = image_names(output, plan)
     samplers: dict[int, int] = {}
+    earlier = earlier_bakes(doc)
     products = multiplied(scene, plan, images, settings) if products is None else products
     images = with_artist_maps(images, products)
     kept = {m for p in products if p is not None for m in p.materials}  # their maps live on in the product
     for product in products:
         changes.extend(product.notes if product is not None else ())
+        warnings.extend(product.warnings if product is not None else ())
     for group, image, name, product in zip(plan.groups, images, names, products):
         if settings.image_format == "exr":
             new_files[output.parent / f"{name}.exr"] = encode_exr(image.values)
@@ -100,13 +104,19 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                 continue  # another instance of a primitive already wired
             done.add(key)
             prim = doc.gltf.meshes[part.mesh].primitives[part.primitive]
+            if restore_colors(prim):  # an earlier vertex bake's AO in COLOR_0 would darken it twice
+                changes.append(f"mesh {part.mesh} primitive {part.primitive}: the vertex AO of an earlier aobake "
+                               f"bake removed from COLOR_0 (the AO map replaces it)")
             if group.texcoord is not None:
                 k = group.texcoord
             else:
                 k = rebuilt[key] = rebuild_primitive(doc, prim, plan.layouts[i])
             if (prim.material, k) not in variants:
+                quiet = prim.material in kept or replaced_earlier(doc, prim.material, earlier, changes)
                 variants[(prim.material, k)] = occlusion_material(doc, prim.material, texture, k, variants,
-                                                                  changes, [] if prim.material in kept else warnings)
+                                                                  changes, [] if quiet else warnings)
+                marked(doc.gltf.materials[variants[(prim.material, k)]].occlusionTexture,
+                       existing_occlusion(scene, prim.material) if prim.material in kept else None)
                 if orm is not None:
                     target = doc.gltf.materials[variants[(prim.material, k)]]
                     target.pbrMetallicRoughness.metallicRoughnessTexture.index = texture

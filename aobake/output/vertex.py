@@ -35,6 +35,7 @@ from aobake.core.settings import BakeSettings
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.gltf import Document
 from aobake.io.gltf_write import document_from_scene, gltf_files
+from aobake.io.marks import mark_colors, marked, occlusion_mark, own_colors, restore_occlusion
 from aobake.io.scene import Scene
 
 RAMP_WIDTH = 256
@@ -82,6 +83,12 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
                            f"mesh {part.mesh} (shares all accessors but AO)")
     ramp = None
     material_variants: dict[tuple[int | None, int], int] = {}
+    earlier = earlier_bakes(doc)
+    if settings.encoding != "uv":  # an earlier texture bake's AO maps would darken these twice
+        for m in sorted({gltf.meshes[p.mesh].primitives[p.primitive].material for p in parts} & earlier):
+            restore_occlusion(doc, m)
+            changes.append(f"material {m} {gltf.materials[m].name or ''}: the AO map of an earlier aobake bake "
+                           f"removed (vertex AO replaces it)".replace("  ", " "))
     for part in parts:
         values = np.clip(ao[part.vertex_offset: part.vertex_offset + part.vertex_count], 0, 1).astype(np.float32)
         prim = gltf.meshes[node_mesh[part.node]].primitives[part.primitive]
@@ -99,8 +106,10 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
             setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(uv))
             key = (prim.material, k)
             if key not in material_variants:
+                quiet = replaced_earlier(doc, prim.material, earlier, changes)
                 material_variants[key] = occlusion_material(doc, prim.material, ramp, k, material_variants,
-                                                            changes, warnings)
+                                                            changes, [] if quiet else warnings)
+                marked(gltf.materials[material_variants[key]].occlusionTexture)
             prim.material = material_variants[key]
     changes.append(f"vertex AO written as {settings.encoding} on {len(parts)} primitive instance(s)")
     give_plain_materials(doc, changes)
@@ -108,25 +117,33 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
 
 
 def _encode_color(doc, part, prim, values, settings, warnings):
+    """COLOR_0 = AO, or the file's own colours times AO (kept as they were in the next free COLOR_n), marked
+    as aobake's (``io.marks``): a re-bake replaces its own AO, multiplying into the file's colours again."""
     attrs = prim.attributes
-    existing = getattr(attrs, "COLOR_0", None)
+    own, original = own_colors(prim)
+    existing = getattr(attrs, original, None) if own and original else None if own else getattr(attrs, "COLOR_0", None)
     if existing is None:
         setattr(attrs, "COLOR_0", doc.add_accessor(np.repeat(values[:, None], 3, axis=1)))
+        mark_colors(prim)
         return
     if settings.existing_color == "error":
         raise OutputError(f"{part.name} already has COLOR_0; set existing_color to 'multiply' or 'replace' "
                           f"(--existing-color), or use another --encoding")
     old = doc.accessor(existing).astype(np.float64)
-    free = 1
-    while getattr(attrs, f"COLOR_{free}", None) is not None:
-        free += 1
-    setattr(attrs, f"COLOR_{free}", existing)
+    free = original
+    if free is None:
+        k = 1
+        while getattr(attrs, f"COLOR_{k}", None) is not None:
+            k += 1
+        free = f"COLOR_{k}"
+        setattr(attrs, free, existing)
     rgb = old[:, :3] * values[:, None] if settings.existing_color == "multiply" else \
         np.repeat(values[:, None], 3, axis=1)
     new = np.column_stack([rgb, old[:, 3]]) if old.shape[1] == 4 else rgb
     setattr(attrs, "COLOR_0", doc.add_accessor(new.astype(np.float32)))
+    mark_colors(prim, free)
     warnings.append(f"{part.name}: existing COLOR_0 {settings.existing_color}d with AO; "
-                    f"the original is kept as COLOR_{free}")
+                    f"the original is kept as {free}" + (" (an earlier aobake bake's AO replaced)" if own else ""))
 
 
 def _add_ramp_texture(doc: Document) -> int:
@@ -164,6 +181,23 @@ def give_plain_materials(doc: Document, changes: list[str]) -> None:
         prim.material = len(gltf.materials) - 1
     changes.append(f"{len(bare)} primitive(s) without a material got a plain white dielectric (metallic 0, "
                    f"roughness 1), so the AO shows: glTF's default material is metallic")
+
+
+def earlier_bakes(doc) -> set[int]:
+    """The materials whose occlusionTexture is aobake's own AO from an earlier bake (``io.marks``), read
+    before the writer edits any: theirs is replaced without a warning (``replaced_earlier`` says so)."""
+    if doc is None:
+        return set()
+    return {i for i, m in enumerate(doc.gltf.materials) if occlusion_mark(m.occlusionTexture) is not None}
+
+
+def replaced_earlier(doc, material, earlier: set[int], changes: list) -> bool:
+    """Whether ``material`` is one of ``earlier``; if so, the change says its old AO was replaced."""
+    if material not in earlier:
+        return False
+    changes.append(f"material {material} {doc.gltf.materials[material].name or ''}: the AO of an earlier "
+                   f"aobake bake replaced (not multiplied into)".replace("  ", " "))
+    return True
 
 
 def occlusion_material(doc, material, texture, texcoord, variants, changes, warnings) -> int:

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aobake.core.errors import SettingsError
+from aobake.io.marks import artist_occlusion
 from aobake.io.scene import Scene
 from aobake.sampling.atlas import generate_layout, holding
 from aobake.sampling.layout import PartLayout, TILE_SLACK, source_faces, source_key, wrap_into_tile
@@ -250,7 +251,9 @@ def _image_size(scene: Scene, material, size: int, settings: BakeSettings):
 
 
 def existing_occlusion(scene: Scene, material: int | None):
-    """The material's own occlusionTexture (an ``OcclusionTextureInfo``), or None."""
+    """The artist's occlusionTexture of the material (an ``OcclusionTextureInfo``), or None: aobake's own AO
+    from an earlier bake is none (a re-bake replaces it), and where that bake multiplied into an artist's
+    map, the artist's map is (``io.marks``)."""
     if material is None or scene.document is None:
         return None
-    return scene.document.gltf.materials[material].occlusionTexture
+    return artist_occlusion(scene.document, scene.document.gltf.materials[material].occlusionTexture)
