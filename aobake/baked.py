@@ -34,12 +34,15 @@ class Baked:
     images:    a texture bake's AO images, one per material group (``AoImage``: (H, W) float32 ``values``,
                (H, W) bool ``covered``), in the order of ``report.uv``; () for a vertex bake.
     report:    what the bake did (counts, timings, warnings); no outputs.
+    plan:      a texture bake's UV layout (``UvPlan``: each image's group and each part's layout); None for a
+               vertex bake.
     """
 
     scene: Scene
     vertex_ao: np.ndarray | None
     images: tuple[AoImage, ...]
     report: BakeReport
+    plan: UvPlan | None = None
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,7 @@ class Computed:
 
     def baked(self, clock: Clock) -> Baked:
         """What ``compute_ao`` returns: the arrays and the report, nothing written."""
-        return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock))
+        return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock), self.plan)
 
     def report(self, written: Written, clock: Clock) -> BakeReport:
         extra, notes = {"device": self.device}, []

@@ -8,6 +8,8 @@ import pytest
 import trimesh
 
 import aobake
+from aobake.sampling.vertices import vertex_samples
+from aobake.tools.seams import seam_reads
 
 from conftest import box_mesh
 
@@ -62,3 +64,45 @@ def test_the_default_bake_rays_hidden_samples_and_the_ray_tracer_needs_none(sunk
     assert default.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
     assert np.abs(default.vertex_ao[under] - rays.vertex_ao[under]).max() < 0.2
     assert rays.report.counts["hidden_samples_ray_traced"] == 0
+
+
+# -- seams as a viewer reads them (aobake/sampling/seams.py stitches the smooth ones) -------------------
+
+SMOOTH = [("spot/spot_triangulated.obj", {}), ("spot/spot_triangulated.obj", {"uv": "generate"}),
+          ("Duck.glb", {}), ("WaterBottle/PF_WaterBottle_MR.gltf", {}), ("bunny.ply", {})]
+
+
+@pytest.mark.parametrize("name,extra", SMOOTH, ids=[f"{n}{'-generated' if e else ''}" for n, e in SMOOTH])
+def test_smooth_seams_read_the_same_from_both_sides(name, extra):
+    """The scans' and one-piece props' UV seams, read bilinearly from both sides at the same surface
+    points (not those the stitching enforced): a mean difference of at most 0.005 and, but for the scan's
+    texels under a fold of its own surface (bunny.ply: 567 texels a hair under another sheet, ray traced
+    to their 0.5 beside calcAO's 0.87), none over 0.1.  Without the stitching, spot's seams differ by
+    0.009 on average and up to 0.13."""
+    from conftest import asset
+
+    baked = aobake.compute_ao(asset(name), texture=512, existing_occlusion="replace", **extra)
+    seams = seam_reads(baked.scene, baked.plan, vertex_samples(baked.scene).normals)
+    assert seams.smooth.sum() > 300
+    sides = seams.read(baked.images, baked.plan)[seams.smooth]
+    gap = np.abs(sides[:, 0] - sides[:, 1])
+    assert gap.mean() <= 0.005
+    assert gap.max() <= (0.15 if name == "bunny.ply" else 0.1)
+
+
+def test_stitching_moves_only_the_texels_under_seams():
+    """The stitched map differs from the plain one only at texels a seam read touches (within a texel of
+    a seam), and there by little; the interior is the bake's."""
+    from aobake.sampling.seams import stitched
+
+    rng = np.random.default_rng(3)
+    values = rng.random((64, 64)).astype(np.float32)
+    uv = np.stack([np.column_stack([np.full(40, 10.5 / 64), np.linspace(0.2, 0.8, 40)]),
+                   np.column_stack([np.full(40, 40.5 / 64), np.linspace(0.2, 0.8, 40)])], axis=1)
+    out = stitched(values, uv, repeat=False)
+    moved = np.argwhere(out != values)
+    assert len(moved) and set(np.unique(moved[:, 1])) <= {9, 10, 11, 39, 40, 41}
+    from aobake.io.image import bilinear
+    before = np.abs(bilinear(values, uv[:, 0], False) - bilinear(values, uv[:, 1], False)).mean()
+    after = np.abs(bilinear(out, uv[:, 0], False) - bilinear(out, uv[:, 1], False)).mean()
+    assert before > 0.1 and after < 0.02

@@ -13,7 +13,9 @@ Back from AO: a texel is the mean of its sub-samples.  Covered texels are then
 dilated ``padding`` texels outward (each uncovered texel within that distance
 copies its nearest covered texel), so bilinear filtering and the first mip
 levels never read uncovered texels; texels farther out hold the image's mean
-AO, so deeper mip levels average to the right brightness.
+AO, so deeper mip levels average to the right brightness.  Last, the texels
+under the smooth UV seams are stitched, so that both sides of a seam read the
+same value (``sampling.seams``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from aobake.core import budget
 from aobake.core.jit import njit, prange, row_bands
 from aobake.io.scene import Scene
 from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
+from aobake.sampling.seams import Seams, find_seams, stitched
 from aobake.sampling.vertices import Samples
 from aobake.sampling.uv import UvPlan
 
@@ -38,12 +41,14 @@ class TexelSamples:
     image:   (N,) int64 index into ``UvPlan.groups``.
     texel:   (N,) int64 flat texel index (row * width + column) in that image.
     weight:  (N,) float64 share of the texel; weights of one covered texel sum to 1.
+    seams:   the smooth UV seams of the images, where their maps are stitched (``sampling.seams``).
     """
 
     samples: Samples
     image: np.ndarray
     texel: np.ndarray
     weight: np.ndarray
+    seams: Seams | None = None
 
     def __post_init__(self) -> None:
         for arr in (self.image, self.texel, self.weight):
@@ -99,7 +104,10 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         empty3, empty = np.zeros((0, 3)), np.zeros(0, np.int64)
         return TexelSamples(Samples(empty3, empty3.copy(), np.zeros(0, bool)), empty, empty.copy(), np.zeros(0))
     points, normals, active, image, texel, weight, part_of = (_join(list(a)) for a in zip(*out))
-    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight)
+    seams = find_seams(scene, plan, vertex_normals)
+    smooth = seams.smooth
+    seams = Seams(seams.image[smooth], seams.uv[smooth], smooth[smooth])
+    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight, seams)
 
 
 def _join(arrays: list) -> np.ndarray:
@@ -214,7 +222,8 @@ def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
-    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels."""
+    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels, stitched
+    along smooth seams (``sampling.seams``)."""
     out = []
     for g, group in enumerate(plan.groups):
         values = np.zeros((group.height, group.width))
@@ -228,6 +237,8 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
             _dilate(values, weight, d2, iy, ix, padding * padding, image)
         else:
             image = _means(values, weight)
+        if texels.seams is not None:
+            image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
         out.append(AoImage(image, covered))
     return tuple(out)
 
