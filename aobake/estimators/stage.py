@@ -80,10 +80,10 @@ def _candidates(field, samples, first: float) -> np.ndarray:
     active = samples.active
     if field is None or getattr(field, "exact_at_taps", True) or not active.any():
         return active  # (a field exact at the taps reads each point at a closest-point query's cost: rays are cheaper)
-    rows = np.flatnonzero(active)
-    candidate = np.zeros(len(active), bool)
-    candidate[rows] = field(samples.points[rows] + first * samples.normals[rows]) < SCREEN * first
-    return candidate
+    taps = np.multiply(samples.normals, first)
+    taps += samples.points
+    read = getattr(field, "read", field)  # (a grid's read: NaN where it holds no cell, taken as a candidate)
+    return active & ~(read(taps) >= SCREEN * first)
 
 
 def sky_factor(normals: np.ndarray, up) -> np.ndarray:

@@ -28,8 +28,10 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 SMOOTH_COS = 0.999  # normals of the two sides closer than this (cosine) at both ends: a smooth seam
-MU = 0.05           # the weight of staying at the baked value against agreeing across the seam
+MU = 0.2            # the weight of staying at the baked value against agreeing across the seam
 SPACING = 0.5       # texels between the points along a seam where the reads are made to agree
+CG_TOLERANCE = 1e-4  # the solve's relative residual (bunny.ply's seams: 0.0013 apart on average; 1e-6: 0.0008)
+CG_STEPS = 2000
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,12 @@ def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
     used, local = np.unique(cols, return_inverse=True)
     c = scipy.sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), local)), shape=(len(uv), len(used)))
     x0 = values.reshape(-1)[used].astype(np.float64)
-    system = (c.T @ c + MU * MU * scipy.sparse.identity(len(used))).tocsc()
-    x = scipy.sparse.linalg.spsolve(system, MU * MU * x0)
+    system = (c.T @ c + MU * MU * scipy.sparse.identity(len(used))).tocsr()
+    # Jacobi-preconditioned conjugate gradients from the baked values (the system is symmetric positive
+    # definite, its condition number under (8 + MU^2) / MU^2): bunny.ply's 2048^2 seams (80k points, 165k
+    # texels, 2.2M non-zeros) 0.85 s by sparse LU, 0.47 s so
+    jacobi = scipy.sparse.diags(1.0 / system.diagonal())
+    x, _ = scipy.sparse.linalg.cg(system, MU * MU * x0, x0=x0, rtol=CG_TOLERANCE, maxiter=CG_STEPS, M=jacobi)
     out = values.copy()
     out.reshape(-1)[used] = np.clip(x, 0.0, 1.0)
     return out
