@@ -248,3 +248,78 @@ def test_terminal_progress_bar_and_plain_lines(capsys):
     quiet.events().planned([None], [])
     quiet.events().finished(Outcome("a.glb", "baked"))
     assert capsys.readouterr().err == ""
+
+
+# -- pair batches: LOWS/ -o OUT/ --high HIGHS/ (aobake/tools/batch/pairs.py) --------------------------------
+
+@pytest.fixture
+def pairs(tmp_path) -> tuple[Path, Path]:
+    """Low-poly files and high-poly files paired by name: the sample crate in a sub-folder (x_low / x_high),
+    a second pair by bare name (lid_low / lid), a low-poly file with no partner, a high-poly file with none,
+    and a broken high-poly file."""
+    from conftest import ROOT
+
+    lows, highs = tmp_path / "lows", tmp_path / "highs"
+    (lows / "props").mkdir(parents=True)
+    (highs / "props").mkdir(parents=True)
+    shutil.copy(ROOT / "samples" / "crate_low.glb", lows / "props" / "crate_low.glb")
+    shutil.copy(ROOT / "samples" / "crate_high.glb", highs / "props" / "crate_high.glb")
+    shutil.copy(ROOT / "samples" / "crate_low.glb", lows / "lid_low.glb")
+    shutil.copy(ROOT / "samples" / "crate_high.glb", highs / "LID.glb")
+    shutil.copy(ROOT / "samples" / "crate_low.glb", lows / "barrel_low.glb")
+    shutil.copy(ROOT / "samples" / "blocks.glb", highs / "lonely_high.glb")
+    shutil.copy(ROOT / "samples" / "crate_low.glb", lows / "broken_low.glb")
+    (highs / "broken_high.glb").write_bytes(b"glTF\x02\x00\x00\x00" + os.urandom(64))
+    return lows, highs
+
+
+def test_a_pair_batch_bakes_each_low_from_its_high(pairs, tmp_path):
+    lows, highs = pairs
+    out, report = tmp_path / "out", tmp_path / "r.json"
+    run = aobake(lows, "-o", out, "--high", highs, "--texture", "64", "--report", report, check_rc=1)
+    data = json.loads(report.read_text())
+    status = {f["rel"]: f["status"] for f in data["files"]}
+    assert status == {"props/crate_low.glb": "baked", "lid_low.glb": "baked", "barrel_low.glb": "failed",
+                      "broken_low.glb": "failed"}
+    errors = {f["rel"]: f["error"] for f in data["files"] if f["error"]}
+    assert "no high-poly file pairs with it" in errors["barrel_low.glb"]
+    assert str(highs / "broken_high.glb") in errors["broken_low.glb"]  # the error names the high-poly file
+    assert data["unpaired_high"] == ["lonely_high.glb"] and "lonely_high.glb" in run.stderr
+    manifest = json.loads((out / MANIFEST_NAME).read_text())["files"]
+    entry = manifest["props/crate_low.glb"]
+    assert entry["high"] == str(highs / "props" / "crate_high.glb")
+    assert entry["projection"]["projected_hits"] > 0 and entry["projection"]["projected_misses"] == 0
+    # the same bytes as the single high-to-low bake
+    single = tmp_path / "single" / "crate_low.glb"  # (the image's name is the output's)
+    single.parent.mkdir()
+    bake(lows / "props" / "crate_low.glb", single, DEFAULTS.replace(texture=64),
+         high=highs / "props" / "crate_high.glb")
+    assert single.read_bytes() == (out / "props" / "crate_low.glb").read_bytes()
+    # resume: unchanged pairs are skipped; a changed high-poly file bakes its pair again
+    again = aobake(lows, "-o", out, "--high", highs, "--texture", "64", check_rc=1)
+    assert "0 baked, 2 skipped" in again.stdout
+    shutil.copy(lows / "props" / "crate_low.glb", highs / "LID.glb")  # (any other mesh)
+    third = aobake(lows, "-o", out, "--high", highs, "--texture", "64", check_rc=1)
+    assert "1 baked, 1 skipped" in third.stdout
+
+
+def test_a_pair_batch_gives_the_same_bytes_with_workers_and_on_a_cluster(pairs, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    lows, highs = pairs
+    aobake(lows, "-o", tmp_path / "one", "--high", highs, "--texture", "64", "-j", "1", check_rc=1)
+    aobake(lows, "-o", tmp_path / "two", "--high", highs, "--texture", "64", "-j", "2", check_rc=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        aobake(lows, "-o", tmp_path / "dask", "--high", highs, "--texture", "64", "--scheduler",
+               cl.scheduler_address, check_rc=1)
+    one = outputs_of(tmp_path / "one")
+    assert set(one) == {"props/crate_low.glb", "lid_low.glb"}
+    assert one == outputs_of(tmp_path / "two") == outputs_of(tmp_path / "dask")
+
+
+def test_a_pair_batch_needs_one_high_folder(pairs, tmp_path):
+    lows, highs = pairs
+    run = aobake(lows, "-o", tmp_path / "o", "--high", highs / "LID.glb", check_rc=2)
+    assert "one --high folder" in run.stderr
+    run = aobake(lows, "-o", tmp_path / "o", "--high", highs, "--cage", highs / "LID.glb", check_rc=2)
+    assert "--cage" in run.stderr
+    assert not (tmp_path / "o").exists()

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import click
 
-from aobake.tools.batch import BatchEvents, Outcome, plan, run_batch
+from aobake.tools.batch import BatchEvents, Outcome, discover, plan, run_batch
+from aobake.tools.batch.pairs import unpaired_highs
 from aobake.core.errors import EXIT_FAILED
 from aobake.io.files import check_folder, commit_files
 
@@ -21,10 +22,16 @@ EXIT_INTERRUPTED = 130
 
 
 def run_folder(root: Path, output_root: Path, *, config, quality, flags, include, exclude, workers, scheduler,
-               force, fail_fast, out_type, report, verbose, quiet) -> int:
-    """Bake every file under ``root`` into ``output_root``; returns the exit code (1 if any file failed)."""
+               force, fail_fast, out_type, report, verbose, quiet, high_root: Path | None = None) -> int:
+    """Bake every file under ``root`` into ``output_root``; returns the exit code (1 if any file failed).
+    ``high_root``: a pair batch, each file high-to-low from the high-poly file it pairs with
+    (``batch.pairs``)."""
     jobs, refused = plan(root, output_root, include=include, exclude=exclude, config=config, quality=quality,
-                         flags=flags, out_type=out_type)
+                         flags=flags, out_type=out_type, high_root=high_root)
+    lonely = unpaired_highs({job.high for job in jobs}, high_root, discover(high_root, output_root)) \
+        if high_root is not None else []
+    if lonely and not quiet:
+        click.echo(f"{len(lonely)} high-poly file(s) no low-poly file pairs with: {', '.join(lonely)}", err=True)
     Path(output_root).mkdir(parents=True, exist_ok=True)
     if report:
         check_folder(Path(report))
@@ -35,8 +42,9 @@ def run_folder(root: Path, output_root: Path, *, config, quality, flags, include
     if not quiet:
         click.echo(summary(result.outcomes, result.seconds))
     if report:
-        commit_files({Path(report): json.dumps(result.to_dict(), indent=2).encode()},
-                     protected=[j.source for j in jobs])
+        data = result.to_dict() | ({"unpaired_high": lonely} if high_root is not None else {})
+        commit_files({Path(report): json.dumps(data, indent=2).encode()},
+                     protected=[p for j in jobs for p in (j.source, *j.inputs_beside)])
     if result.interrupted:
         click.echo("interrupted: rerun the same command to resume (finished files are skipped)", err=True)
         return EXIT_INTERRUPTED
@@ -83,6 +91,10 @@ class Display:
         line = f"[{self.done}/{self.total}] {outcome.status:<7} {outcome.rel}"
         if outcome.status == "baked":
             line += f" ({outcome.seconds:.1f} s)"
+        if outcome.counts:
+            c = outcome.counts
+            line += (f" [{c.get('projected_hits', 0):,} hit, {c.get('projected_fallbacks', 0):,} fallback, "
+                     f"{c.get('projected_misses', 0):,} missed]")
         if outcome.error:
             line += f": {outcome.error.splitlines()[0]}"
         if self.bar is not None:

@@ -214,13 +214,16 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
 
     INPUT may be a folder: every supported file under it is baked into the
     OUTPUT folder, mirroring the tree, skipping what is unchanged since its
-    last bake (see docs/batches.md).
+    last bake (see docs/batches.md).  With --high HIGHS/, each file is baked
+    high-to-low from the high-poly file it pairs with by name (x_low with
+    x_high or x, in the same sub-folder).
 
     \b
       aobake bake assets/ -o baked/
       aobake bake assets/ -o baked/ --include '*.glb' --exclude 'wip/**' -j 2 --texture 1024
       aobake bake assets/ -o baked/ --config aobake.toml
       aobake bake assets/ -o baked/ --scheduler tcp://head:8786
+      aobake bake lows/ -o baked/ --high highs/ --texture 2048
     """
     if output is not None and output_option is not None and output != output_option:
         raise click.UsageError("OUTPUT and -o/--output name different paths: give one")
@@ -231,8 +234,11 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
                   if ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE]
     if input.is_dir() and preview_png:
         raise click.UsageError("--preview renders one file; for a batch, run 'aobake preview' on the outputs")
-    if input.is_dir() and (high or cage or miss_map):
-        raise click.UsageError("--high bakes one low-poly file: folder batches of high-to-low pairs are not supported")
+    if input.is_dir() and (cage or miss_map):
+        raise click.UsageError("--cage and --miss-map are for one low-poly file; a folder batch takes --high HIGHS/")
+    if input.is_dir() and high and (len(high) > 1 or not high[0].is_dir()):
+        raise click.UsageError(f"a folder batch pairs its files with those of one --high folder "
+                               f"(x_low with x_high): {', '.join(map(str, high))} is not one folder")
     if not input.is_dir() and batch_only:
         raise click.UsageError(f"--{batch_only[0].replace('_', '-')} is for folder batches; {input} is not a folder")
     if scheduler and jobs:
@@ -252,7 +258,7 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
             sys.exit(run_folder(input, output, config=config, quality=quality, flags=overrides, include=include,
                                 exclude=exclude, workers=jobs, scheduler=scheduler, force=force,
                                 fail_fast=fail_fast, out_type=out_type, report=report, verbose=verbose,
-                                quiet=quiet))
+                                quiet=quiet, high_root=high[0] if high else None))
         settings = resolve_settings([(str(config), load_toml(config))] if config else [], quality, overrides)
         for path in [p for p in (report, preview_png, miss_map) if p]:
             check_folder(path)  # before the bake: a bad --report must not leave a lone output

@@ -40,7 +40,8 @@ class Manifest:
             return False
         return all(file_hash(self.root / name) == digest for name, digest in entry["outputs"].items())
 
-    def record(self, job: Job, outputs: Sequence[str]) -> None:
+    def record(self, job: Job, outputs: Sequence[str], counts: dict | None = None) -> None:
+        """``job``'s key and outputs' hashes; a pair's high-poly file and its projection ``counts`` too."""
         hashes = {}
         for out in outputs:
             path = Path(out)
@@ -50,6 +51,8 @@ class Manifest:
                 continue
             hashes[name] = file_hash(path)
         self.entries[job.rel] = {"key": job.key, "outputs": hashes, "source": str(job.source)}
+        if job.high:
+            self.entries[job.rel].update(high=str(job.high), projection=counts or {})
 
     def forget(self, rel: str) -> None:
         self.entries.pop(rel, None)

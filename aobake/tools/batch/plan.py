@@ -14,6 +14,7 @@ from urllib.parse import unquote
 from aobake.core.errors import AobakeError, OutputError, SettingsError
 from aobake.core.settings import BATCH_OUTPUT_TYPES, INPUT_SUFFIXES, BakeSettings, load_toml, resolve_settings
 from aobake.core.version import __version__
+from aobake.tools.batch.pairs import pair_files
 
 SUPPORTED = INPUT_SUFFIXES
 CONFIG_NAME = "aobake.toml"
@@ -30,8 +31,15 @@ class Job:
     output: Path
     companions: tuple[Path, ...]   # files the input names (buffers, images, .mtl and its maps)
     settings: BakeSettings
-    key: str                       # sha256 of version, settings, input and companion bytes
+    key: str                       # sha256 of version, settings, input and companion bytes (and the high's)
     estimate: int                  # rough peak memory of the bake, bytes (for scheduling only)
+    high: Path | None = None       # a pair batch's high-poly file (``pairs.pair_files``)
+    high_companions: tuple[Path, ...] = ()
+
+    @property
+    def inputs_beside(self) -> tuple[Path, ...]:
+        """The files a bake reads besides the input and its companions: the high-poly file and its own."""
+        return (self.high, *self.high_companions) if self.high else ()
 
 
 @dataclass(frozen=True)
@@ -45,6 +53,7 @@ class Outcome:
     warnings: tuple[str, ...] = ()
     error: str | None = None
     exit_code: int = 0
+    counts: dict | None = None     # a high-to-low bake's projection: hits, fallbacks, misses
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -181,9 +190,11 @@ def estimate_bytes(source: Path, extra: Iterable[Path], settings: BakeSettings) 
 
 
 def plan(root: Path, output_root: Path, *, include=(), exclude=(), config: Path | None = None,
-         quality: str | None = None, flags: dict | None = None, out_type: str = "glb") -> tuple[list[Job], list[Outcome]]:
+         quality: str | None = None, flags: dict | None = None, out_type: str = "glb",
+         high_root: Path | None = None) -> tuple[list[Job], list[Outcome]]:
     """Jobs for every file under ``root``, and the files refused before baking (bad folder config, an
-    output that would land on an input)."""
+    output that would land on an input; with ``high_root``, a low-poly file no high-poly file pairs with:
+    ``pairs.pair_files``)."""
     root, output_root = Path(root), Path(output_root)
     if not root.is_dir():
         raise SettingsError(f"{root}: not a folder")
@@ -196,9 +207,19 @@ def plan(root: Path, output_root: Path, *, include=(), exclude=(), config: Path 
         raise SettingsError(f"output type {out_type!r} is not valid: pick one of {', '.join(BATCH_OUTPUT_TYPES)}")
     base = [(str(config), load_toml(config))] if config else []
     sources = discover(root, output_root, include, exclude)
+    highs, refused = {}, []
+    if high_root is not None:
+        if not Path(high_root).is_dir():
+            raise SettingsError(f"{high_root}: --high with a folder batch must be a folder of high-poly files")
+        suffixes = resolve_settings(base, quality, flags)
+        highs, unpaired = pair_files(root, sources, Path(high_root), discover(Path(high_root), output_root),
+                                     suffixes.low_suffix, suffixes.high_suffix)
+        refused = [Outcome(source.relative_to(root).as_posix(), "failed", error=why, exit_code=SettingsError.exit_code)
+                   for source, why in unpaired.items()]
+        sources = [s for s in sources if s in highs]
     names = [output_root / Path(p.relative_to(root)).with_suffix("." + out_type) for p in sources]
     clashes = {n for n in names if names.count(n) > 1}
-    jobs, refused = [], []
+    jobs = []
     for source, name in zip(sources, names):
         rel = source.relative_to(root).as_posix()
         output = name.with_name(source.name + "." + out_type) if name in clashes else name
@@ -210,9 +231,12 @@ def plan(root: Path, output_root: Path, *, include=(), exclude=(), config: Path 
         except AobakeError as exc:
             refused.append(Outcome(rel, "failed", error=str(exc), exit_code=exc.exit_code))
             continue
-        jobs.append(Job(source, rel, output, extra, settings, content_key(source, extra, settings),
-                        estimate_bytes(source, extra, settings)))
-    inputs = {p.resolve() for job in jobs for p in (job.source, *job.companions)}
+        high = highs.get(source)
+        high_extra = companions(high) if high else ()
+        files = (*extra, *((high, *high_extra) if high else ()))
+        jobs.append(Job(source, rel, output, extra, settings, content_key(source, files, settings),
+                        estimate_bytes(source, files, settings), high, high_extra))
+    inputs = {p.resolve() for job in jobs for p in (job.source, *job.companions, *job.inputs_beside)}
     kept = []
     for job in jobs:
         if job.output.resolve() in inputs:

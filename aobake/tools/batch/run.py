@@ -39,6 +39,9 @@ def _init_worker(queue, threads: int) -> None:
         pass
 
 
+HIGH_FOLDER = "__high__"  # where a pair's high-poly file goes in a remote task's scratch folder
+
+
 def run_job(job: Job, stage: Callable[[str, str], None] | None = None) -> Outcome:
     """Bake one job; every failure becomes a failed ``Outcome`` (never an exception)."""
     from aobake import bake
@@ -53,12 +56,14 @@ def run_job(job: Job, stage: Callable[[str, str], None] | None = None) -> Outcom
     made = next((d for d in reversed([job.output.parent, *job.output.parent.parents]) if not d.exists()), None)
     try:
         job.output.parent.mkdir(parents=True, exist_ok=True)
-        report = bake(job.source, job.output, job.settings, progress=progress)
+        report = bake(job.source, job.output, job.settings, high=job.high, progress=progress)
     except Exception as exc:
         if made is not None:  # a failed file leaves no empty folders behind
             _remove_empty(job.output.parent, made)
         return _failure(job, exc, time.perf_counter() - started)
-    return Outcome(job.rel, "baked", time.perf_counter() - started, report.outputs, report.warnings)
+    projection = {k: v for k, v in report.counts.items() if k.startswith("projected_")} if job.high else None
+    return Outcome(job.rel, "baked", time.perf_counter() - started, report.outputs, report.warnings,
+                   counts=projection)
 
 
 def _remove_empty(leaf: Path, top: Path) -> None:
@@ -94,12 +99,15 @@ def run_job_remote(job: Job, payload: dict[str, bytes]) -> tuple[Outcome, dict[s
             path.write_bytes(data)
         out_dir = Path(scratch) / "out"
         out_dir.mkdir()
+        high = base / HIGH_FOLDER / job.high.name if job.high else None
         local = Job(base / next(iter(payload)), job.rel, out_dir / job.output.name, (), job.settings, job.key,
-                    job.estimate)
+                    job.estimate, high)
         outcome = run_job(local, stage=lambda rel, name: None)
-        if outcome.error:  # name the client's file, not the scratch copy
-            outcome = Outcome(outcome.rel, outcome.status, outcome.seconds, error=outcome.error.replace(
-                str(local.source), str(job.source)), exit_code=outcome.exit_code)
+        if outcome.error:  # name the client's files, not the scratch copies
+            error = outcome.error.replace(str(local.source), str(job.source))
+            if job.high:
+                error = error.replace(str(local.high), str(job.high))
+            outcome = Outcome(outcome.rel, outcome.status, outcome.seconds, error=error, exit_code=outcome.exit_code)
         files = {}
         if outcome.status == "baked":
             files = {p.relative_to(out_dir).as_posix(): p.read_bytes() for p in out_dir.rglob("*") if p.is_file()}
@@ -108,16 +116,24 @@ def run_job_remote(job: Job, payload: dict[str, bytes]) -> tuple[Outcome, dict[s
 
 def payload_of(job: Job) -> dict[str, bytes]:
     """The input and its companions as bytes, keyed by paths that keep their relative layout (the input
-    first; ``..`` references get enough leading folders to stay inside the scratch folder)."""
-    rels = [os.path.normpath(os.path.relpath(p, job.source.parent)) for p in job.companions]
-    depth = max((len(list(takewhile(lambda part: part == "..", Path(r).parts))) for r in rels), default=0)
-    base = Path(*(["_"] * depth)) if depth else Path()
-    payload = {(base / job.source.name).as_posix(): job.source.read_bytes()}
-    for path, rel in zip(job.companions, rels):
-        name = os.path.normpath(base / rel)
-        if path.is_file() and not name.startswith(".."):
-            payload[Path(name).as_posix()] = path.read_bytes()
+    first; ``..`` references get enough leading folders to stay inside the scratch folder); a pair's
+    high-poly file and its companions likewise, under ``HIGH_FOLDER``."""
+    payload = _files_of(job.source, job.companions, Path())
+    if job.high:
+        payload.update(_files_of(job.high, job.high_companions, Path(HIGH_FOLDER)))
     return payload
+
+
+def _files_of(source: Path, extra: tuple[Path, ...], under: Path) -> dict[str, bytes]:
+    rels = [os.path.normpath(os.path.relpath(p, source.parent)) for p in extra]
+    depth = max((len(list(takewhile(lambda part: part == "..", Path(r).parts))) for r in rels), default=0)
+    base = under / Path(*(["_"] * depth)) if depth else under
+    files = {(base / source.name).as_posix(): source.read_bytes()}
+    for path, rel in zip(extra, rels):
+        name = os.path.normpath(base / rel)
+        if path.is_file() and not os.path.relpath(name, under).startswith(".."):
+            files[Path(name).as_posix()] = path.read_bytes()
+    return files
 
 
 # -- running a batch ------------------------------------------------------------------------------------------
@@ -167,7 +183,7 @@ def run_batch(jobs: list[Job], refused: list[Outcome], output_root: Path, *, wor
 
     def finish(job: Job, outcome: Outcome) -> bool:
         if outcome.status == "baked":
-            manifest.record(job, outcome.outputs)
+            manifest.record(job, outcome.outputs, outcome.counts)
         else:
             manifest.forget(job.rel)
         manifest.save()
@@ -271,9 +287,9 @@ def _run_dask(todo: list[Job], scheduler: str, finish):
                 outcome, files = future.result()
                 if outcome.status == "baked":
                     targets = {job.output.parent / name: data for name, data in files.items()}
-                    commit_files(targets, protected=[job.source, *job.companions])
+                    commit_files(targets, protected=[job.source, *job.companions, *job.inputs_beside])
                     outcome = Outcome(job.rel, "baked", outcome.seconds, tuple(str(p) for p in targets),
-                                      outcome.warnings)
+                                      outcome.warnings, counts=outcome.counts)
             except AobakeError as exc:
                 outcome = Outcome(job.rel, "failed", error=str(exc), exit_code=exc.exit_code)
             except Exception as exc:  # KilledWorker and the like
