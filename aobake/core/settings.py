@@ -28,10 +28,11 @@ INVERTED = ("room", "solid")
 TWO_SIDED = ("auto", "on", "off")
 BIT_DEPTHS = (8, 16)
 OCCLUDERS = ("high", "low", "both")  # high-to-low bakes: what casts occlusion
+PROJECTIONS = ("outside-in", "nearest")  # high-to-low bakes without a cage: which hit a sample's ray takes
 OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
 FLOORS = ("off", "auto")
 CHANNELS = ("r", "g", "b", "a")          # --channel of --pack-into             # or a height along the up axis
-HIGH_TO_LOW = ("ray_front", "ray_back", "occluders", "occlusion", "low_suffix", "high_suffix")
+HIGH_TO_LOW = ("ray_front", "ray_back", "projection", "occluders", "occlusion", "low_suffix", "high_suffix")
 
 # Ranges, stated once: (low, high), both inclusive.
 RANGES: dict[str, tuple[float, float]] = {
@@ -139,6 +140,10 @@ class BakeSettings:
                      ray reaches out along its normal, world units (``None``:
                      5% of the low-poly mesh's bounding-box diagonal).
     ray_back:        the same, behind the sample (into the low-poly mesh).
+    projection:      high-to-low bakes without a cage: "nearest" (the nearer hit of a
+                     ray each way along the normal) or "outside-in" (the first hit of
+                     one ray from ray_front out, inward for ray_front + ray_back, as
+                     a cage's: Blender's, Substance's and Marmoset's rule).
     occluders:       high-to-low bakes: what casts occlusion: "high" (the
                      high-poly source), "low" or "both".
     occlusion:       high-to-low bakes: "scene" (all of the occluders), or
@@ -184,6 +189,7 @@ class BakeSettings:
     device: str = "auto"
     ray_front: float | None = None
     ray_back: float | None = None
+    projection: str = "outside-in"
     occluders: str = "high"
     occlusion: str = "scene"
     low_suffix: str = "_low"
@@ -232,6 +238,7 @@ class BakeSettings:
             if self.pack_orm:
                 raise SettingsError("--pack-into and --pack-orm both pack the AO: pick one")
         _choice("occluders", self.occluders, OCCLUDERS)
+        _choice("projection", self.projection, PROJECTIONS)
         _choice("occlusion", self.occlusion, OCCLUSION)
         for name in ("low_suffix", "high_suffix"):
             if not isinstance(getattr(self, name), str):

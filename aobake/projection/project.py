@@ -1,7 +1,9 @@
 """Projection: the high-poly point each low-poly sample stands for, and the high-poly normal there.
 
 Without a cage, a ray leaves each low-poly sample along its projection normal both ways, forward for at
-most ``front`` and backward for at most ``back``; the nearer hit wins.  The projection normal is the
+most ``front`` and backward for at most ``back``; the nearer hit wins (``--projection nearest``).  With
+``--projection outside-in`` one ray starts ``front`` out along the normal and runs inward past the sample
+for ``back``: the first hit wins, as from a cage of the low pushed out by ``front``.  The projection normal is the
 low-poly normal smoothed across hard edges (area-weighted over every vertex at the same position:
 ``smooth_normals``), so a split edge does not tear the projection; the shading normals stay as they are.
 With a cage (LOW's topology, pushed out), the ray runs from the sample's cage point towards the sample,
@@ -64,10 +66,12 @@ def smooth_normals(scene: Scene, shading: np.ndarray) -> np.ndarray:
 
 def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, sample_group: np.ndarray,
             high: Scene, high_normals: np.ndarray, face_group: np.ndarray, front: float, back: float,
-            cage: np.ndarray | None = None) -> Projection:
+            cage: np.ndarray | None = None, outside_in: bool = False) -> Projection:
     """Project low-poly samples (``points``, unit projection ``directions``, ``active``; ``sample_group``
     the bake group of each, -1 for none) onto ``high`` (its vertex ``high_normals``; ``face_group`` the
-    group of each face), within ``front`` and ``back``; ``cage``: each sample's cage point."""
+    group of each face), within ``front`` and ``back``; ``cage``: each sample's cage point; ``outside_in``
+    (without a cage): the first hit of one ray from ``front`` out along the normal, inward, as from a cage
+    of the low pushed out by ``front``, not the nearer of a ray each way."""
     n = len(points)
     face = np.full(n, -1, np.int64)
     bary = np.zeros((n, 2))
@@ -82,8 +86,9 @@ def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, samp
         scene, center = embree_scene(high.vertices, high.faces[faces_g])
         for start in range(0, len(todo), CHUNK):
             rows = todo[start:start + CHUNK]
+            start = cage[rows] if cage is not None else points[rows] + front * directions[rows] if outside_in else None
             f, uv = _cast(scene, points[rows] - center, directions[rows], front, back,
-                          None if cage is None else cage[rows] - center)
+                          None if start is None else start - center)
             found = f >= 0
             face[rows[found]] = faces_g[f[found]]
             bary[rows[found]] = uv[found]

@@ -115,7 +115,7 @@ def project_samples(low: Scene, samples: Samples, source: HighSource, groups: Gr
     sample_group = groups.low[samples.part] if samples.part is not None else np.zeros(len(samples.points), np.int64)
     face_group = np.repeat(groups.high, [p.face_count for p in high.parts])
     projection = project(samples.points, samples.normals, samples.active, sample_group, high, source.normals,
-                         face_group, front, back, cage_points)
+                         face_group, front, back, cage_points, outside_in=settings.projection == "outside-in")
     wanted = samples.active & (sample_group >= 0)
     if wanted.any() and not (projection.hit | projection.fallback).any():
         lo, hi = low.bounds

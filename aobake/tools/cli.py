@@ -20,7 +20,7 @@ from aobake.core.version import __version__
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
-                       CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, RANGES, TWO_SIDED, UP_CHOICES,
+                       CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, PROJECTIONS, RANGES, TWO_SIDED, UP_CHOICES,
                        UV_MODES, load_toml, resolve_settings)
 from aobake.tools.console import fail, info_lines, peak_memory_mib, print_bake
 from aobake.tools.preview import VIEWS
@@ -147,6 +147,9 @@ def main():
                    "[default: 5% of INPUT's bounding-box diagonal]")
 @click.option("--ray-back", type=click.FloatRange(0, None), default=None,
               help="High-to-low: how far they reach behind the surface. [default: as --ray-front's]")
+@click.option("--projection", type=click.Choice(PROJECTIONS), default=DEFAULTS.projection, show_default=True,
+              help="High-to-low without a cage: the nearer hit of a ray each way along the normal, or the first "
+                   "hit of one ray from --ray-front out, inward (as a cage's: Blender, Substance, Marmoset).")
 @click.option("--occluders", type=click.Choice(OCCLUDERS), default=DEFAULTS.occluders, show_default=True,
               help="High-to-low: what casts occlusion.")
 @click.option("--occlusion", type=click.Choice(OCCLUSION), default=DEFAULTS.occlusion, show_default=True,
