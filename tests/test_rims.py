@@ -60,7 +60,8 @@ def test_samples_hidden_from_the_field_get_the_ray_tracers_answer(sunk_and_under
 def test_the_default_bake_rays_hidden_samples_and_the_ray_tracer_needs_none(sunk_and_under):
     path, rays, inside, under = sunk_and_under
     default = aobake.compute_ao(path, radius=0.5)
-    assert default.report.settings["hidden_rays"] == 16
+    assert default.report.settings["hidden_rays"] is None  # auto: 64 rays a vertex
+    assert default.report.counts["field_evaluations"] >= 64 * (inside.sum() + under.sum())
     assert default.report.counts["hidden_samples_ray_traced"] >= inside.sum() + under.sum()
     assert np.abs(default.vertex_ao[under] - rays.vertex_ao[under]).max() < 0.2
     assert rays.report.counts["hidden_samples_ray_traced"] == 0
@@ -106,3 +107,15 @@ def test_stitching_moves_only_the_texels_under_seams():
     before = np.abs(bilinear(values, uv[:, 0], False) - bilinear(values, uv[:, 1], False)).mean()
     after = np.abs(bilinear(out, uv[:, 0], False) - bilinear(out, uv[:, 1], False)).mean()
     assert before > 0.1 and after < 0.02
+
+
+def test_hidden_rays_is_refused_with_the_ray_tracer(tmp_path):
+    from click.testing import CliRunner
+
+    from aobake.tools.cli import main
+    from conftest import ROOT
+
+    out = tmp_path / "x.glb"
+    done = CliRunner().invoke(main, ["bake", str(ROOT / "samples" / "blocks.glb"), str(out), "--method", "raytrace",
+                                     "--hidden-rays", "8"])
+    assert done.exit_code == 2 and "--hidden-rays is for" in done.output and not out.exists()

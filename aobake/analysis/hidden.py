@@ -9,7 +9,8 @@ read.  The AO stage ray traces these for every estimator that reads a field (``e
 ``docs/accuracy.md`` ("Chart rims") has what they cost and change.  Faces coincident with the sample's own
 (a box resting exactly on a floor) may be met first and hide the case.  A sample on a crease whose normal
 runs along the other face (the foot of a wall) may be taken as hidden too (the ray meets the wall's top from
-inside): it then gets the ray tracer's answer there (0.5 at a wall's foot, where calcAO reads 0.09).
+inside): it then gets the ray tracer's answer there (0.5 at a wall's foot, where calcAO reads 0.09), which is
+the better one (excluding such grazing rays raised the truck's per-vertex error: cones 0.0423 -> 0.0435).
 """
 
 from __future__ import annotations
@@ -18,13 +19,11 @@ import numpy as np
 
 from aobake.geometry.rays import OFFSET, in_threads
 
-GRAZING = 1e-3  # |cos| between the ray and a face's normal below which the ray runs along the face
 
 
 def hidden_samples(built, vertices, faces, points, normals, active, radius: float, first: float) -> np.ndarray:
     """(H,) int64: the active samples whose normal ray (from ``OFFSET`` R off the surface, as the ray
-    tracer's) meets a back face, or any face nearer than ``first``, the field's first read, not running
-    along it; ``built``: the ``embree_scene`` (scene, centre) of the occluders (``vertices``, ``faces``).
+    tracer's) meets a back face, or any face nearer than ``first``, the field's first read; ``built``: the ``embree_scene`` (scene, centre) of the occluders (``vertices``, ``faces``).
     The rays run on every core (``rays.in_threads``)."""
     rows = np.flatnonzero(active)
     if not len(rows) or not len(faces):
@@ -43,9 +42,7 @@ def hidden_samples(built, vertices, faces, points, normals, active, radius: floa
     in_threads(len(rows), block)
     met = face >= 0
     tri = vertices[faces[face[met]]]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    facing = np.einsum("ij,ij->i", cross, n[met])
-    grazing = np.abs(facing) <= GRAZING * np.linalg.norm(cross, axis=1)  # a face the ray runs along hides nothing
+    facing = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), n[met])
     hidden = np.zeros(len(rows), bool)
-    hidden[met] = ((facing > 0) | (distance[met] < first)) & ~grazing
+    hidden[met] = (facing > 0) | (distance[met] < first)
     return rows[hidden]

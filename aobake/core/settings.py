@@ -89,7 +89,8 @@ class BakeSettings:
                      estimators/fit.py); 0: the cones alone.
     hidden_rays:     rays for each sample a field can't see (inside another solid, under a
                      layer nearer than the first tap: estimators/stage.py), whatever the
-                     estimator that reads a field; 0: the field's own answer there.
+                     estimator that reads a field; 0: the field's own answer there; None
+                     (auto): 16 for a texture bake's many texels, 64 for vertices.
     probes:          calcAO probes per sample: 1 (along the normal, the
                      original), 5 or 9 (spread over the hemisphere, cosine-weighted).
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
@@ -168,7 +169,7 @@ class BakeSettings:
     cones: int = 9
     cone_steps: int = 4
     fit_rays: int = 0
-    hidden_rays: int = 16
+    hidden_rays: int | None = None
     probes: int = 1
     encoding: str = "color"
     existing_color: str = "multiply"

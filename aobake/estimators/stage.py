@@ -4,9 +4,10 @@
   the cones' first step too), so what lies nearer than that is past it: a sample inside another solid (a
   part sunk into another; a texel on a chart's rim whose surface point lies inside the neighbouring part)
   or under a layer a hair above it (a decal, a trim panel).  ``analysis.hidden`` finds them with one ray
-  each; they get the ray tracer's answer (``settings.hidden_rays`` stratified rays, 16 by default, 64 with
-  ``--quality best``, drawn from a hash of the sample's position: deterministic, and the same at the same
-  point, so both sides of a UV seam, which read the edge's points, agree),
+  each; they get the ray tracer's answer (``settings.hidden_rays`` stratified rays: by default 16 per
+  texel, 64 per vertex, 64 with ``--quality best``; drawn from a hash of the sample's position:
+  deterministic, and the same at the same point, so both sides of a UV seam, which read the edge's points,
+  agree),
   whatever the estimator, so no rim of a part that touches or sinks into another reads black, and a map's
   seams agree with a ray-traced bake there (docs/accuracy.md, "Chart rims").  The ray tracer itself needs
   no such help (``sees_hidden``).
@@ -24,6 +25,8 @@ from aobake.estimators.base import AoResult, Estimator
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
+TEXEL_HIDDEN_RAYS = 16   # --hidden-rays auto on a texture bake (the truck's 2048^2 map: 147k hidden texels)
+VERTEX_HIDDEN_RAYS = 64  # and on vertices: few, and each one shown (the truck's cones 0.042 -> 0.039 from 16)
 POINT_STEP = 1e-6  # the grid (in R) whose cells seed the hidden samples' rays: one point, one answer
 SCREEN = 0.95     # samples reading more than this share of the first read's height there are not hidden
 
@@ -48,7 +51,8 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
 
 def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> AoResult:
     """``estimator``'s AO where its field sees the sample, the ray tracer's where it can't."""
-    rays = settings.hidden_rays
+    rays = settings.hidden_rays if settings.hidden_rays is not None else \
+        TEXEL_HIDDEN_RAYS if settings.texture else VERTEX_HIDDEN_RAYS
     if not rays or getattr(estimator, "sees_hidden", False) or occlusion.vertices is None:
         return estimator(occlusion, samples, radius, settings)
     first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step

@@ -84,10 +84,10 @@ def main():
 @click.option("--fit-rays", type=_range("fit_rays"), default=DEFAULTS.fit_rays, show_default=True,
               help="With --method cones: fit its AO per scene to ray tracing at this many rays on 2,048 samples "
                    "(monotone, checked on held-out samples); 0: the cones alone. --quality best: 256.")
-@click.option("--hidden-rays", type=_range("hidden_rays"), default=DEFAULTS.hidden_rays, show_default=True,
+@click.option("--hidden-rays", type=_range("hidden_rays"), default=None,
               help="Rays for each sample the field can't see (inside another solid, under a layer nearer than "
                    "the first tap), with --method auto, grid, exact or cones; 0: the field's own answer there. "
-                   "--quality best: 64.")
+                   "[default: 16 per texel, 64 per vertex; --quality best: 64]")
 @click.option("--probes", type=click.Choice([str(p) for p in PROBE_COUNTS]), default=str(DEFAULTS.probes),
               show_default=True, help="calcAO probes per sample: 1 along the normal, 5 or 9 spread over the "
                                       "hemisphere.")
@@ -434,6 +434,8 @@ def flag_conflict(explicit: set[str], flags: dict, quality: str | None = None) -
         flags = dict(flags, method=PRESETS[quality].get("method", flags.get("method")))
     if "rays" in explicit and flags.get("method") != "raytrace":
         return "--rays applies to --method raytrace: add it, or drop --rays"
+    if "hidden_rays" in explicit and flags.get("method") == "raytrace":
+        return "--hidden-rays is for the estimators that read a field; --method raytrace traces every sample"
     if "probes" in explicit and flags.get("method") in ("raytrace", "cones"):
         return f"--probes is calcAO's, and --method {flags['method']} is another estimator: drop one of them"
     for field in ("cones", "cone_steps", "fit_rays"):
