@@ -3,7 +3,9 @@ high-to-low bakes and the preview's primary rays.  Embree comes through embreex 
 
 from __future__ import annotations
 
+import hashlib
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -16,8 +18,31 @@ NEAR = 1e-6    # and count hits from this fraction of R along the ray: a ray tha
                # where faces of other parts meet flat, as at the foot of a sheet) does not hit it at t = 0
 
 
+_LAST: dict = {}  # digest -> (scene, center): the scene built last (geometry.closest keeps its tree alike)
+_LOCK = threading.Lock()
+
+
 def embree_scene(vertices: np.ndarray, faces: np.ndarray):
-    """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center)."""
+    """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center).
+
+    The one built last is returned when it is asked for the same vertices and triangles again (compared by a
+    digest of their contents): a high-to-low bake's projection and its hidden-sample rays read one scene of
+    the high-poly mesh (embreex copies triangles one by one: 1.4 s for the 1.1M bunny, plus 0.6 s of BVH)."""
+    vertices, faces = np.ascontiguousarray(vertices), np.ascontiguousarray(faces)
+    digest = hashlib.blake2b(vertices.tobytes(), digest_size=16)
+    digest.update(faces.tobytes())
+    key = (vertices.shape, vertices.dtype.str, faces.shape, digest.hexdigest())
+    with _LOCK:
+        if key in _LAST:
+            return _LAST[key]
+        _LAST.clear()  # (before the build: a batch never holds the last file's scene beside the next one's)
+    built = _build(vertices, faces)
+    with _LOCK:
+        _LAST[key] = built
+    return built
+
+
+def _build(vertices: np.ndarray, faces: np.ndarray):
     try:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
