@@ -80,9 +80,15 @@ def test_fbx_vertex_bake_equals_the_same_geometrys_gltf_bake(exported, name):
     assert len(a.faces) == len(b.faces) and np.allclose(a.bounds, b.bounds, atol=1e-6)
     index, gap = matched(a, b)
     assert gap < 1e-5
-    ao_a, ao_b = compute_ao(a, DEFAULTS).vertex_ao, compute_ao(b, DEFAULTS).vertex_ao
-    assert np.abs(ao_a - ao_b[index]).max() < 1e-5  # float rounding (both store float32 positions)
+    # the field's answer everywhere (no hidden-sample rays): equal within float rounding (float32 positions)
+    field_only = DEFAULTS.replace(hidden_rays=0)
+    ao_a, ao_b = compute_ao(a, field_only).vertex_ao, compute_ao(b, field_only).vertex_ao
+    assert np.abs(ao_a - ao_b[index]).max() < 1e-5
     assert ao_a.min() < 0.5  # the bake sees real occlusion
+    # the default: the hidden samples' rays are drawn from their positions, which differ by that rounding
+    # (and a sample on the edge of being hidden may fall either side): equal within their Monte Carlo noise
+    ao_a, ao_b = compute_ao(a, DEFAULTS).vertex_ao, compute_ao(b, DEFAULTS).vertex_ao
+    assert np.abs(ao_a - ao_b[index]).mean() < 0.01
 
 
 def test_fbx_maps_only_equal_the_gltf_bakes_maps(exported, tmp_path):

@@ -136,6 +136,14 @@ class GridPair:
             out[missed] = self.extra(np.asarray(points)[missed])
         return out
 
+    def read(self, points: np.ndarray) -> np.ndarray:
+        """Trilinear values at ``points``; NaN where neither grid built a cell (as ``SdfGrid.read``)."""
+        out = self.main.read(points)
+        missed = np.isnan(out)
+        if missed.any():
+            out[missed] = self.extra.read(np.asarray(points)[missed])
+        return out
+
 
 def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray,
                cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
