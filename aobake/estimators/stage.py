@@ -4,13 +4,12 @@
   the cones' first step too), so what lies nearer than that is past it: a sample inside another solid (a
   part sunk into another; a texel on a chart's rim whose surface point lies inside the neighbouring part)
   or under a layer a hair above it (a decal, a trim panel).  ``analysis.hidden`` finds them with one ray
-  each; they get the ray tracer's answer (``settings.hidden_rays`` stratified rays: by default 16 per
-  texel, 64 per vertex, 64 with ``--quality best``; drawn from a hash of the sample's position:
-  deterministic, and the same at the same point, so both sides of a UV seam, which read the edge's points,
-  agree),
-  whatever the estimator, so no rim of a part that touches or sinks into another reads black, and a map's
-  seams agree with a ray-traced bake there (docs/accuracy.md, "Chart rims").  The ray tracer itself needs
-  no such help (``sees_hidden``).
+  each, and they get the ray tracer's answer whatever the estimator, so no rim of a part that touches or
+  sinks into another reads black, and a map's seams agree with a ray-traced bake there (docs/accuracy.md,
+  "Chart rims").  ``settings.hidden_rays`` stratified rays (by default 16 per texel, 64 per vertex; 64 with
+  ``--quality best``), drawn from a hash of the sample's position: deterministic, and the same at the same
+  point, so both sides of a UV seam, which read the edge's points, agree.  The ray tracer itself needs no
+  such help (``sees_hidden``).
 - **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO.
 """
 
