@@ -164,3 +164,25 @@ def test_fbx_without_the_extra_names_what_to_install(exported, monkeypatch):
     monkeypatch.setitem(sys.modules, "assimp_py", None)  # import fails as if not installed
     with pytest.raises(LoadError, match=r"aobake\[fbx\]"):
         load_scene(fbx)
+
+
+@pytest.mark.parametrize("option", ["FBX_SCALE_NONE", "FBX_SCALE_UNITS", "FBX_SCALE_ALL"])
+@pytest.mark.parametrize("name", ["Duck.glb", "CesiumMilkTruck.glb"])
+def test_an_fbx_loads_at_the_size_of_its_source_whatever_its_unit(name, option, tmp_path):
+    """Blender's FBX export with its defaults writes the unit (UnitScaleFactor 100: centimetres) and leaves
+    the geometry in Blender units (FBX_SCALE_NONE); the others bake some or all of the scale in.  Every one
+    loads at the size and place of the glTF it came from (Assimp applies the file's unit scale:
+    io/fbx.py), so the default export no longer bakes 100 times too large."""
+    import subprocess
+
+    from conftest import blender
+
+    source = asset(name)
+    fbx = tmp_path / f"{source.stem}_{option}.fbx"
+    run = subprocess.run([blender(), "-b", "--factory-startup", "--python-exit-code", "9", "--python",
+                          str(ROOT / "tests" / "blender" / "export_fbx_as.py"), "--", str(source), str(fbx), option],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and fbx.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
+    a, b = load_scene(fbx), load_scene(source)
+    np.testing.assert_allclose(a.bounds, b.bounds, atol=2e-3 * b.diagonal)
+    assert abs(a.diagonal / b.diagonal - 1) < 1e-3

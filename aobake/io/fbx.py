@@ -9,9 +9,11 @@ each mesh split by material into primitives.  Polygons are triangulated by Assim
 and points are skipped, as for glTF.  Materials become plain dielectrics (metallic 0, roughness 1) with
 the FBX diffuse colour; a material whose opacity is below 1 is alpha-blended, so it casts no occlusion.
 
-Coordinates are the file's as Assimp reads them: the node transforms exporters write for their axis
-conversion are applied, the FBX unit scale is not (a Maya file in centimetres bakes in centimetres; the
-default radius is a share of the scene's size, so only an absolute ``--radius`` notices).
+Coordinates are the file's as Assimp reads them, in metres: the node transforms exporters write for their
+axis conversion are applied, and so is the file's unit (GlobalSettings' UnitScaleFactor, through Assimp's
+global-scale step: Blender's default export, in centimetres with the geometry in Blender units, loads at
+its true size; tests/test_fbx.py at three scale options).  The file's axis settings (UpAxis, FrontAxis
+and their signs) are not read: a file written Z-up without a node transform to Y-up loads Z-up.
 
 ufbx's Python binding (``ufbx`` 0.0.5 on PyPI) was tried first: it crashed the interpreter (SIGSEGV)
 while iterating a scene's nodes and again at exit, which a batch tool can't risk.
@@ -37,7 +39,8 @@ def read_fbx(path: Path) -> Document:
     except ImportError:
         raise LoadError(f"{path}: reading FBX needs the optional FBX reader: {INSTALL}") from None
     flags = (assimp_py.Process_Triangulate | assimp_py.Process_JoinIdenticalVertices
-             | assimp_py.Process_SortByPType | assimp_py.Process_ValidateDataStructure)
+             | assimp_py.Process_SortByPType | assimp_py.Process_ValidateDataStructure
+             | assimp_py.Process_GlobalScale)  # the file's UnitScaleFactor: scenes in metres, as glTF's
     if path.stat().st_size == 0:
         raise LoadError(f"{path}: the file is empty")
     try:
