@@ -186,3 +186,43 @@ def test_an_fbx_loads_at_the_size_of_its_source_whatever_its_unit(name, option, 
     a, b = load_scene(fbx), load_scene(source)
     np.testing.assert_allclose(a.bounds, b.bounds, atol=2e-3 * b.diagonal)
     assert abs(a.diagonal / b.diagonal - 1) < 1e-3
+
+
+@pytest.mark.parametrize("up,forward", [("Y", "-Z"), ("Z", "Y"), ("Z", "-Y"), ("-Y", "Z"), ("X", "Z")])
+def test_an_fbx_loads_in_its_sources_orientation_whatever_its_axes(up, forward, tmp_path):
+    """Blender's FBX export at five axis settings: the file's GlobalSettings say them (io/fbx_settings.py
+    reads them, binary, for ``aobake info``), and every one loads in the orientation and place of the glTF
+    it came from (Assimp's importer applies them)."""
+    import subprocess
+
+    from aobake.io.fbx_settings import read_settings
+    from conftest import blender
+
+    source = asset("Duck.glb")
+    fbx = tmp_path / "duck.fbx"
+    run = subprocess.run([blender(), "-b", "--factory-startup", "--python-exit-code", "9", "--python",
+                          str(ROOT / "tests" / "blender" / "export_fbx_as.py"), "--", str(source), str(fbx),
+                          "FBX_SCALE_NONE", up, forward], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and fbx.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
+    settings = read_settings(fbx)
+    assert settings.problem is None
+    axis, sign = settings.up
+    assert "XYZ"[axis] == up[-1] and sign == (-1 if up.startswith("-") else 1)  # the file says what was asked
+    a, b = load_scene(fbx), load_scene(source)
+    np.testing.assert_allclose(a.bounds, b.bounds, atol=2e-3 * b.diagonal)
+    info = CliRunner().invoke(main, ["info", str(fbx)])
+    assert info.exit_code == 0 and f"up {'+-'[sign < 0]}{up[-1]}" in info.output
+
+
+def test_fbx_settings_that_are_missing_or_contradictory_fall_back_with_a_warning(tmp_path):
+    from aobake.io.fbx_settings import read_settings
+
+    ascii_fbx = tmp_path / "a.fbx"
+    ascii_fbx.write_text('GlobalSettings:  {\n Properties70:  {\n  P: "UpAxis", "int", "Integer", "",2\n'
+                         '  P: "FrontAxis", "int", "Integer", "",2\n  P: "UnitScaleFactor", "double", "Number", "",100\n'
+                         ' }\n}\n')
+    settings = read_settings(ascii_fbx)
+    assert "contradictory" in settings.problem and settings.up == (1, 1) and settings.unit_cm == 100
+    none = tmp_path / "b.fbx"
+    none.write_text("; FBX 7.4.0 project file\n")
+    assert "no GlobalSettings" in read_settings(none).problem

@@ -12,8 +12,9 @@ the FBX diffuse colour; a material whose opacity is below 1 is alpha-blended, so
 Coordinates are the file's as Assimp reads them, in metres: the node transforms exporters write for their
 axis conversion are applied, and so is the file's unit (GlobalSettings' UnitScaleFactor, through Assimp's
 global-scale step: Blender's default export, in centimetres with the geometry in Blender units, loads at
-its true size; tests/test_fbx.py at three scale options).  The file's axis settings (UpAxis, FrontAxis
-and their signs) are not read: a file written Z-up without a node transform to Y-up loads Z-up.
+its true size; tests/test_fbx.py at three scale options), and so are the file's axis settings (UpAxis,
+FrontAxis, CoordAxis and their signs: Blender's exports at five axis settings load in their source's
+orientation).  ``fbx_settings`` reads those settings from the file itself, for ``aobake info``.
 
 ufbx's Python binding (``ufbx`` 0.0.5 on PyPI) was tried first: it crashed the interpreter (SIGSEGV)
 while iterating a scene's nodes and again at exit, which a batch tool can't risk.

@@ -51,6 +51,8 @@ def info_lines(data: dict) -> list[str]:
     from aobake.sampling.uv import CHECK_RESOLUTION
 
     lines = [f"{data['file']} ({data['format']})"]
+    if data.get("fbx_settings"):
+        lines.append(f"  FBX:         {data['fbx_settings']} (as the file says; loaded in metres, +Y up)")
     if data["nodes"] is not None:
         lines.append(f"  nodes:       {data['nodes']}")
     lines.append(f"  parts:       {len(data['parts'])}")

@@ -36,12 +36,21 @@ def describe(path: str | Path) -> dict:
         problems.append("not watertight (open edges or non-manifold): the winding-number sign handles it")
     if not merged.is_winding_consistent:
         problems.append("inconsistent winding between neighbouring faces")
+    fbx = None
+    if scene.format == "fbx":  # the file's own unit and axes (Assimp applies both: io/fbx.py)
+        from aobake.io.fbx_settings import read_settings
+
+        settings = read_settings(scene.source)
+        fbx = settings.describe()
+        if settings.problem:
+            problems.append(f"FBX GlobalSettings: {settings.problem}; FBX's defaults assumed")
     doc = scene.document
     nodes = len(doc.gltf.nodes) if doc else None
     plan = plan_uvs(scene, DEFAULTS.replace(texture=CHECK_RESOLUTION), generate=False)
     return {
         "file": str(scene.source),
         "format": scene.format,
+        "fbx_settings": fbx,
         "nodes": nodes,
         "parts": [{"name": p.name, "vertices": p.vertex_count, "triangles": p.face_count,
                    "uv_sets": p.texcoords, "double_sided": p.double_sided, "mirrored": p.flipped}
