@@ -186,6 +186,11 @@ def test_an_fbx_loads_at_the_size_of_its_source_whatever_its_unit(name, option, 
     a, b = load_scene(fbx), load_scene(source)
     np.testing.assert_allclose(a.bounds, b.bounds, atol=2e-3 * b.diagonal)
     assert abs(a.diagonal / b.diagonal - 1) < 1e-3
+    if name == "Duck.glb":  # a vertex bake's .glb from the FBX: at the glTF's size and place too
+        out = tmp_path / "duck_ao.glb"
+        result = CliRunner().invoke(main, ["bake", str(fbx), str(out), "-q"])
+        assert result.exit_code == 0, result.output
+        np.testing.assert_allclose(load_scene(out).bounds, b.bounds, atol=2e-3 * b.diagonal)
 
 
 @pytest.mark.parametrize("up,forward", [("Y", "-Z"), ("Z", "Y"), ("Z", "-Y"), ("-Y", "Z"), ("X", "Z")])
