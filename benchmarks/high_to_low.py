@@ -4,6 +4,7 @@ and igea onto a 10,000-triangle one at 4096^2.
     python benchmarks/high_to_low.py                 # bunny pair, 3 runs
     python benchmarks/high_to_low.py --igea --runs 1
     python benchmarks/high_to_low.py --blender      # also Blender's selected-to-active Cycles AO bake
+    python benchmarks/high_to_low.py --big --runs 1  # also a 17.8M-triangle source at 4096^2
 
 The low-poly meshes are decimations made here with fast-simplification (``pip install
 fast-simplification``; a benchmark need, not aobake's), written once under ``benchmarks/results/pairs``
@@ -38,7 +39,29 @@ WORKLOADS = [
     {"key": "bunny1m-on-5k-2048", "high": "derived/stanford-bunny_subdiv2_1.1M.ply", "faces": 5000, "size": 2048,
      "target": "under 10 s and 2 GB"},
     {"key": "igea-on-10k-4096", "high": "igea.ply", "faces": 10000, "size": 4096, "optional": True, "target": "-"},
+    # a 17.8M-triangle source: the 1.1M bunny split twice more (midpoint), made once under PAIRS; onto the
+    # same 5k decimation, at 4096^2 (--big)
+    {"key": "bunny17m-on-5k-4096", "high": "derived/stanford-bunny_subdiv2_1.1M.ply", "split": 2, "faces": 5000,
+     "size": 4096, "big": True, "target": "within this machine's memory"},
 ]
+
+
+def split(high: Path, times: int) -> Path:
+    """``high`` with every triangle split in four ``times`` times (trimesh's midpoint subdivision), made once."""
+    out = PAIRS / f"{high.stem}_split{times}.ply"
+    if out.exists():
+        return out
+    import trimesh
+
+    from aobake.io.load import load_scene
+
+    mesh = load_scene(high)
+    v, f = mesh.vertices, mesh.faces
+    for _ in range(times):
+        v, f = trimesh.remesh.subdivide(v, f)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(v, f, process=False).export(out)
+    return out
 
 
 def decimated(high: Path, faces: int) -> Path:
@@ -105,16 +128,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--igea", action="store_true")
+    ap.add_argument("--big", action="store_true", help="also the 17.8M-triangle source at 4096^2 (12 GB, minutes)")
     ap.add_argument("--blender", action="store_true", help="also time Blender's selected-to-active bake")
     ap.add_argument("--assets", type=Path, default=ASSETS)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "high_to_low.json")
     args = ap.parse_args()
     results = []
     for w in WORKLOADS:
-        if w.get("optional") and not args.igea:
+        if (w.get("optional") and not args.igea) or (w.get("big") and not args.big):
             continue
-        high = args.assets / w["high"]
-        low = decimated(high, w["faces"])
+        source = args.assets / w["high"]
+        low = decimated(source, w["faces"])
+        high = split(source, w["split"]) if w.get("split") else source
         r = bake(low, high, w["size"], args.runs, args.blender)
         c = r["counts"]
         print(f"{w['key']}: {r['wall']:.2f} s (runs {', '.join(f'{x:.2f}' for x in r['walls'])}), "
