@@ -30,7 +30,7 @@ import scipy.sparse.linalg
 SMOOTH_COS = 0.999  # normals of the two sides closer than this (cosine) at both ends: a smooth seam
 MU = 0.2            # the weight of staying at the baked value against agreeing across the seam
 SPACING = 0.5       # texels between the points along a seam where the reads are made to agree
-CG_TOLERANCE = 1e-4  # the solve's relative residual (bunny.ply's seams: 0.0013 apart on average; 1e-6: 0.0008)
+CG_TOLERANCE = 1e-3  # the solve's relative residual (bunny.ply's seams: 0.0013 apart on average, as at 1e-4; 1e-6: 0.0008)
 CG_STEPS = 2000
 
 
@@ -159,7 +159,7 @@ def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
     system = (c.T @ c + MU * MU * scipy.sparse.identity(len(used))).tocsr()
     # Jacobi-preconditioned conjugate gradients from the baked values (the system is symmetric positive
     # definite, its condition number under (8 + MU^2) / MU^2): bunny.ply's 2048^2 seams (80k points, 165k
-    # texels, 2.2M non-zeros) 0.85 s by sparse LU, 0.47 s so
+    # texels, 2.2M non-zeros) 0.85 s by sparse LU, 0.28 s so (0.47 s to a residual of 1e-4, for no gain)
     jacobi = scipy.sparse.diags(1.0 / system.diagonal())
     x, _ = scipy.sparse.linalg.cg(system, MU * MU * x0, x0=x0, rtol=CG_TOLERANCE, maxiter=CG_STEPS, M=jacobi)
     out = values.copy()
