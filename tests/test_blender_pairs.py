@@ -8,34 +8,23 @@ prints the same figures for the default and ``--quality best`` beside them."""
 
 from __future__ import annotations
 
-import shutil
-
 import pytest
 
 from aobake.tools.seams import rim_bands
 
 import pairs
-from conftest import IN_CI
+from conftest import blender
 
 SIZE, SAMPLES = 256, 512
 
 
-@pytest.fixture(scope="module")
-def blender():
-    found = shutil.which("blender")
-    if found is None:
-        if IN_CI:
-            pytest.fail("blender is not installed in CI (.ci/run installs Debian's package)")
-        pytest.skip("blender not installed (apt-get install blender python3-numpy)")
-    return found
-
-
 @pytest.mark.parametrize("name", sorted(pairs.PAIRS))
-def test_blender_and_the_ray_traced_bake_agree_on_a_real_pair(name, blender, tmp_path):
+def test_blender_and_the_ray_traced_bake_agree_on_a_real_pair(name, tmp_path):
+    exe = blender()  # (skips where Blender is missing; fails in CI)
     high, low, diagonal, distance = pairs.PAIRS[name](tmp_path)
     radius = 0.1 * diagonal
     low_uv = pairs.laid_out(low, SIZE)
-    theirs = pairs.blender_bake(blender, low_uv, high, SIZE, SAMPLES, radius, distance, distance)
+    theirs = pairs.blender_bake(exe, low_uv, high, SIZE, SAMPLES, radius, distance, distance)
     baked, hit = pairs.our_bake(low_uv, high, SIZE, radius, distance, tmp_path, method="raytrace", rays=SAMPLES)
     bands = rim_bands(baked.plan, 0)
     inside = (bands["border"] | bands["near"] | bands["interior"]) & hit

@@ -231,3 +231,16 @@ def test_fbx_settings_that_are_missing_or_contradictory_fall_back_with_a_warning
     none = tmp_path / "b.fbx"
     none.write_text("; FBX 7.4.0 project file\n")
     assert "no GlobalSettings" in read_settings(none).problem
+
+
+def test_a_damaged_fbx_header_gives_defaults_and_a_reason_not_a_hang(tmp_path):
+    """Binary records whose end offsets do not move on (or lie past the file) end the read with a problem."""
+    import struct
+
+    from aobake.io.fbx_settings import MAGIC, read_settings
+
+    for end in (27, 10 ** 6):  # an end at its own start (the loop would never move on); one past the file
+        path = tmp_path / f"bad{end}.fbx"
+        path.write_bytes(MAGIC + b"\x1a\x00" + struct.pack("<I", 7400) + struct.pack("<III", end, 0, 0) + b"\x00")
+        settings = read_settings(path)
+        assert "could not be read" in settings.problem and settings.up == (1, 1)

@@ -20,11 +20,11 @@ import numpy as np
 from aobake.geometry.rays import OFFSET, in_threads
 
 
-
 def hidden_samples(built, vertices, faces, points, normals, active, radius: float, first: float) -> np.ndarray:
     """(H,) int64: the active samples whose normal ray (from ``OFFSET`` R off the surface, as the ray
-    tracer's) meets a back face, or any face nearer than ``first``, the field's first read; ``built``: the ``embree_scene`` (scene, centre) of the occluders (``vertices``, ``faces``).
-    The rays run on every core (``rays.in_threads``)."""
+    tracer's) meets a back face, or any face nearer than ``first``, the field's first read; ``built``: the
+    ``embree_scene`` (scene, centre) of the occluders (``vertices``, ``faces``).  The rays run on every core
+    (``rays.in_threads``)."""
     rows = np.flatnonzero(active)
     if not len(rows) or not len(faces):
         return rows

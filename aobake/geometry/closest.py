@@ -8,15 +8,13 @@ bytes), which spares a second tree over millions of triangles (the 1.1M bunny: 1
 
 from __future__ import annotations
 
-import hashlib
-import threading
-
 import numpy as np
+
+from aobake.geometry.kept import Kept
 
 CHUNK = 1 << 20  # points per fcpw call: bounds the interaction list's memory
 
-_LAST: dict = {}  # digest -> ClosestPoints: the one scene built last
-_LOCK = threading.Lock()
+_LAST = Kept()  # the ClosestPoints built last
 
 
 class ClosestPoints:
@@ -70,14 +68,4 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray) -> ClosestPoints | N
     if not len(faces) or not available():
         return None
     v, f = np.ascontiguousarray(vertices, np.float32), np.ascontiguousarray(faces, np.int32)
-    digest = hashlib.blake2b(v.tobytes(), digest_size=16)
-    digest.update(f.tobytes())
-    key = (v.shape, f.shape, digest.hexdigest())
-    with _LOCK:
-        if key in _LAST:
-            return _LAST[key]
-        _LAST.clear()  # (before the build: a batch never holds the last file's tree beside the next one's)
-    built = ClosestPoints(v, f)
-    with _LOCK:
-        _LAST[key] = built
-    return built
+    return _LAST.get((v, f), lambda: ClosestPoints(v, f))

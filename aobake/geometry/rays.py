@@ -3,14 +3,13 @@ high-to-low bakes and the preview's primary rays.  Embree comes through embreex 
 
 from __future__ import annotations
 
-import hashlib
 import os
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from aobake.core.errors import SettingsError
+from aobake.geometry.kept import Kept
 
 OFFSET = 1e-4  # rays start this fraction of R off the surface along its normal (no self-hits)
 BLOCK_RAYS = 1 << 16  # at least this many rays to a thread (``in_threads``)
@@ -18,28 +17,17 @@ NEAR = 1e-6    # and count hits from this fraction of R along the ray: a ray tha
                # where faces of other parts meet flat, as at the foot of a sheet) does not hit it at t = 0
 
 
-_LAST: dict = {}  # digest -> (scene, center): the scene built last (geometry.closest keeps its tree alike)
-_LOCK = threading.Lock()
+_LAST = Kept()  # the (scene, center) built last (geometry.closest keeps its tree alike)
 
 
 def embree_scene(vertices: np.ndarray, faces: np.ndarray):
     """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center).
 
-    The one built last is returned when it is asked for the same vertices and triangles again (compared by a
-    digest of their contents): a high-to-low bake's projection and its hidden-sample rays read one scene of
-    the high-poly mesh (embreex copies triangles one by one: 1.4 s for the 1.1M bunny, plus 0.6 s of BVH)."""
-    vertices, faces = np.ascontiguousarray(vertices), np.ascontiguousarray(faces)
-    digest = hashlib.blake2b(vertices.tobytes(), digest_size=16)
-    digest.update(faces.tobytes())
-    key = (vertices.shape, vertices.dtype.str, faces.shape, digest.hexdigest())
-    with _LOCK:
-        if key in _LAST:
-            return _LAST[key]
-        _LAST.clear()  # (before the build: a batch never holds the last file's scene beside the next one's)
-    built = _build(vertices, faces)
-    with _LOCK:
-        _LAST[key] = built
-    return built
+    The one built last is returned when it is asked for the same vertices and triangles again (``Kept``):
+    a high-to-low bake's projection and its hidden-sample rays read one scene of the high-poly mesh
+    (embreex copies triangles one by one: 1.4 s for the 1.1M bunny, plus 0.6 s of BVH)."""
+    vertices, faces = np.asarray(vertices), np.asarray(faces)
+    return _LAST.get((vertices, faces), lambda: _build(vertices, faces))
 
 
 def _build(vertices: np.ndarray, faces: np.ndarray):
@@ -57,11 +45,11 @@ def _build(vertices: np.ndarray, faces: np.ndarray):
     return scene, center
 
 
-def in_threads(n: int, block, per_item: int = 1) -> None:
-    """``block(rows)`` over ``n`` items in contiguous slices, one per core, each at least ``BLOCK_RAYS`` rays
-    (``per_item`` rays an item): embreex releases the GIL (2M rays against igea: 5.3 s in one call, 2.9 s in
-    two threads).  ``block`` writes its rows' results itself."""
-    threads = max(1, min(os.cpu_count() or 1, n * per_item // BLOCK_RAYS))
+def in_threads(n: int, block) -> None:
+    """``block(rows)`` over ``n`` rays in contiguous slices, one per core, each at least ``BLOCK_RAYS``:
+    embreex releases the GIL (2M rays against igea: 5.3 s in one call, 2.9 s in two threads).  ``block``
+    writes its rows' results itself."""
+    threads = max(1, min(os.cpu_count() or 1, n // BLOCK_RAYS))
     edges = np.linspace(0, n, threads + 1).astype(np.int64)
     blocks = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
     if len(blocks) == 1:

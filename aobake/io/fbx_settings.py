@@ -108,6 +108,8 @@ def _record(data: bytes, offset: int, wide: bool):
     end, count, length = struct.unpack_from(fmt, data, offset)
     if end == 0:
         return 0, b"", (0, 0), 0
+    if not offset < end <= len(data):  # a damaged file: an end that does not move on, or lies past the file
+        raise ValueError(f"a record at byte {offset} ends at {end}")
     name_length = data[offset + size]
     name = data[offset + size + 1: offset + size + 1 + name_length]
     props = offset + size + 1 + name_length

@@ -184,18 +184,21 @@ def _temporary(suffix: str):
 def bilinear(values: np.ndarray, uv: np.ndarray, repeat: bool = True) -> np.ndarray:
     """``values`` (H, W) read at glTF UVs ``uv`` (N, 2) as a LINEAR sampler does (texel centres at
     (i + 0.5) / W), repeating (glTF's default wrap) or clamped to the edge."""
-    height, width = values.shape
+    texel, weight = bilinear_taps(uv, values.shape[1], values.shape[0], repeat)
+    return (np.asarray(values, np.float64).reshape(-1)[texel] * weight).sum(axis=1)
+
+
+def bilinear_taps(uv: np.ndarray, width: int, height: int, repeat: bool = True):
+    """(flat texel indices (N, 4), weights (N, 4)) of a LINEAR sampler's read at glTF UVs ``uv`` (N, 2) of a
+    ``width`` x ``height`` image, repeating or clamped (``bilinear``; the seams' stitch solves over them)."""
     x, y = uv[:, 0] * width - 0.5, uv[:, 1] * height - 0.5
     x0, y0 = np.floor(x), np.floor(y)
     fx, fy = x - x0, y - y0
-    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
-    x1, y1 = x0 + 1, y0 + 1
+    xs = np.stack([x0, x0 + 1, x0, x0 + 1], axis=1).astype(np.int64)
+    ys = np.stack([y0, y0, y0 + 1, y0 + 1], axis=1).astype(np.int64)
     if repeat:
-        x0, x1, y0, y1 = x0 % width, x1 % width, y0 % height, y1 % height
+        xs, ys = xs % width, ys % height
     else:
-        x0, x1 = np.clip(x0, 0, width - 1), np.clip(x1, 0, width - 1)
-        y0, y1 = np.clip(y0, 0, height - 1), np.clip(y1, 0, height - 1)
-    v = np.asarray(values, np.float64)
-    top = v[y0, x0] * (1 - fx) + v[y0, x1] * fx
-    bottom = v[y1, x0] * (1 - fx) + v[y1, x1] * fx
-    return top * (1 - fy) + bottom * fy
+        xs, ys = np.clip(xs, 0, width - 1), np.clip(ys, 0, height - 1)
+    weight = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    return ys * width + xs, weight

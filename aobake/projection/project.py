@@ -1,11 +1,12 @@
 """Projection: the high-poly point each low-poly sample stands for, and the high-poly normal there.
 
-Without a cage, a ray leaves each low-poly sample along its projection normal both ways, forward for at
-most ``front`` and backward for at most ``back``; the nearer hit wins (``--projection nearest``).  With
-``--projection outside-in`` one ray starts ``front`` out along the normal and runs inward past the sample
-for ``back``: the first hit wins, as from a cage of the low pushed out by ``front``.  The projection normal is the
-low-poly normal smoothed across hard edges (area-weighted over every vertex at the same position:
-``smooth_normals``), so a split edge does not tear the projection; the shading normals stay as they are.
+Without a cage, by default (``--projection outside-in``), one ray starts ``front`` out along each low-poly
+sample's projection normal and runs inward past the sample for ``back``: the first hit wins, as from a cage
+of the low pushed out by ``front``.  With ``--projection nearest`` a ray leaves each sample both ways,
+forward for at most ``front`` and backward for at most ``back``, and the nearer hit wins.  The projection
+normal is the low-poly normal smoothed across hard edges (area-weighted over every vertex at the same
+position: ``smooth_normals``), so a split edge does not tear the projection; the shading normals stay as
+they are.
 With a cage (LOW's topology, pushed out), the ray runs from the sample's cage point towards the sample,
 and on past it for at most ``back``: the first hit wins, as Substance, Marmoset and xNormal do.
 
@@ -86,9 +87,9 @@ def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, samp
         scene, center = embree_scene(high.vertices, high.faces[faces_g])
         for start in range(0, len(todo), CHUNK):
             rows = todo[start:start + CHUNK]
-            start = cage[rows] if cage is not None else points[rows] + front * directions[rows] if outside_in else None
+            origin = cage[rows] if cage is not None else points[rows] + front * directions[rows] if outside_in else None
             f, uv = _cast(scene, points[rows] - center, directions[rows], front, back,
-                          None if start is None else start - center)
+                          None if origin is None else origin - center)
             found = f >= 0
             face[rows[found]] = faces_g[f[found]]
             bary[rows[found]] = uv[found]

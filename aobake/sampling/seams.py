@@ -27,10 +27,12 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
+from aobake.io.image import bilinear, bilinear_taps
+
 SMOOTH_COS = 0.999  # normals of the two sides closer than this (cosine) at both ends: a smooth seam
 MU = 0.2            # the weight of staying at the baked value against agreeing across the seam
 SPACING = 0.5       # texels between the points along a seam where the reads are made to agree
-CG_TOLERANCE = 1e-3  # the solve's relative residual (bunny.ply's seams: 0.0013 apart on average, as at 1e-4; 1e-6: 0.0008)
+CG_TOLERANCE = 1e-3  # relative residual (bunny.ply's seams: 0.0013 apart on average, as at 1e-4)
 CG_STEPS = 2000
 
 
@@ -49,8 +51,6 @@ class Seams:
 
     def read(self, images, plan) -> np.ndarray:
         """(S, 2) what each side reads: bilinear, repeating for a model's own UVs, clamped for an atlas."""
-        from aobake.io.image import bilinear
-
         out = np.empty((len(self.image), 2))
         for g, image in enumerate(images):
             pick = self.image == g
@@ -148,7 +148,7 @@ def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
     height, width = values.shape
     rows, cols, weights = [], [], []
     for side, sign in ((0, 1.0), (1, -1.0)):
-        texel, weight = _bilinear_taps(uv[:, side], width, height, repeat)
+        texel, weight = bilinear_taps(uv[:, side], width, height, repeat)
         rows.append(np.repeat(np.arange(len(uv)), 4))
         cols.append(texel.ravel())
         weights.append(sign * weight.ravel())
@@ -165,18 +165,3 @@ def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
     out = values.copy()
     out.reshape(-1)[used] = np.clip(x, 0.0, 1.0)
     return out
-
-
-def _bilinear_taps(uv: np.ndarray, width: int, height: int, repeat: bool):
-    """(texel (S, 4) flat indices, weights (S, 4)) of a LINEAR sampler's read at ``uv`` (S, 2)."""
-    x, y = uv[:, 0] * width - 0.5, uv[:, 1] * height - 0.5
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = x - x0, y - y0
-    xs = np.stack([x0, x0 + 1, x0, x0 + 1], axis=1).astype(np.int64)
-    ys = np.stack([y0, y0, y0 + 1, y0 + 1], axis=1).astype(np.int64)
-    if repeat:
-        xs, ys = xs % width, ys % height
-    else:
-        xs, ys = np.clip(xs, 0, width - 1), np.clip(ys, 0, height - 1)
-    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
-    return ys * width + xs, w
