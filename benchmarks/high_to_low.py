@@ -1,5 +1,6 @@
-"""High-to-low bakes at scale: the 1.1M-triangle bunny onto a 5,000-triangle decimation of it at 2048^2,
-and igea onto a 10,000-triangle one at 4096^2.
+"""High-to-low bakes at scale: a 1.6M-triangle scan (igea, loop-subdivided twice and decimated to 1.6M) and
+the 1.1M-triangle bunny, each onto a 5,000-triangle decimation of it at 2048^2, and igea onto a
+10,000-triangle one at 4096^2.
 
     python benchmarks/high_to_low.py                 # bunny pair, 3 runs
     python benchmarks/high_to_low.py --igea --runs 1
@@ -36,6 +37,11 @@ from aobake.tools.study import run_process  # noqa: E402
 ASSETS = ROOT.parent / "shared" / "assets"
 PAIRS = ROOT / "benchmarks" / "results" / "pairs"
 WORKLOADS = [
+    # the issue's workload: a scan of 1.5M triangles or more onto a 5k decimation at 2048^2.  The largest real
+    # scan here is igea (269k); loop subdivision twice (4.3M) then decimation to 1.6M gives a scan-like,
+    # irregular triangulation of its surface (made once under PAIRS)
+    {"key": "igea1.6m-on-5k-2048", "high": "igea.ply", "loop": 2, "decimate": 1_600_000, "faces": 5000,
+     "size": 2048, "target": "under 10 s, 6x Blender, 1.5 GB"},
     {"key": "bunny1m-on-5k-2048", "high": "derived/stanford-bunny_subdiv2_1.1M.ply", "faces": 5000, "size": 2048,
      "target": "under 10 s and 2 GB"},
     {"key": "igea-on-10k-4096", "high": "igea.ply", "faces": 10000, "size": 4096, "optional": True, "target": "-"},
@@ -59,6 +65,25 @@ def split(high: Path, times: int) -> Path:
     v, f = mesh.vertices, mesh.faces
     for _ in range(times):
         v, f = trimesh.remesh.subdivide(v, f)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(v, f, process=False).export(out)
+    return out
+
+
+def refined(high: Path, loops: int, faces: int) -> Path:
+    """``high`` loop-subdivided ``loops`` times (trimesh), then decimated to ``faces`` triangles, made once."""
+    out = PAIRS / f"{high.stem}_loop{loops}_{faces // 1000}k.ply"
+    if out.exists():
+        return out
+    import fast_simplification
+    import trimesh
+
+    from aobake.io.load import load_scene
+
+    mesh = load_scene(high)
+    v, f = trimesh.remesh.subdivide_loop(mesh.vertices, mesh.faces, iterations=loops)
+    v, f = fast_simplification.simplify(np.asarray(v, np.float32), np.asarray(f, np.int32),
+                                        target_reduction=1 - faces / len(f))
     out.parent.mkdir(parents=True, exist_ok=True)
     trimesh.Trimesh(v, f, process=False).export(out)
     return out
@@ -138,6 +163,8 @@ def main() -> None:
         if (w.get("optional") and not args.igea) or (w.get("big") and not args.big):
             continue
         source = args.assets / w["high"]
+        if w.get("loop"):
+            source = refined(source, w["loop"], w["decimate"])
         low = decimated(source, w["faces"])
         high = split(source, w["split"]) if w.get("split") else source
         r = bake(low, high, w["size"], args.runs, args.blender)

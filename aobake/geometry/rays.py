@@ -24,8 +24,8 @@ def embree_scene(vertices: np.ndarray, faces: np.ndarray):
     """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center).
 
     The one built last is returned when it is asked for the same vertices and triangles again (``Kept``):
-    a high-to-low bake's projection and its hidden-sample rays read one scene of the high-poly mesh
-    (embreex copies triangles one by one: 1.4 s for the 1.1M bunny, plus 0.6 s of BVH)."""
+    a high-to-low bake's projection and its hidden-sample rays read one scene of the high-poly mesh.
+    The triangles go into the scene in one copy each (``_attach``)."""
     vertices, faces = np.asarray(vertices), np.asarray(faces)
     return _LAST.get((vertices, faces), lambda: _build(vertices, faces))
 
@@ -41,8 +41,107 @@ def _build(vertices: np.ndarray, faces: np.ndarray):
     center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2 if len(vertices) else np.zeros(3)
     scene = rtcore_scene.EmbreeScene()
     if len(faces):
-        TriangleMesh(scene, (vertices - center).astype(np.float32), faces.astype(np.int32))
+        local = (vertices - center).astype(np.float32)
+        if not _attach(scene, local, faces):
+            TriangleMesh(scene, local, faces.astype(np.int32))
     return scene, center
+
+
+# Embree 4's C API (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h)
+_TRIANGLE, _INDEX, _VERTEX, _UINT3, _FLOAT3 = 0, 0, 1, 0x5003, 0x9003
+
+
+def _attach(scene, vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Put the triangles into embreex's ``scene`` through Embree's C API, each buffer in one copy; False
+    where that can't be done safely (then embreex's ``TriangleMesh`` does it).
+
+    embreex copies vertices and triangles element by element at Python speed (1.1 s of the 1.6M-triangle
+    scan's 1.2 s scene).  Its scene object holds the ``RTCScene`` handle right after the object header,
+    followed by its public ``is_committed``; that layout is checked on the object itself (``_scene_handle``)
+    before the handle is used, and the library is the very one embreex loaded."""
+    lib = _library()
+    handle = _scene_handle(scene) if lib is not None else None
+    if handle is None or len(vertices) >= 2 ** 32 or faces.max(initial=0) >= len(vertices):
+        return False
+    import ctypes
+
+    geometry = lib.rtcNewGeometry(lib.rtcGetSceneDevice(handle), _TRIANGLE)
+    if not geometry:
+        return False
+    padded = np.zeros((len(vertices), 4), np.float32)  # embreex's own layout: 16-byte vertices
+    padded[:, :3] = vertices
+    triangles = np.ascontiguousarray(faces, np.uint32)
+    for kind, fmt, array in ((_VERTEX, _FLOAT3, padded), (_INDEX, _UINT3, triangles)):
+        stride = array.strides[0]
+        buffer = lib.rtcSetNewGeometryBuffer(geometry, kind, 0, fmt, stride, len(array))
+        if not buffer:
+            lib.rtcReleaseGeometry(geometry)
+            return False
+        ctypes.memmove(buffer, array.ctypes.data, array.nbytes)
+    lib.rtcCommitGeometry(geometry)
+    lib.rtcAttachGeometry(handle, geometry)
+    lib.rtcReleaseGeometry(geometry)
+    return True
+
+
+def _scene_handle(scene):
+    """The ``RTCScene`` of an embreex ``EmbreeScene``, or None where its layout is not the one known: the
+    handle in the pointer after the object header, ``is_committed`` (an int) in the next."""
+    import ctypes
+
+    head = ctypes.sizeof(ctypes.c_ssize_t) + ctypes.sizeof(ctypes.c_void_p)
+    at = id(scene) + head + ctypes.sizeof(ctypes.c_void_p)
+    if type(scene).__basicsize__ < at - id(scene) + ctypes.sizeof(ctypes.c_int) or scene.is_committed != 0:
+        return None
+    try:
+        for probe in (12345, 0):  # the public attribute and the int where it should lie move together
+            scene.is_committed = probe
+            if ctypes.c_int.from_address(at).value != probe:
+                return None
+    finally:
+        scene.is_committed = 0
+    handle = ctypes.c_void_p.from_address(id(scene) + head).value
+    return handle or None
+
+
+_LIB = []
+
+
+def _library():
+    """Embree's shared library as embreex loaded it (ctypes, with the prototypes ``_attach`` calls), or None."""
+    if _LIB:
+        return _LIB[0]
+    import ctypes
+
+    lib = None
+    path = _loaded_embree()
+    if path is not None:
+        try:
+            lib = ctypes.CDLL(path)
+            p, u = ctypes.c_void_p, ctypes.c_uint
+            for name, res, args in (("rtcGetSceneDevice", p, [p]), ("rtcNewGeometry", p, [p, u]),
+                                    ("rtcSetNewGeometryBuffer", p, [p, u, u, u, ctypes.c_size_t, ctypes.c_size_t]),
+                                    ("rtcCommitGeometry", None, [p]), ("rtcAttachGeometry", u, [p, p]),
+                                    ("rtcReleaseGeometry", None, [p])):
+                fn = getattr(lib, name)
+                fn.restype, fn.argtypes = res, args
+        except (OSError, AttributeError):
+            lib = None
+    _LIB.append(lib)
+    return lib
+
+
+def _loaded_embree() -> str | None:
+    """The path of the Embree 4 library mapped into this process (embreex's), from /proc/self/maps."""
+    try:
+        with open("/proc/self/maps") as maps:
+            for line in maps:
+                name = line.rsplit(None, 1)[-1]
+                if "libembree4" in os.path.basename(name):
+                    return name
+    except OSError:
+        pass
+    return None
 
 
 def in_threads(n: int, block) -> None:
