@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from aobake.fields import grid as grid_module
+from aobake.fields import band as band_module
 from aobake.fields.signs import NEAR_CELLS
 from aobake.tools.accuracy import grid_errors
 from aobake.io.gltf import open_document
@@ -78,7 +78,7 @@ def test_grid_converges_to_exact(name):
 def spy_on_grid_signs(monkeypatch):
     """Record, for every grid the bake builds: (its signs, the winding number's signs at its nodes, the
     share of nodes that were interpolated, the share whose winding number was computed)."""
-    calls, real = [], grid_module.grid_signs
+    calls, real = [], band_module.grid_signs
 
     def spy(exact, ijk, distance, origin, cell):
         computed, winding = [0], exact.winding_number
@@ -94,7 +94,7 @@ def spy_on_grid_signs(monkeypatch):
         calls.append((signs, exact.sign(ijk * cell + origin), free.mean(), computed[0] / max(len(ijk), 1)))
         return signs
 
-    monkeypatch.setattr(grid_module, "grid_signs", spy)
+    monkeypatch.setattr(band_module, "grid_signs", spy)
     return calls
 
 

@@ -16,7 +16,7 @@ import igl
 import numpy as np
 
 from aobake.geometry.bounds import row_bounds
-from aobake.geometry.closest import closest_points
+from aobake.geometry.closest import ClosestPoints, closest_points
 
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
@@ -101,6 +101,18 @@ class ExactSdf:
             d = self._distance(q) if scene is None else scene.query(q, limit)
             out[start:start + CHUNK] = np.minimum(d, limit)
         return out
+
+    def closest_band(self, points: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """``unsigned_band`` at points already shifted by ``-center`` (in a coherent order, as a grid's keys),
+        with the closest surface point of each (NaN where none is within ``limit``); None where the search
+        gives no points (no fcpw, or a backend's own search)."""
+        scene = self._closest_points()
+        if not isinstance(scene, ClosestPoints):
+            return None
+        self.queries += len(points)
+        distance, _, foot = scene.query(np.asarray(points, np.float64), limit, closest=True)
+        foot[~np.isfinite(distance)] = np.nan
+        return np.minimum(distance, limit), foot
 
     def tree(self):
         """libigl's AABB tree of the faces, built on first use."""

@@ -2,7 +2,7 @@
 
 ``SdfGrid`` holds exact values (``ExactSdf``) only at the nodes of the cells that taps fall in (the band
 argument of design-notes.md: every tap lies within R of its surface, so nothing else is ever read) and
-interpolates trilinearly.  Its node signs come from ``signs.grid_signs``.
+interpolates trilinearly.  Its node values come from ``band.band_values`` (signs: ``signs.grid_signs``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from aobake.core.budget import DENSE_LIMIT
 from aobake.core.jit import njit, prange, use_kernel
 from aobake.fields.exact import ExactSdf
-from aobake.fields.signs import grid_signs
+from aobake.fields.band import band_values
 from aobake.fields.tapfield import TapField
 from aobake.geometry.bounds import row_bounds
 from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_pattern
@@ -192,10 +192,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
     if taps_if_fewer and taps * TAP_COST <= len(nodes) + checked:
         return TapField(exact, reach, len(nodes), dense)
     ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
-    node_pos = ijk * cell + origin
     # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
-    distance = exact.unsigned_band(node_pos, reach + 2 * cell, ordered=True)  # (nodes in key order)
-    values = distance * grid_signs(exact, ijk, distance, origin, cell)
+    values = band_values(exact, ijk, origin, cell, reach + 2 * cell)
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
 
