@@ -18,6 +18,9 @@ alternative it replaced, on the same inputs, in one process.
 6. ``--bands [GLB]``: the texture kernels that scatter into the image (the samples' nearest hits, the UV
    check's counts) in one band of rows (serial) against ``jit.row_bands`` (parallel), on a model's own UV
    layout at 8192^2 (default the truck; benchmarks/gpu_bundle.py makes igea's): median of 5 each.
+7. ``--closest``: fcpw's tree split at the longest axis's centre (``geometry.closest``) against its surface
+   area heuristic, on the 1.1M bunny: build seconds, and search seconds on the nodes its vertex bake's band
+   searches (fresh trees, median of 3).
 """
 
 from __future__ import annotations
@@ -221,13 +224,53 @@ def bands(path: Path, size: int = 8192, runs: int = 5) -> None:
               f"({seconds['one band'] / seconds['banded']:.2f}x)", flush=True)
 
 
+def closest_trees(assets: Path, runs: int = 3) -> None:
+    import fcpw
+
+    scene = load_scene(assets / "derived/stanford-bunny_subdiv2_1.1M.ply")
+    captured, original = [], ExactSdf.unsigned_band
+
+    def spy(self, points, limit, ordered=False):
+        captured.append((np.array(points), limit))
+        return original(self, points, limit, ordered)
+
+    ExactSdf.unsigned_band = spy
+    try:
+        occlusion = build_field(scene, vertex_samples(scene), resolve_radius(DEFAULTS, scene), DEFAULTS)
+    finally:
+        ExactSdf.unsigned_band = original
+    points = np.asfortranarray(np.concatenate([p for p, _ in captured]), np.float32)
+    limit = max(limit for _, limit in captured)
+    v, f = np.asarray(occlusion.exact.vertices, np.float32), np.asarray(occlusion.exact.faces, np.int32)
+    print(f"fcpw trees of {len(f):,} triangles, {len(points):,} searches bounded by {limit:.3g}")
+    for name in ("bvh_surface_area", "bvh_longest_axis_center"):
+        builds, searches = [], []
+        for _ in range(runs):
+            tree = fcpw.scene_3D()
+            tree.set_object_count(1)
+            tree.set_object_vertices(v, 0)
+            tree.set_object_triangles(f, 0)
+            t = time.perf_counter()
+            tree.build(getattr(fcpw.aggregate_type, name), True)
+            builds.append(time.perf_counter() - t)
+            hits = fcpw.interaction_3D_list()
+            t = time.perf_counter()
+            tree.find_closest_points(points, np.full(len(points), limit * limit, np.float32), hits)
+            searches.append(time.perf_counter() - t)
+        print(f"  {name:26s} build {np.median(builds):5.2f} s   searches {np.median(searches):5.2f} s", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
     ap.add_argument("--igea", action="store_true", help="also xatlas on igea.ply whole (about 3 minutes)")
     ap.add_argument("--auto", action="store_true", help="only auto's choice (section 5)")
     ap.add_argument("--bands", nargs="?", const="", metavar="GLB", help="only the banded kernels (section 6)")
+    ap.add_argument("--closest", action="store_true", help="only fcpw's tree builds (section 7)")
     args = ap.parse_args()
+    if args.closest:
+        closest_trees(args.assets)
+        return
     if args.bands is not None:
         bands(Path(args.bands) if args.bands else args.assets / "CesiumMilkTruck.glb")
         return

@@ -28,7 +28,9 @@ class ClosestPoints:
         self.scene.set_object_count(1)
         self.scene.set_object_vertices(np.asarray(vertices, np.float32), 0)
         self.scene.set_object_triangles(np.asarray(faces, np.int32), 0)
-        self.scene.build(fcpw.aggregate_type.bvh_surface_area, True)
+        # split at the longest axis's centre: under half the surface-area heuristic's build time, searches 7%
+        # slower (the 1.1M bunny: 0.32 against 0.76 s, 1.87 against 1.74 s; benchmarks/components.py --closest)
+        self.scene.build(fcpw.aggregate_type.bvh_longest_axis_center, True)
 
     def query(self, points: np.ndarray, limit: float, closest: bool = False):
         """Distances (N,) at ``points``, ``inf`` where no triangle is within ``limit``; with ``closest``
