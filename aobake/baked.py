@@ -20,6 +20,7 @@ from aobake.projection.groups import Groups
 from aobake.projection.project import Projection
 from aobake.projection.stage import HighSource, projection_warnings
 from aobake.report import BakeReport, Clock, make_report
+from aobake.sampling.surface import SurfaceSamples
 from aobake.sampling.texels import AoImage, TexelSamples
 from aobake.sampling.uv import UvPlan
 from aobake.sampling.vertices import Samples
@@ -63,6 +64,7 @@ class Computed:
     groups: Groups | None = None
     projection: Projection | None = None
     device: str = "cpu"  # the backend that built the field and ran the estimator
+    surface: SurfaceSamples | None = None  # a vertex bake's surface samples and the parts fitted
 
     @property
     def vertex_ao(self) -> np.ndarray | None:
@@ -91,10 +93,21 @@ class Computed:
         return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock), self.plan)
 
     def report(self, written: Written, clock: Clock) -> BakeReport:
-        extra, notes = {"device": self.device}, []
+        extra, notes = {"device": self.device, **fit_counts(self.scene, self.surface, self.settings)}, []
         if self.high is not None:
             extra |= {"high_triangles": int(len(self.high.scene.faces)), "bake_groups": len(self.groups.names),
                      **self.projection.counts()}
             notes = projection_warnings(self.scene, self.high, self.groups, self.projection)
         return make_report(self.scene, self.samples, self.occlusions, self.result, written, self.settings,
                            self.radius, clock.times, self.plan, extra, notes)
+
+
+def fit_counts(scene: Scene, surface: SurfaceSamples | None, settings: BakeSettings) -> dict:
+    """What a vertex bake's fit did, for the report: which fit ran ("point", "least-squares", or "mixed"),
+    on which parts, and on how many surface samples; nothing for a texture bake."""
+    if surface is None:
+        return {}
+    fits = ["least-squares" if f else "point" for f in surface.fitted]
+    overall = fits[0] if len(set(fits)) == 1 else "mixed" if fits else "point"
+    return {"vertex_fit": overall, "vertex_fit_setting": settings.vertex_fit, "vertex_fit_parts": fits,
+            "least_squares_parts": int(surface.fitted.sum()), "surface_samples": int(len(surface.face))}

@@ -1,6 +1,7 @@
 """The whole bake, end to end: load -> [uv] -> samples -> [project] -> field -> ao -> write.
 
-A vertex bake samples the vertices; a texture bake (``settings.texture``) first chooses or generates the
+A vertex bake samples the vertices, and, on the parts whose vertex values are fitted by least squares
+(``settings.vertex_fit``), points spread over their triangles too; a texture bake (``settings.texture``) first chooses or generates the
 UV layout of each AO image, then samples its texels.  Neither computes what it won't write: a vertex bake
 never unwraps, a texture bake never evaluates per-vertex AO.  The field comes after the samples because
 values are computed only in the cells the samples' taps land in (design-notes.md, the band argument).
@@ -8,11 +9,14 @@ The backend (``settings.device``) builds the field and runs the estimator ``sett
 A high-to-low bake (``high``) projects the low-poly samples onto the high-poly source first, and
 evaluates AO there, against the high-poly field (per bake group with ``occlusion="group"``).
 
+A least-squares vertex bake fits the vertex values to the AO over the surface last (``fit``).
+
 ``bake`` writes the result; ``compute_ao`` returns it as arrays (``Baked``) and writes nothing.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from aobake.backends import backend
@@ -27,7 +31,9 @@ from aobake.output.maps import check_plan
 from aobake.projection.occluders import occluder_jobs
 from aobake.projection.stage import HighSource, high_paths, load_sources, project_onto, vertex_directions
 from aobake.report import BakeReport, Clock, Progress
+from aobake.sampling.surface import surface_samples, with_surface
 from aobake.sampling.texels import ao_images, texel_samples
+from aobake.sampling.vertexfit import fit_vertices
 from aobake.sampling.uv import plan_uvs
 from aobake.sampling.vertices import vertex_samples
 
@@ -80,7 +86,7 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     radius = resolve_radius(settings, high.scene if high else scene)
     runner = backend(settings.device)
     estimator = runner.estimator(registry.METHODS[settings.method].estimator)
-    plan = texels = projection = groups = None
+    plan = texels = projection = groups = surface = None
     if settings.texture:
         with clock("uv"):
             plan = plan_uvs(scene, settings)
@@ -93,10 +99,13 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
         if plan:
             texels = texel_samples(scene, plan, samples.normals, settings.supersample)
             samples = texels.samples
-    probes = samples
+        else:  # the points over the triangles a least-squares fit reads (none with --vertex-fit point)
+            surface = surface_samples(scene, samples, radius, settings.vertex_fit,
+                                          registry.METHODS[settings.method].estimator)
+    probes = with_surface(samples, surface)
     if high:
         with clock("project"):
-            groups, projection = project_onto(scene, samples, high, cage, plan, settings)
+            groups, projection = project_onto(scene, probes, high, cage, plan, settings, surface)
             probes = projection.samples
     occlusions, results = [], []
     for occluders, mine in occluder_jobs(scene, high, groups, probes, settings, radius):  # one, or one a group
@@ -107,8 +116,12 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     with clock("ao"):
         result = combined(results)
         images = ao_images(texels, result.ao, plan, settings.texture_padding) if plan else ()
+    if surface is not None and len(surface.face):
+        with clock("fit"):
+            result = dataclasses.replace(result, ao=fit_vertices(scene, surface, samples.normals, result.ao,
+                                                                 probes.active))
     return Computed(scene, settings, radius, plan, vertices, samples, texels, occlusions, result, images,
-                     high, groups, projection, runner.name)
+                     high, groups, projection, runner.name, surface)
 
 
 def resolve_radius(settings: BakeSettings, scene: Scene) -> float:

@@ -32,6 +32,7 @@ PROJECTIONS = ("outside-in", "nearest")  # high-to-low bakes without a cage: whi
 OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
 FLOORS = ("off", "auto")
 CHANNELS = ("r", "g", "b", "a")          # --channel of --pack-into             # or a height along the up axis
+VERTEX_FITS = ("auto", "point", "least-squares")  # --vertex-fit: how vertex values stand for the surface's AO
 HIGH_TO_LOW = ("ray_front", "ray_back", "projection", "occluders", "occlusion", "low_suffix", "high_suffix")
 
 # Ranges, stated once: (low, high), both inclusive.
@@ -96,6 +97,10 @@ class BakeSettings:
     cell_ratio:      grid cell size as a fraction of R.  1/12 by default: the
                      largest cell whose mean error against the exact SDF stays
                      under one 8-bit step on the five assets measured (docs/how-it-works.md).
+    vertex_fit:      a vertex bake's values: "point" (the AO at each vertex), "least-squares"
+                     (those whose interpolation over each triangle is nearest its AO:
+                     sampling/vertexfit.py), or "auto" (least squares on parts whose
+                     triangles are large against the radius, points elsewhere).
     encoding:        vertex AO in glTF: "color" (COLOR_0), "uv" (spare TEXCOORD
                      + grey-ramp occlusionTexture) or "attribute" (_OCCLUSION).
     existing_color:  when a primitive already has COLOR_0 and encoding is "color":
@@ -171,6 +176,7 @@ class BakeSettings:
     fit_rays: int = 0
     hidden_rays: int | None = None
     probes: int = 1
+    vertex_fit: str = "auto"
     encoding: str = "color"
     existing_color: str = "multiply"
     texture: int | None = None
@@ -213,11 +219,10 @@ class BakeSettings:
                 )
         if self.up in ("x", "y", "z"):
             object.__setattr__(self, "up", "+" + self.up)
-        _choice("up", self.up, UP_AXES)
-        _choice("method", self.method, METHODS)
-        _choice("encoding", self.encoding, ENCODINGS)
-        _choice("existing_color", self.existing_color, EXISTING_COLOR)
-        _choice("existing_occlusion", self.existing_occlusion, EXISTING_OCCLUSION)
+        for name, choices in (("up", UP_AXES), ("method", METHODS), ("encoding", ENCODINGS),
+                              ("existing_color", EXISTING_COLOR), ("existing_occlusion", EXISTING_OCCLUSION),
+                              ("vertex_fit", VERTEX_FITS)):
+            _choice(name, getattr(self, name), choices)
         for name in ("sky", "pack_orm", "include_unlit", "blend_occludes"):
             if not isinstance(getattr(self, name), bool):
                 raise SettingsError(f"setting {name!r} must be true or false, got {getattr(self, name)!r}")
@@ -226,11 +231,9 @@ class BakeSettings:
         if not (isinstance(self.uv, str) and (self.uv in UV_MODES or (self.uv.isdigit() and int(self.uv) < 8))):
             raise SettingsError(f"setting 'uv' = {self.uv!r} is not valid: pick one of {', '.join(UV_MODES)} "
                                 f"or a UV set index 0..7")
-        _choice("image_format", self.image_format, IMAGE_FORMATS)
-        _choice("inverted", self.inverted, INVERTED)
-        _choice("two_sided", self.two_sided, TWO_SIDED)
-        _choice("device", self.device, ("auto",) + tuple(registry.BACKENDS))
-        _choice("channel", self.channel, CHANNELS)
+        for name, choices in (("image_format", IMAGE_FORMATS), ("inverted", INVERTED), ("two_sided", TWO_SIDED),
+                              ("device", ("auto",) + tuple(registry.BACKENDS)), ("channel", CHANNELS)):
+            _choice(name, getattr(self, name), choices)
         if self.pack_into is not None:
             object.__setattr__(self, "pack_into", str(self.pack_into))
             if not self.texture:

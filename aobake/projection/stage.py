@@ -21,6 +21,7 @@ from aobake.io.scene import Scene
 from aobake.projection.groups import Groups, pair_groups
 from aobake.projection.occluders import join_scenes
 from aobake.projection.project import Projection, project, smooth_normals
+from aobake.sampling.surface import SurfaceSamples
 from aobake.sampling.texels import texel_samples
 from aobake.sampling.uv import UvPlan
 from aobake.sampling.vertices import Samples, vertex_samples
@@ -84,10 +85,12 @@ def load_sources(scene: Scene, high, cage) -> tuple[HighSource | None, Scene | N
     return load_high(high), (load_cage(cage, scene) if cage else None)
 
 
-def cage_points(cage: Scene, plan: UvPlan | None, settings) -> np.ndarray:
-    """Each sample's point on the cage: the cage's vertices, or its surface at the same texels."""
+def cage_points(cage: Scene, plan: UvPlan | None, settings, surface: SurfaceSamples | None = None) -> np.ndarray:
+    """Each sample's point on the cage: the cage's vertices (and its surface at the surface samples'
+    barycentrics), or its surface at the same texels."""
     if plan is None:
-        return cage.vertices
+        return cage.vertices if surface is None or not len(surface.face) else \
+            np.concatenate([cage.vertices, surface.on(cage.vertices)])
     return texel_samples(cage, plan, np.zeros_like(cage.vertices), settings.supersample).samples.points
 
 
@@ -127,10 +130,11 @@ def project_samples(low: Scene, samples: Samples, source: HighSource, groups: Gr
 
 
 def project_onto(low: Scene, samples: Samples, source: HighSource, cage: Scene | None, plan: UvPlan | None,
-                 settings) -> tuple[Groups, Projection]:
-    """The stage: LOW's bake groups, and ``samples`` projected onto the high-poly source (from ``cage``)."""
+                 settings, surface: SurfaceSamples | None = None) -> tuple[Groups, Projection]:
+    """The stage: LOW's bake groups, and ``samples`` (the vertices', then ``surface``'s) projected onto the
+    high-poly source (from ``cage``)."""
     groups = groups_of(low, source, settings)
-    at_cage = cage_points(cage, plan, settings) if cage is not None else None
+    at_cage = cage_points(cage, plan, settings, surface) if cage is not None else None
     return groups, project_samples(low, samples, source, groups, settings, at_cage)
 
 

@@ -21,7 +21,7 @@ from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
                        CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, PROJECTIONS, RANGES, TWO_SIDED, UP_CHOICES,
-                       UV_MODES, load_toml, resolve_settings)
+                       UV_MODES, VERTEX_FITS, load_toml, resolve_settings)
 from aobake.tools.console import fail, info_lines, peak_memory_mib, print_bake
 from aobake.tools.preview import VIEWS
 from aobake.io.files import check_folder, commit_files
@@ -93,6 +93,10 @@ def main():
                                       "hemisphere.")
 @click.option("--cell-ratio", type=_range("cell_ratio"), default=DEFAULTS.cell_ratio, show_default=True,
               help="Grid cell size as a fraction of the radius (smaller: more accurate, slower).")
+@click.option("--vertex-fit", type=click.Choice(VERTEX_FITS), default=DEFAULTS.vertex_fit, show_default=True,
+              help="Vertex bakes: point = the AO at each vertex; least-squares = the values whose interpolation "
+                   "over each triangle is nearest its AO (read at points over the triangles); auto = least squares "
+                   "on parts whose triangles are large against the radius, points on dense meshes.")
 @click.option("--encoding", type=click.Choice(ENCODINGS), default=DEFAULTS.encoding, show_default=True,
               help="Vertex AO in glTF: color (COLOR_0), uv (TEXCOORD_n + grey-ramp occlusionTexture), "
                    "attribute (_OCCLUSION).")
@@ -412,7 +416,7 @@ def info(input, as_json):
 
 TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "pack_into", "channel",
                 "include_unlit", "existing_occlusion")
-VERTEX_ONLY = ("encoding", "existing_color")
+VERTEX_ONLY = ("encoding", "existing_color", "vertex_fit")
 
 
 def flag_conflict(explicit: set[str], flags: dict, quality: str | None = None) -> str | None:

@@ -30,6 +30,8 @@ def print_bake(result, output, total: float, verbose: bool) -> None:
         elif c.get("tap_field"):
             click.echo(f"  sdf: {c['sdf_values_computed']:,} taps evaluated exactly (a grid would compute "
                        f"{c['grid_nodes_avoided']:,} of {c['grid_nodes_dense']:,} nodes)", err=True)
+        if "vertex_fit" in c:
+            click.echo(f"  vertex fit: {vertex_fit_line(c)} (--vertex-fit {c['vertex_fit_setting']})", err=True)
         if c.get("hidden_samples_ray_traced"):
             click.echo(f"  hidden from the field, ray traced: {c['hidden_samples_ray_traced']:,} samples", err=True)
         for fit in c.get("fits", ()):
@@ -44,6 +46,17 @@ def print_bake(result, output, total: float, verbose: bool) -> None:
     what = "texel samples" if result.settings.get("texture") else "vertices"
     click.echo(f"wrote {output}: {c['samples']:,} {what}, radius {result.radius:.4g}, "
                f"AO min/mean/max {a['min']:.3f}/{a['mean']:.3f}/{a['max']:.3f}, {total:.2f} s")
+
+
+def vertex_fit_line(counts: dict) -> str:
+    """Which fit a vertex bake ran, in words: least squares on how many parts and surface samples, or
+    point samples."""
+    parts, fitted = len(counts["vertex_fit_parts"]), counts["least_squares_parts"]
+    if not fitted:
+        return f"point samples on {'the part' if parts == 1 else f'all {parts} parts'}"
+    where = "the part" if parts == 1 else f"{fitted} of {parts} parts"
+    return f"least squares on {where}, over {counts['surface_samples']:,} surface samples" + \
+        (", point samples on the rest" if fitted < parts else "")
 
 
 def info_lines(data: dict) -> list[str]:
