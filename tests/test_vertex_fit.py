@@ -64,15 +64,15 @@ def test_an_affine_signal_is_fitted_exactly():
 
 
 def test_a_nonlinear_signal_on_a_triangle_pair_is_its_l2_projection():
-    """On one large triangle pair (a square), the fit of f = x^2 without the regulariser and limiter is the
-    L2 projection of f onto the linear interpolants: M x = b with the exact P1 mass matrix and the exact
+    """On one large triangle pair (a square), the fit of a quadratic without the regulariser and limiter is the
+    L2 projection of f onto the linear interpolants (f = 0.3 + x^2 / 2: its projection stays in [0, 1]): M x = b with the exact P1 mass matrix and the exact
     load vector (a degree-5 rule integrates phi_i f, a cubic, exactly)."""
     v = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     f = np.array([[0, 1, 2], [0, 2, 3]])
     scene = _scene(v, f)
 
     def signal(p):
-        return p[:, 0] ** 2
+        return 0.3 + 0.5 * p[:, 0] ** 2
 
     got = _fit(scene, signal, regulariser=0.0, limit=False)
     mass, load = np.zeros((4, 4)), np.zeros(4)
@@ -84,13 +84,13 @@ def test_a_nonlinear_signal_on_a_triangle_pair_is_its_l2_projection():
         mass[np.ix_(tri, tri)] += area / 12 * (np.ones((3, 3)) + np.eye(3))
         for bary, w in rule:
             x = np.asarray(bary) @ v[tri]
-            load[tri] += area * w * np.asarray(bary) * x[0] ** 2
+            load[tri] += area * w * np.asarray(bary) * (0.3 + 0.5 * x[0] ** 2)
     projection = np.linalg.solve(mass, load)
     # The fit integrates with 144 centroids a triangle (the midpoint rule on sub-triangles of side 1/12:
     # error ~ h^2 |f''| / 24 ~ 6e-4 of the values) and anchors to the point samples at 1e-3 of the data's
-    # weight: within 5e-3.  The point samples (0, 1, 1, 0) are 0.17 from it.
+    # weight: within 5e-3.  The point samples are 0.1 from it.
     assert np.abs(got - projection).max() < 5e-3
-    assert np.abs(signal(v) - projection).max() > 0.1
+    assert np.abs(signal(v) - projection).max() > 0.05
 
 
 def _perms(a, b):
