@@ -63,14 +63,15 @@ def test_quality_best_is_unbiased_against_the_ray_tracer(name):
     and the error falls, on every asset of this test; the bake is deterministic."""
     scene = load_scene(asset(name))
     ref, active = _reference(scene)
-    cones = aobake.compute_ao(scene, method="cones").vertex_ao
-    best = aobake.compute_ao(scene, quality="best")
+    # (point samples: the estimators at the vertices, which the reference reads; --vertex-fit is tests/test_vertex_fit.py's)
+    cones = aobake.compute_ao(scene, method="cones", vertex_fit="point").vertex_ao
+    best = aobake.compute_ao(scene, quality="best", vertex_fit="point")
     fitted = best.vertex_ao
     assert best.report.counts["fits"][0]["applied"]
     err_cones, err_best = (cones - ref)[active], (fitted - ref)[active]
     assert abs(err_best.mean()) < 0.01 and np.abs(err_best).mean() < np.abs(err_cones).mean()
     assert np.corrcoef(fitted[active], ref[active])[0, 1] > 0.95
-    assert np.array_equal(aobake.compute_ao(scene, quality="best").vertex_ao, fitted)
+    assert np.array_equal(aobake.compute_ao(scene, quality="best", vertex_fit="point").vertex_ao, fitted)
 
 
 def test_an_open_plane_stays_one_with_the_fit(tmp_path):

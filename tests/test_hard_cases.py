@@ -262,9 +262,9 @@ def test_rays_from_a_hard_edge_vertex_see_the_other_face_as_a_ray_tracer_should(
     from aobake import compute_ao
 
     path, edge = _flat_step(tmp_path)
-    ao = compute_ao(path, DEFAULTS.replace(method="raytrace", rays=1024, radius=1.0)).vertex_ao
+    ao = compute_ao(path, DEFAULTS.replace(method="raytrace", rays=1024, radius=1.0, vertex_fit="point")).vertex_ao
     assert np.abs(ao[edge] - 0.5).max() < 0.02, ao[edge]
-    cones = compute_ao(path, DEFAULTS.replace(method="cones", radius=1.0)).vertex_ao  # (its hidden rays: the same)
+    cones = compute_ao(path, DEFAULTS.replace(method="cones", radius=1.0, vertex_fit="point")).vertex_ao  # (its hidden rays: the same)
     assert np.isfinite(cones).all() and ((0 <= cones) & (cones <= 1)).all()
 
 

@@ -94,7 +94,7 @@ def test_raytrace_without_embreex_is_a_clear_error(monkeypatch, tmp_path):
 
 
 def test_raytrace_bake_of_the_sample(tmp_path):
-    report = bake(SAMPLE, tmp_path / "o.glb", DEFAULTS.replace(method="raytrace", rays=16))
+    report = bake(SAMPLE, tmp_path / "o.glb", DEFAULTS.replace(method="raytrace", rays=16, vertex_fit="point"))
     assert 0 <= report.ao["min"] <= report.ao["mean"] <= report.ao["max"] <= 1
     assert report.counts["field_evaluations"] == 16 * report.counts["samples"]
 
