@@ -30,7 +30,7 @@ from aobake.geometry.rays import embree_scene, in_threads
 from aobake.io.scene import Scene
 from aobake.sampling.vertices import Samples, face_area_normals
 
-CHUNK = 1 << 21  # samples projected at a time (bounds temporaries to ~200 MB)
+CHUNK = 1 << 19  # samples projected at a time (bounds temporaries to ~50 MB)
 
 
 @dataclass(frozen=True)
