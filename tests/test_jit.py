@@ -74,6 +74,40 @@ def test_numpy_cross_products_equal_the_kernels():
     assert np.array_equal(out, expected)
 
 
+def test_numpy_corner_sums_equal_the_kernels():
+    # sampling.vertices.face_area_normals: np.bincount's sums and the kernel's, bit for bit
+    from aobake.sampling.vertices import _add_corners
+
+    rng = np.random.default_rng(5)
+    f = rng.integers(0, 300, size=(2000, 3))
+    cross = rng.normal(size=(2000, 3)) * 10.0 ** rng.integers(-6, 6, size=(2000, 1))
+    group = rng.integers(0, 120, size=300)
+    expected = np.zeros((120, 3))
+    for axis in range(3):
+        expected[:, axis] = np.bincount(group[f].ravel(), weights=np.repeat(cross[:, axis], 3), minlength=120)
+    out = np.zeros((120, 3))
+    _add_corners(group, f, cross, out)
+    assert np.array_equal(out, expected)
+
+
+def test_groups_of_equal_rows_are_the_rows_partition():
+    # the hash sort and its lexsort fallback (two rows of one hash) group rows exactly as they compare
+    from aobake.sampling import vertices
+
+    rng = np.random.default_rng(6)
+    rows = rng.integers(0, 40, size=(5000, 3)).astype(np.float64)
+    rows[rng.random(5000) < 0.2, 1] = -0.0  # equal to 0.0
+    _, expected = np.unique(np.where(rows == 0, 0.0, rows), axis=0, return_inverse=True)
+    for hashes in (vertices._row_hashes, lambda r: np.zeros(len(r), np.uint64)):
+        saved, vertices._row_hashes = vertices._row_hashes, hashes
+        try:
+            got = vertices.groups_of_equal_rows(rows)
+        finally:
+            vertices._row_hashes = saved
+        pairs = set(zip(got.tolist(), expected.ravel().tolist()))
+        assert len(pairs) == len(set(got.tolist())) == len(set(expected.ravel().tolist()))
+
+
 def test_numpy_tap_cells_equal_the_kernels():
     rng = np.random.default_rng(4)
     points = rng.uniform(-3, 3, size=(4000, 3))
