@@ -79,12 +79,15 @@ def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, samp
     hit = np.zeros(n, bool)
     fallback = np.zeros(n, bool)
     reach = max(front, back)
-    for g in np.unique(sample_group[active & (sample_group >= 0)]):
+    wanted = active & (sample_group >= 0)
+    present = np.flatnonzero(np.bincount(sample_group[wanted], minlength=1))  # (bincount: no sort of N rows)
+    for g in present:
         faces_g = np.flatnonzero(face_group == g)
-        todo = np.flatnonzero(active & (sample_group == g))
+        todo = np.flatnonzero(wanted if len(present) == 1 else wanted & (sample_group == g))
         if not len(faces_g) or not len(todo):
             continue
-        scene, center = embree_scene(high.vertices, high.faces[faces_g])
+        own = high.faces if len(faces_g) == len(high.faces) else high.faces[faces_g]  # (one group: no copy)
+        scene, center = embree_scene(high.vertices, own)
         for start in range(0, len(todo), CHUNK):
             rows = todo[start:start + CHUNK]
             origin = cage[rows] if cage is not None else points[rows] + front * directions[rows] if outside_in else None
@@ -96,7 +99,7 @@ def project(points: np.ndarray, directions: np.ndarray, active: np.ndarray, samp
             hit[rows[found]] = True
         lost = todo[~hit[todo]]
         if len(lost):
-            f, uv, d = _nearest(high.vertices - center, high.faces[faces_g], points[lost] - center, reach)
+            f, uv, d = _nearest(high.vertices - center, own, points[lost] - center, reach)
             near = d <= reach
             face[lost[near]] = faces_g[f[near]]
             bary[lost[near]] = uv[near]
