@@ -13,7 +13,7 @@ from aobake.fields.grid import build_grid
 from aobake.geometry.taps import tap_heights
 
 
-def _sphere_grid(monkeypatch, subdivisions=6, radius=0.6, ratio=1 / 12, exact_only=False):
+def _sphere_grid(monkeypatch, subdivisions=6, radius=1.0, ratio=1 / 12, exact_only=False):
     mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
     exact = ExactSdf(mesh.vertices, mesh.faces)
     monkeypatch.setattr(band, "MIN_NODES", 1 << 62 if exact_only else 0)
@@ -37,7 +37,7 @@ def test_far_nodes_of_a_dense_sphere_within_the_bound(monkeypatch):
     searched = exact.queries
     ijk, values = _nodes(grid)
     local = ijk * grid.cell + grid.origin
-    limit = 0.6 + 2 * grid.cell  # (build_grid's: the top tap plus two cells)
+    limit = 1.0 + 2 * grid.cell  # (build_grid's: the top tap plus two cells)
     truth = np.clip(exact.band(local, 1e9), -limit, limit)  # the polyhedron's own SDF
     error = np.abs(values - truth)
     interpolated = error > 0
@@ -58,8 +58,8 @@ def test_ao_of_the_band_against_exact_nodes(monkeypatch):
     mesh, exact, interpolated = _sphere_grid(monkeypatch)
     *_, exact_grid = _sphere_grid(monkeypatch, exact_only=True)
     points, normals = mesh.vertices, mesh.vertex_normals
-    a = calc_ao(interpolated, points, normals, 0.6).ao
-    b = calc_ao(exact_grid, points, normals, 0.6).ao
+    a = calc_ao(interpolated, points, normals, 1.0).ao
+    b = calc_ao(exact_grid, points, normals, 1.0).ao
     assert np.abs(a - b).max() < 2e-3
 
 
@@ -84,12 +84,12 @@ def test_far_nodes_beside_a_dense_cube_within_the_curvature_bound(monkeypatch):
         cube = cube.subdivide()
     exact = ExactSdf(cube.vertices, cube.faces)
     monkeypatch.setattr(band, "MIN_NODES", 0)
-    cell = 0.05
+    cell = 0.08
     assert band.dense_mesh(exact, cell)
-    ijk = np.stack(np.meshgrid(*[np.arange(0, 44)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    origin = np.full(3, -1.1)
-    values = band.band_values(exact, ijk, origin, cell, 0.6)
-    truth = np.clip(exact.band(ijk * cell + origin, 0.6), -0.6, 0.6)
+    ijk = np.stack(np.meshgrid(*[np.arange(0, 42)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    origin = np.full(3, -1.68)
+    values = band.band_values(exact, ijk, origin, cell, 1.0)
+    truth = np.clip(exact.band(ijk * cell + origin, 1.0), -1.0, 1.0)
     off = np.abs(values - truth)
     interpolated = off > 0
     assert interpolated.mean() > 0.2
@@ -101,15 +101,16 @@ def test_far_nodes_beside_a_dense_cube_within_the_curvature_bound(monkeypatch):
 def test_signs_where_two_dense_sheets_face_each_other(monkeypatch):
     # a thin gap between two dense plates, and a solid box beside them: interpolated nodes keep exact signs
     plate = trimesh.creation.box(extents=[2, 2, 0.1]).subdivide().subdivide().subdivide().subdivide()
-    scene = trimesh.util.concatenate([plate, plate.copy().apply_translation([0, 0, 1.2])])
+    scene = trimesh.util.concatenate([plate, plate.copy().apply_translation([0, 0, 1.25])])
     exact = ExactSdf(scene.vertices, scene.faces)
     monkeypatch.setattr(band, "MIN_NODES", 0)
     monkeypatch.setattr(band, "DENSE_TRIANGLES", 0.0)
     cell = 0.05
     ijk = np.stack(np.meshgrid(*[np.arange(0, 60)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    origin = np.array([-1.5, -1.5, -0.9])
+    origin = np.array([-1.5, -1.5, -0.925])  # (local: the fold between the sheets, z = 0, halfway between nodes)
     values = band.band_values(exact, ijk, origin, cell, 0.8)
     truth = np.clip(exact.band(ijk * cell + origin, 0.8), -0.8, 0.8)
     assert (values != truth).mean() > 0.05
     assert (np.sign(values) == np.sign(truth)).all()
-    assert np.abs(values - truth).max() < cell
+    # the medial plane between the sheets, where the distance folds, is searched: no fold averaged away
+    assert np.abs(values - truth).max() < cell / 4

@@ -8,8 +8,8 @@ every surface the distance is smooth, except where two sheets are equally near (
 it folds), so there the exact values at the even nodes (all indices even: a lattice of twice the cell)
 carry it.  An odd node takes the mean of its even neighbours (the midpoint interpolation along its odd
 axes, as the winding numbers of ``signs.grid_signs`` do) where they are all at least ``FAR_CELLS`` cells
-from any surface and their closest points lie within ``SPREAD_CELLS`` cells of each other (one smooth
-sheet, not a fold between two); every other node is searched.  The error of such a node is that of a
+from any surface and their closest points (to a triangle's size) lie within ``SPREAD_CELLS`` cells of each
+other (one smooth sheet, not a fold between two); every other node is searched.  The error of such a node is that of a
 grid of two cells over a smooth distance at >= 4.3 cells from its sheet: 3 (2c)^2 / (8d) < c/3 round an
 edge, far less on a face (tests/test_band.py bounds it per node).  On the study set, with the rule forced
 on every mesh, calcAO's per-vertex error against the exact SDF moves from 0.45 to 0.45 / 255 on
@@ -19,7 +19,10 @@ neighbours'.
 
 Only where the mesh is dense against the cell (``dense_mesh``: at least ``DENSE_TRIANGLES`` triangles in a
 cell's area, on the mean) and the grid large (``MIN_NODES``): there the far searches are what the band
-costs; a game mesh's are cheap at any distance, and it keeps every node exact.  The searches must give
+costs.  Measured (in process, warm trees, the grid's build): the 1.1M bunny's vertex bake (85 triangles a
+cell) 8.75 -> 3.84 s, the 1.6M scan's 2048^2 pair (116) 7.7 -> 2.9 CPU seconds of searches; igea (269k,
+19 a cell) 4.0 against 3.95 s, where the near searches cost as much as the far ones: it, and every game
+mesh (a fraction of a triangle a cell), keeps every node exact.  The searches must give
 closest points (fcpw's); the CUDA backend's, which give distances alone, keep every node exact.
 """
 
@@ -34,7 +37,7 @@ from aobake.fields.signs import _mark_sign_nodes, grid_signs
 
 FAR_CELLS = 6.0        # an odd node is interpolated where all its even neighbours are this many cells from surfaces
 SPREAD_CELLS = 4.0     # and their closest points lie within this many cells of each other (one smooth sheet)
-DENSE_TRIANGLES = 16.0  # a dense mesh: this many triangles (or more) in a cell's area, on the mean
+DENSE_TRIANGLES = 40.0  # a dense mesh: this many triangles (or more) in a cell's area, on the mean
 MIN_NODES = 65536      # grids of fewer nodes are computed exactly (the interpolation's bookkeeping would not pay)
 
 
@@ -68,7 +71,12 @@ def band_values(exact: ExactSdf, ijk: np.ndarray, origin: np.ndarray, cell: floa
     found = exact.closest_band(even_ijk * cell + origin, reach)
     if found is None:  # (a search without closest points: every node exact)
         return _exact_values(exact, ijk, origin, cell, limit)
-    even_distance, foot = found
+    even_distance, face = found
+    # where each even node's closest point lies, to a triangle's size: its closest triangle's centroid (a
+    # dense mesh's triangles are a quarter cell and less, against the ``SPREAD_CELLS`` cells compared)
+    foot = np.full((len(even), 3), np.nan)
+    hit = face >= 0
+    foot[hit] = exact.vertices[exact.faces[face[hit]]].mean(axis=1)
     mean, least, spread = np.empty(len(ijk)), np.empty(len(ijk)), np.empty(len(ijk))
     _stencil(ijk, odd, span, slot, even_distance, foot, mean, least, spread)
     far = odd & (least >= FAR_CELLS * cell) & (spread <= SPREAD_CELLS * cell)

@@ -104,15 +104,14 @@ class ExactSdf:
 
     def closest_band(self, points: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray] | None:
         """``unsigned_band`` at points already shifted by ``-center`` (in a coherent order, as a grid's keys),
-        with the closest surface point of each (NaN where none is within ``limit``); None where the search
-        gives no points (no fcpw, or a backend's own search)."""
+        with the closest triangle of each (-1 where none is within ``limit``); None where the search gives no
+        triangles (no fcpw, or a backend's own search)."""
         scene = self._closest_points()
         if not isinstance(scene, ClosestPoints):
             return None
         self.queries += len(points)
-        distance, _, foot = scene.query(np.asarray(points, np.float64), limit, closest=True)
-        foot[~np.isfinite(distance)] = np.nan
-        return np.minimum(distance, limit), foot
+        distance, face, _ = scene.query(np.asarray(points, np.float64), limit, closest=True, with_points=False)
+        return np.minimum(distance, limit), face
 
     def tree(self):
         """libigl's AABB tree of the faces, built on first use."""

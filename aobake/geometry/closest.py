@@ -32,15 +32,16 @@ class ClosestPoints:
         # slower (the 1.1M bunny: 0.32 against 0.76 s, 1.87 against 1.74 s; benchmarks/components.py --closest)
         self.scene.build(fcpw.aggregate_type.bvh_longest_axis_center, True)
 
-    def query(self, points: np.ndarray, limit: float, closest: bool = False):
+    def query(self, points: np.ndarray, limit: float, closest: bool = False, with_points: bool = True):
         """Distances (N,) at ``points``, ``inf`` where no triangle is within ``limit``; with ``closest``
-        also the triangle (N,) (-1 where none) and the closest point (N, 3)."""
+        also the triangle (N,) (-1 where none) and the closest point (N, 3) (None without ``with_points``:
+        reading them back costs 3 us a point, more than a near search)."""
         import fcpw
 
         n = len(points)
         distance = np.empty(n)
         face = np.empty(n, np.int64) if closest else None
-        point = np.empty((n, 3)) if closest else None
+        point = np.empty((n, 3)) if closest and with_points else None
         for start in range(0, n, CHUNK):
             q = np.asfortranarray(points[start:start + CHUNK], np.float32)
             hits = fcpw.interaction_3D_list()
@@ -49,7 +50,8 @@ class ClosestPoints:
             distance[rows] = np.fromiter((h.d for h in hits), np.float64, len(q))
             if closest:
                 face[rows] = np.fromiter((h.primitive_index for h in hits), np.int64, len(q))
-                point[rows] = np.array([h.p for h in hits], np.float64).reshape(len(q), 3)
+                if with_points:
+                    point[rows] = np.array([h.p for h in hits], np.float64).reshape(len(q), 3)
         distance[~np.isfinite(distance) | (distance > 1e37)] = np.inf
         if closest:
             face[~np.isfinite(distance)] = -1
