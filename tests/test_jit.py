@@ -90,6 +90,27 @@ def test_numpy_corner_sums_equal_the_kernels():
     assert np.array_equal(out, expected)
 
 
+@pytest.mark.parametrize("rays", [16, 12])  # (a square: stratified; not: plain)
+def test_numpy_ray_directions_equal_the_kernels(rays):
+    # the hidden samples' rays of a small bake: hashed uniforms and cosine directions without numba
+    from aobake.estimators import raytrace
+
+    rng = np.random.default_rng(7)
+    cells = rng.integers(-(1 << 40), 1 << 40, size=(300, 3))
+    got, want = [np.empty((300, rays)) for _ in range(2)], [np.empty((300, rays)) for _ in range(2)]
+    raytrace._hash_uniforms_numpy(cells, np.uint64(11), *got)
+    raytrace._hash_uniforms(cells, np.uint64(11), *want)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))
+    normals = rng.normal(size=(300, 3))
+    normals[:50] = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0], [0.95, 0.3, 0.0], [-0.9, 0.0, 0.43]] * 10
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    side = int(np.sqrt(rays)) if int(np.sqrt(rays)) ** 2 == rays else 0
+    out = [np.empty((300, rays, 3), np.float32) for _ in range(2)]
+    raytrace._cosine_numpy(normals, *got, side, out[0])
+    raytrace._cosine_kernel(normals, *got, side, out[1])
+    assert np.array_equal(out[0], out[1])
+
+
 def test_groups_of_equal_rows_are_the_rows_partition():
     # the hash sort and its lexsort fallback (two rows of one hash) group rows exactly as they compare
     from aobake.sampling import vertices

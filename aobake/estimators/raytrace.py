@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.jit import njit, prange
+from aobake.core.hashing import splitmix64
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.estimators.base import AoResult
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
 from aobake.sampling.vertices import groups_of_equal_rows
@@ -104,8 +105,20 @@ def point_uniforms(points: np.ndarray, rays: int, step: float, seed: int = 0):
     the ray and ``seed``; the same point gives the same numbers."""
     cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
     u1, u2 = np.empty((len(cells), rays)), np.empty((len(cells), rays))
-    _hash_uniforms(cells, np.uint64(seed), u1, u2)
+    hashes = _hash_uniforms if use_kernel(len(cells) * rays) else _hash_uniforms_numpy  # (numba's start: ~1 s)
+    hashes(cells, np.uint64(seed), u1, u2)
     return u1, u2
+
+
+def _hash_uniforms_numpy(cells, seed, u1, u2):
+    """``_hash_uniforms`` for few rays (a small bake's hidden samples): the same integers, the same bits."""
+    with np.errstate(over="ignore"):
+        h = np.full(len(cells), seed, np.uint64)
+        for a in range(3):
+            h = splitmix64(h ^ (cells[:, a] & 0x7FFFFFFFFFFFFFFF).astype(np.uint64) ^ np.uint64(a << 61))
+        k, unit = np.arange(u1.shape[1], dtype=np.uint64), 1.0 / 9007199254740992.0
+        u1[:] = (splitmix64(h[:, None] ^ (np.uint64(2) * k + np.uint64(1))) >> np.uint64(11)) * unit
+        u2[:] = (splitmix64(h[:, None] ^ (np.uint64(2) * k + np.uint64(2))) >> np.uint64(11)) * unit
 
 
 @njit(cache=True, parallel=True)
@@ -141,8 +154,30 @@ def cosine_directions(normals: np.ndarray, rays: int, rng: np.random.Generator, 
     side = int(round(np.sqrt(rays)))
     u1, u2 = (rng.random((m, rays)), rng.random((m, rays))) if uniforms is None else uniforms
     out = np.empty((m, rays, 3), dtype)
-    _cosine_kernel(np.ascontiguousarray(normals, np.float64), u1, u2, side if side * side == rays else 0, out)
+    kernel = _cosine_kernel if use_kernel(m * rays) else _cosine_numpy
+    kernel(np.ascontiguousarray(normals, np.float64), u1, u2, side if side * side == rays else 0, out)
     return out
+
+
+def _cosine_numpy(normals, u1, u2, side, out):
+    """``_cosine_kernel`` for few rays: the same arithmetic, operation for operation (the same bits where
+    numpy's cos and sin are the C library's, as here: tests/test_jit.py)."""
+    nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
+    along_x = np.abs(nx) < 0.9
+    hx, hy = np.where(along_x, 1.0, 0.0), np.where(along_x, 0.0, 1.0)
+    tx, ty, tz = -nz * hy, nz * hx, nx * hy - ny * hx
+    length = np.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx / length, ty / length, tz / length
+    bx, by, bz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+    a, c = u1, u2
+    if side:
+        k = np.arange(u1.shape[1])
+        a = (k // side + a) / side
+        c = (k % side + c) / side
+    r, phi = np.sqrt(a), 2.0 * np.pi * c
+    x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(1.0 - a, 0.0))
+    for axis, (t, b, n) in enumerate(((tx, bx, nx), (ty, by, ny), (tz, bz, nz))):
+        out[:, :, axis] = x * t[:, None] + y * b[:, None] + z * n[:, None]
 
 
 @njit(cache=True, parallel=True)

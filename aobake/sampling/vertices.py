@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aobake.core.hashing import splitmix64
 from aobake.core.jit import njit, use_kernel
 from aobake.geometry.bounds import row_bounds
 from aobake.io.scene import Scene
@@ -115,7 +116,7 @@ def groups_of_equal_rows(rows: np.ndarray) -> np.ndarray:
 
 
 def _row_hashes(rows: np.ndarray) -> np.ndarray:
-    """A 64-bit hash of each row's values (floats with -0.0 made 0.0), splitmix64's mix column by column."""
+    """A 64-bit hash of each row's values (floats with -0.0 made 0.0), splitmix64 column by column."""
     if rows.dtype.kind == "f":
         bits = np.ascontiguousarray(rows.astype(np.float64) + 0.0).view(np.uint64)
     else:
@@ -123,10 +124,7 @@ def _row_hashes(rows: np.ndarray) -> np.ndarray:
     h = np.zeros(len(rows), np.uint64)
     with np.errstate(over="ignore"):
         for column in bits.T:
-            z = h ^ column + np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            h = z ^ (z >> np.uint64(31))
+            h = splitmix64(h ^ column)
     return h
 
 
