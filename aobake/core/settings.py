@@ -8,12 +8,13 @@ errors.  The CLI builds its option defaults from ``DEFAULTS``.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from aobake.core import registry
+from aobake.core.checks import NORMAL_FORMATS, check_maps, check_ranges, floor_value, maps_value
+from aobake.core.checks import choice as _choice
 from aobake.core.errors import SettingsError
 
 METHODS = tuple(registry.METHODS)  # "auto", "grid", "exact", "raytrace"
@@ -30,7 +31,6 @@ BIT_DEPTHS = (8, 16)
 OCCLUDERS = ("high", "low", "both")  # high-to-low bakes: what casts occlusion
 PROJECTIONS = ("outside-in", "nearest")  # high-to-low bakes without a cage: which hit a sample's ray takes
 OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
-FLOORS = ("off", "auto")
 CHANNELS = ("r", "g", "b", "a")          # --channel of --pack-into             # or a height along the up axis
 VERTEX_FITS = ("auto", "point", "least-squares")  # --vertex-fit: how vertex values stand for the surface's AO
 HIGH_TO_LOW = ("ray_front", "ray_back", "projection", "occluders", "occlusion", "low_suffix", "high_suffix")
@@ -53,6 +53,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "hidden_rays": (0, 4096),
     "ray_front": (0.0, 1e12),
     "ray_back": (0.0, 1e12),
+    "thickness_distance": (1e-9, 1e12),
 }
 INTEGERS = ("taps", "texture", "supersample", "padding", "rays", "probes", "cones", "cone_steps", "fit_rays",
             "hidden_rays")
@@ -159,6 +160,12 @@ class BakeSettings:
     floor:           "off", "auto" (a floor plane under the scene's lowest
                      point, along ``up``) or a height: the contact shadow of a
                      prop standing on the ground, for every bake.
+    maps:            what is baked: AO always, and "bent-normal", "thickness" beside it
+                     (docs/maps.md); each is computed only when named.
+    normal_format:   a bent normal map's space: "opengl" (tangent space, +Y green: glTF's),
+                     "directx" (tangent space, green flipped) or "object" (the scene's space).
+    thickness_distance: how far thickness rays reach, world units (``None``: the AO radius);
+                     the thickness map is the mean distance over it (1 = this thick or more).
     """
 
     radius: float | None = None
@@ -202,21 +209,12 @@ class BakeSettings:
     low_suffix: str = "_low"
     high_suffix: str = "_high"
     floor: str | float = "off"
+    maps: tuple[str, ...] = ("ao",)
+    normal_format: str = "opengl"
+    thickness_distance: float | None = None
 
     def __post_init__(self) -> None:
-        for name, (low, high) in RANGES.items():
-            value = getattr(self, name)
-            if value is None:
-                continue
-            kind = int if name in INTEGERS else float
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise SettingsError(f"setting {name!r} must be a number, got {value!r}")
-            if kind is int and int(value) != value:
-                raise SettingsError(f"setting {name!r} must be a whole number, got {value!r}")
-            if not (math.isfinite(value) and low <= value <= high):
-                raise SettingsError(
-                    f"setting {name!r} = {value!r} is out of range: pick a value in [{low:g}, {high:g}]"
-                )
+        check_ranges(self, RANGES, INTEGERS)
         if self.up in ("x", "y", "z"):
             object.__setattr__(self, "up", "+" + self.up)
         for name, choices in (("up", UP_AXES), ("method", METHODS), ("encoding", ENCODINGS),
@@ -247,7 +245,10 @@ class BakeSettings:
         for name in ("low_suffix", "high_suffix"):
             if not isinstance(getattr(self, name), str):
                 raise SettingsError(f"setting {name!r} must be text, got {getattr(self, name)!r}")
-        object.__setattr__(self, "floor", _floor(self.floor))
+        object.__setattr__(self, "floor", floor_value(self.floor))
+        object.__setattr__(self, "maps", maps_value(self.maps))
+        _choice("normal_format", self.normal_format, NORMAL_FORMATS)
+        check_maps(self)
         if self.probes not in PROBE_COUNTS:
             raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "
                                 f"{', '.join(map(str, PROBE_COUNTS))}")
@@ -277,24 +278,6 @@ class BakeSettings:
 
     def replace(self, **changes: Any) -> "BakeSettings":
         return dataclasses.replace(self, **changes)
-
-
-def _floor(value: Any) -> str | float:
-    """``floor`` as "off", "auto" or a finite height (a number, or text that reads as one)."""
-    if value in FLOORS:
-        return value
-    try:
-        height = float(value) if not isinstance(value, bool) else math.nan
-    except (TypeError, ValueError):
-        height = math.nan
-    if not math.isfinite(height):
-        raise SettingsError(f"setting 'floor' = {value!r} is not valid: pick off, auto or a height (a number)")
-    return height
-
-
-def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise SettingsError(f"setting {name!r} = {value!r} is not valid: pick one of {', '.join(choices)}")
 
 
 DEFAULTS = BakeSettings()

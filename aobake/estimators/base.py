@@ -26,6 +26,10 @@ class AoResult:
     hidden:      samples the field could not see (inside a solid, or under a nearer layer), ray traced
                  (``estimators.stage``).
     fits:        the fits to ray-traced AO made (``estimators.fit.Fit.describe``), one per pass.
+    bent:        (N, 3) unit bent normals (the cosine-weighted mean open direction within the radius, the
+                 normal where none is open), world space; None unless ``settings.maps`` asks for them.
+    thickness:   (N,) float64 in [0, 1], the mean distance into the inside over the thickness distance
+                 (``estimators.thickness``); None unless asked for.
     """
 
     ao: np.ndarray
@@ -33,9 +37,25 @@ class AoResult:
     stopped: int
     hidden: int = 0
     fits: tuple = ()
+    bent: np.ndarray | None = None
+    thickness: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self.ao.setflags(write=False)
+        for arr in (self.ao, self.bent, self.thickness):
+            if arr is not None:
+                arr.setflags(write=False)
+
+
+def wants(settings, name: str) -> bool:
+    """Whether the bake asks for map ``name`` ("bent-normal", "thickness") beside AO (``settings.maps``)."""
+    return name in getattr(settings, "maps", ())
+
+
+def unit_or(vectors: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """``vectors`` (N, 3) made unit length, ``fallback``'s rows where they (nearly) vanish: a bent normal
+    where no direction is open is the normal itself."""
+    length = np.linalg.norm(vectors, axis=1, keepdims=True)
+    return np.where(length > 1e-9, vectors / np.maximum(length, 1e-300), fallback)
 
 
 class Estimator(Protocol):

@@ -23,6 +23,12 @@ cones only the others.  635 of the milk truck's 3,564 vertices are such (18%); t
 With ``fit_rays`` (``--quality best``), the cones' own values are then fitted to ray tracing on a few
 samples (``estimators.fit``: one monotone curve per scene, checked on held-out samples): the cones give the
 shape, the rays the level.
+
+Bent normals (``--maps bent-normal``): the cones already say which directions are open, so the bent normal is
+the visibility-weighted mean of their axes, sum_k c_k V_k w_k, normalised (the normal where every cone is
+shut).  The axes are taken about their own mean's tangential part (a Fibonacci set of 9 is not exactly
+symmetric), so an open plane's bent normal is the normal exactly.  Computed only when asked: the kernel is
+the same, and the sum reads its ``visible`` output.
 """
 
 from __future__ import annotations
@@ -30,11 +36,11 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core.jit import njit, prange
-from aobake.estimators.base import AoResult
+from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
-from aobake.geometry.taps import cone_directions, cone_set, cone_steps
+from aobake.geometry.taps import cone_directions, cone_set, cone_steps, tangent_frame
 
 CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
 
@@ -51,7 +57,8 @@ class Cones:
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         result = cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
-                         steps=settings.cone_steps, active=samples.active, trace=self.trace)
+                         steps=settings.cone_steps, active=samples.active, trace=self.trace,
+                         bent=wants(settings, "bent-normal"))
         ao = result.ao.copy()
         fits = ()
         if settings.fit_rays:  # on the field's own samples: the AO stage leaves out (and ray traces) the hidden
@@ -67,7 +74,7 @@ class Cones:
         if settings.sky:
             ao = ao * (0.5 + 0.5 * (samples.normals @ np.asarray(settings.up_vector, np.float64)))
             ao[~samples.active] = 1.0
-        return AoResult(ao=ao, evaluations=result.evaluations, stopped=result.stopped, fits=fits)
+        return AoResult(ao=ao, evaluations=result.evaluations, stopped=result.stopped, fits=fits, bent=result.bent)
 
 
 def disc(x: np.ndarray) -> np.ndarray:
@@ -77,17 +84,18 @@ def disc(x: np.ndarray) -> np.ndarray:
 
 
 def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, cones: int = 9, steps: int = 4,
-            active: np.ndarray | None = None, trace=None) -> AoResult:
+            active: np.ndarray | None = None, trace=None, bent: bool = False) -> AoResult:
     """Cone-traced AO at ``points`` (N, 3) about unit ``normals`` through the distance ``field`` (the field
-    alone: ``Cones`` adds a fit to rays and the sky term)."""
+    alone: ``Cones`` adds a fit to rays and the sky term); with ``bent``, the bent normals too."""
     n = len(points)
-    _, weights, alpha = cone_set(cones)
+    axes, weights, alpha = cone_set(cones)
     t = cone_steps(radius, steps)
     scale = 1.0 / (t[None, :] * np.sin(alpha)[:, None])  # (C, M): 1 / the cone's radius at each step
     ao = np.ones(n)
     live = np.flatnonzero(np.ones(n, bool) if active is None else active)
     grid = getattr(field, "main", field)  # a GridPair's main grid: its extra cells are read below
     evaluations = 0
+    bents = normals.astype(np.float64, copy=True) if bent else None
     for start in range(0, len(live), CHUNK):
         rows = live[start:start + CHUNK]
         dirs = np.ascontiguousarray(cone_directions(normals[rows], cones))  # (the grid's own bits: cone_direction)
@@ -108,9 +116,24 @@ def cone_ao(field, points: np.ndarray, normals: np.ndarray, radius: float, *, co
                     visible[k, m] = np.minimum(visible[k, m], disc(d * scale[k, j]))
         evaluations += len(rows) * cones * steps
         ao[rows] = weights @ visible
+        if bent:
+            bents[rows] = bent_normals(dirs, visible, weights, axes, normals[rows])
     if active is not None:
         ao[~active] = 1.0
-    return AoResult(ao=np.clip(ao, 0.0, 1.0), evaluations=evaluations, stopped=0)
+    return AoResult(ao=np.clip(ao, 0.0, 1.0), evaluations=evaluations, stopped=0, bent=bents)
+
+
+def bent_normals(dirs: np.ndarray, visible: np.ndarray, weights: np.ndarray, axes: np.ndarray,
+                 normals: np.ndarray) -> np.ndarray:
+    """(N, 3) unit bent normals: sum_k c_k V_k (w_k - m), m the tangential part of the axes' mean (so that
+    all cones open give the normal), normalised; the normal where every cone is shut.  ``dirs`` (C, N, 3)
+    world cone axes about ``normals``, ``visible`` (C, N), ``weights`` (C,), ``axes`` (C, 3) local."""
+    shares = weights[:, None] * visible  # (C, N)
+    total = np.einsum("kn,kni->ni", shares, dirs)
+    mean = weights @ axes  # (3,) in the frame (tangent, bitangent, normal)
+    tangent, bitangent = tangent_frame(normals)
+    total -= shares.sum(axis=0)[:, None] * (mean[0] * tangent + mean[1] * bitangent)
+    return unit_or(total, normals)
 
 
 @njit(cache=True, parallel=True)

@@ -11,6 +11,10 @@ sqrt(ao (1 - ao) / rays) (lower with stratification).
 
 Embree comes through embreex (a dependency; it also renders ``aobake preview``).
 Deterministic: the directions come from a fixed seed.
+
+Bent normals (``--maps bent-normal``): the mean of the directions that escape, normalised (the normal where
+none does).  The directions are cosine-distributed, so their plain mean is the cosine-weighted mean open
+direction: the reference the cones' bent normals are measured against.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core.jit import njit, prange
-from aobake.estimators.base import AoResult
+from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
 from aobake.sampling.vertices import groups_of_equal_rows
 
@@ -34,7 +38,8 @@ class RayTraced:
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
-                           settings.rays, samples.active, lift=lift_directions(samples))
+                           settings.rays, samples.active, lift=lift_directions(samples),
+                           bent=wants(settings, "bent-normal"))
 
 
 def lift_directions(samples) -> np.ndarray:
@@ -76,27 +81,32 @@ def _mean_normals(normals, group):
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
                 rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None,
-                lift: np.ndarray | None = None, by_point: float | None = None) -> AoResult:
+                lift: np.ndarray | None = None, by_point: float | None = None, bent: bool = False) -> AoResult:
     """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces); ``built``:
     their ``embree_scene`` if the caller has it; ``lift``: the directions the rays' origins are lifted
     along (``lift_directions``; default the normals).
 
     ``by_point``: each sample's rays are drawn from a hash of its position on a grid of this step (world
     units) and ``seed`` (``point_uniforms``), not from one sequence: samples at the same point (the two
-    sides of a UV seam read the edge's points) get the same rays, so the same AO, whatever their order."""
+    sides of a UV seam read the edge's points) get the same rays, so the same AO, whatever their order.
+    ``bent``: the bent normals too (the mean escaping direction)."""
     lift = normals if lift is None else lift
     scene, center = built if built is not None else embree_scene(vertices, faces)
     n = len(points)
     on = np.flatnonzero(np.ones(n, bool) if active is None else active)
     ao = np.ones(n)
+    bents = np.array(normals, np.float64) if bent else None
     rng = np.random.default_rng(seed)
     chunk = max(1, CHUNK_RAYS // rays)
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         if len(faces):
             uniforms = None if by_point is None else point_uniforms(points[idx], rays, by_point, seed)
-            ao[idx] = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng, uniforms)
-    return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0)
+            ao[idx], open_mean = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng,
+                                          uniforms, bent)
+            if bent:
+                bents[idx] = unit_or(open_mean, normals[idx])
+    return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0, bent=bents)
 
 
 def point_uniforms(points: np.ndarray, rays: int, step: float, seed: int = 0):
@@ -168,7 +178,9 @@ def _cosine_kernel(normals, u1, u2, side, out):
             out[i, k, 2] = x * tz + y * bz + z * nz
 
 
-def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None):
+def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None, bent=False):
+    """(the share of each sample's ``rays`` cosine-distributed rays that escape within ``radius``, the sum
+    of the escaping directions (m, 3) with ``bent``, else None)."""
     dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
     origins = np.repeat((points + lift * (OFFSET * radius)).astype(np.float32), rays, axis=0)
     origins += dirs * np.float32(NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
@@ -179,4 +191,6 @@ def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None):
                                                                  np.float32), query="OCCLUDED")
         blocked[rows] = np.asarray(hit) != -1
     in_threads(len(origins), block)
-    return 1.0 - blocked.reshape(-1, rays).mean(axis=1)
+    blocked = blocked.reshape(-1, rays)
+    open_sum = np.einsum("mr,mri->mi", ~blocked, dirs.reshape(-1, rays, 3), dtype=np.float64) if bent else None
+    return 1.0 - blocked.mean(axis=1), open_sum

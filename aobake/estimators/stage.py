@@ -10,7 +10,13 @@
   ``--quality best``), drawn from a hash of the sample's position: deterministic, and the same at the same
   point, so both sides of a UV seam, which read the edge's points, agree.  The ray tracer itself needs no
   such help (``sees_hidden``).
-- **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO.
+- **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO (the bent
+  normal and thickness are the front's).
+- **The maps beside AO** (``--maps``): bent normals come from the estimator where it is directional (the
+  cones, the ray tracer); calcAO reads one line per probe and knows no direction, so with it the cones run
+  on the same field for the bent normals alone (its grid holds their taps too: ``geometry.taps.tap_pattern``)
+  and the AO stays calcAO's.  The hidden samples' bent normals are ray traced with their AO.  Thickness is
+  ray traced into the inside (``estimators.thickness``) whatever the estimator.
 """
 
 from __future__ import annotations
@@ -20,7 +26,9 @@ import dataclasses
 import numpy as np
 
 from aobake.analysis.hidden import hidden_samples
-from aobake.estimators.base import AoResult, Estimator
+from aobake.estimators.base import AoResult, Estimator, wants
+from aobake.estimators.cones import cone_ao
+from aobake.estimators.thickness import raytrace_thickness, thickness_distance, thickness_rays
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
@@ -36,6 +44,10 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
     front and back AO."""
     normals = samples.normals if occlusion.normals is None else occlusion.normals
     front = _seen(estimator, occlusion, dataclasses.replace(samples, normals=normals), radius, settings)
+    if wants(settings, "thickness"):
+        front = dataclasses.replace(front, thickness=raytrace_thickness(
+            occlusion.vertices, occlusion.occluders, samples.points, normals, thickness_distance(settings, radius),
+            thickness_rays(settings), samples.active, built=occlusion.rays))
     back = occlusion.back
     if not len(back):
         return front
@@ -44,8 +56,9 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
                                                              part=None), radius, settings)
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
-    return AoResult(ao=ao, evaluations=front.evaluations + behind.evaluations, stopped=front.stopped + behind.stopped,
-                    hidden=front.hidden + behind.hidden, fits=front.fits + behind.fits)
+    return dataclasses.replace(front, ao=ao, evaluations=front.evaluations + behind.evaluations,
+                               stopped=front.stopped + behind.stopped, hidden=front.hidden + behind.hidden,
+                               fits=front.fits + behind.fits)
 
 
 def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> AoResult:
@@ -53,24 +66,41 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     rays = settings.hidden_rays if settings.hidden_rays is not None else \
         TEXEL_HIDDEN_RAYS if settings.texture else VERTEX_HIDDEN_RAYS
     if not rays or getattr(estimator, "sees_hidden", False) or occlusion.vertices is None:
-        return estimator(occlusion, samples, radius, settings)
+        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings)
     first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step
     rows = hidden_samples(occlusion.rays, occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
                           _candidates(occlusion.field, samples, first), radius, first)
     if not len(rows):
-        return estimator(occlusion, samples, radius, settings)
+        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings)
     active = samples.active.copy()
     active[rows] = False  # the estimator skips them (and a fit to rays leaves them out)
-    result = estimator(occlusion, dataclasses.replace(samples, active=active), radius, settings)
-    traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
+    seen = dataclasses.replace(samples, active=active)
+    result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
+    bent = wants(settings, "bent-normal")
+    hidden = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
                          radius, rays, built=occlusion.rays, lift=lift_directions(samples)[rows],
-                         by_point=POINT_STEP * radius).ao
+                         by_point=POINT_STEP * radius, bent=bent)
+    traced = hidden.ao
+    if bent:
+        bents = result.bent.copy()
+        bents[rows] = hidden.bent
+        result = dataclasses.replace(result, bent=bents)
     if settings.sky:
         traced = traced * sky_factor(samples.normals[rows], settings.up_vector)
     ao = result.ao.copy()
     ao[rows] = traced
     return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
                                hidden=result.hidden + len(rows))
+
+
+def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) -> AoResult:
+    """``result`` with bent normals where the bake asks for them and its estimator made none (calcAO): the
+    cones' on the same field, at the same active samples (their AO unused)."""
+    if result.bent is not None or not wants(settings, "bent-normal"):
+        return result
+    cones = cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
+                    steps=settings.cone_steps, active=samples.active, bent=True)
+    return dataclasses.replace(result, bent=cones.bent, evaluations=result.evaluations + cones.evaluations)
 
 
 def _candidates(field, samples, first: float) -> np.ndarray:
@@ -98,9 +128,13 @@ def combined(results: list[tuple[AoResult, np.ndarray]]) -> AoResult:
     """One result of several (result, samples it was active for) over the same samples (bake groups)."""
     if len(results) == 1:
         return results[0][0]
-    ao = np.ones(len(results[0][0].ao))
+    first = results[0][0]
+    merged = {"ao": first.ao.copy(), "bent": None if first.bent is None else first.bent.copy(),
+              "thickness": None if first.thickness is None else first.thickness.copy()}
     for result, active in results:
-        ao[active] = result.ao[active]
-    return AoResult(ao=ao, evaluations=sum(r.evaluations for r, _ in results),
+        for name, values in merged.items():
+            if values is not None:
+                values[active] = getattr(result, name)[active]
+    return AoResult(evaluations=sum(r.evaluations for r, _ in results),
                     stopped=sum(r.stopped for r, _ in results), hidden=sum(r.hidden for r, _ in results),
-                    fits=sum((r.fits for r, _ in results), ()))
+                    fits=sum((r.fits for r, _ in results), ()), **merged)

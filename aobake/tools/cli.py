@@ -17,6 +17,7 @@ from click.core import ParameterSource
 
 from aobake.core import registry
 from aobake.core.version import __version__
+from aobake.core.checks import NORMAL_FORMATS
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
@@ -165,6 +166,14 @@ def main():
 @click.option("--miss-map", type=click.Path(path_type=Path), default=None, metavar="PNG",
               help="High-to-low texture bakes: write where the projection hit (grey), fell back (yellow) or "
                    "missed (red).")
+@click.option("--maps", default="ao", show_default=True, metavar="ao[,bent-normal][,thickness]",
+              help="What to bake: AO, and beside it bent normals and thickness (each computed only when named; "
+                   "see docs/maps.md).")
+@click.option("--normal-format", type=click.Choice(NORMAL_FORMATS), default=DEFAULTS.normal_format,
+              show_default=True, help="A bent normal map's space: tangent space with +Y green (opengl, glTF's), "
+                                      "green flipped (directx), or the scene's own axes (object).")
+@click.option("--thickness-distance", type=click.FloatRange(0, None, min_open=True), default=None, metavar="DIST",
+              help="How far thickness rays reach, world units; the map's white. [default: the AO radius]")
 @click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
               help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
@@ -442,8 +451,9 @@ def flag_conflict(explicit: set[str], flags: dict, quality: str | None = None) -
         return "--hidden-rays is for the estimators that read a field; --method raytrace traces every sample"
     if "probes" in explicit and flags.get("method") in ("raytrace", "cones"):
         return f"--probes is calcAO's, and --method {flags['method']} is another estimator: drop one of them"
+    bent = "bent-normal" in str(flags.get("maps", ""))  # (with calcAO the cones make the bent normals)
     for field in ("cones", "cone_steps", "fit_rays"):
-        if field in explicit and flags.get("method") != "cones":
+        if field in explicit and flags.get("method") != "cones" and not (bent and field != "fit_rays"):
             return f"{name(field)} applies to --method cones: add it, or drop {name(field)}"
     if "channel" in explicit and flags.get("pack_into") is None:
         return "--channel names the channel of --pack-into IMAGE: add it, or drop --channel"

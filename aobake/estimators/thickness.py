@@ -1,0 +1,81 @@
+"""Thickness (``--maps thickness``): how far the inside reaches behind each sample, by rays (Embree).
+
+What Substance's "Thickness Map from Mesh" measures: from a point p with unit normal n, ``rays`` directions
+are drawn from the cosine-weighted lobe about the inward normal -n, each ray is cast into the inside, and the
+distance to its first hit is averaged, each distance clamped to the thickness distance D (``--thickness-
+distance``, by default the AO radius).  thickness = mean(min(t, D)) / D in [0, 1]: white = D thick or more.
+
+- A ray that meets nothing within D counts D (the part is that thick there).
+- **Open meshes and sheets**: a ray that meets nothing at *any* distance has left through an opening (or off
+  a sheet, which bounds no inside): it measured no inside and counts 0.  So a lone sheet (a card, a leaf,
+  the alligator) is 0 thick, and an open shell (a teapot's lid rim) reads as thin as the share of its
+  inward rays that escape; a closed solid is what its walls say.
+- A sphere of radius r: the chord along a ray at angle theta to -n is 2 r cos(theta), whose cosine-weighted
+  mean is 4r/3 (with D >= 2r); a slab of thickness t: t / cos(theta), clamped to D (tests/test_maps.py).
+
+The rays start just inside the surface (``OFFSET`` of D), and are drawn from a hash of the sample's position
+(``raytrace.point_uniforms``): the two sides of a UV seam read the same points and get the same value.
+By default 16 stratified rays a texel and 64 a vertex (``THICKNESS_RAYS``); ``--method raytrace``'s
+``--rays`` with that method (the reference).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
+from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_uniforms
+
+TEXEL_THICKNESS_RAYS = 16   # per texel (each texel's rays differ; the map averages neighbours)
+VERTEX_THICKNESS_RAYS = 64  # per vertex: few samples, each shown
+POINT_STEP = 1e-6  # the grid (in D) whose cells seed each sample's rays
+
+
+def thickness_rays(settings) -> int:
+    """The rays per sample of a bake's thickness: ``--rays`` with ``--method raytrace``, else 16 a texel and
+    64 a vertex."""
+    if settings.method == "raytrace":
+        return settings.rays
+    return TEXEL_THICKNESS_RAYS if settings.texture else VERTEX_THICKNESS_RAYS
+
+
+def thickness_distance(settings, radius: float) -> float:
+    """The thickness distance D in world units: ``--thickness-distance``, else the AO radius."""
+    return float(settings.thickness_distance) if settings.thickness_distance is not None else float(radius)
+
+
+def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                       distance: float, rays: int = 64, active: np.ndarray | None = None, built=None,
+                       seed: int = 7) -> np.ndarray:
+    """(N,) thickness in [0, 1] at ``points`` with unit outward ``normals`` against the triangles (vertices,
+    faces): the mean first-hit distance over ``rays`` cosine-distributed rays about -normal, each clamped to
+    ``distance``, over ``distance``; rays that meet nothing at all count 0 (an opening).  Inactive samples
+    get 0.  ``built``: the triangles' ``embree_scene`` if the caller has it."""
+    scene, center = built if built is not None else embree_scene(vertices, faces)
+    out = np.zeros(len(points))
+    on = np.flatnonzero(np.ones(len(points), bool) if active is None else active)
+    if not len(faces) or not len(on):
+        return out
+    chunk = max(1, CHUNK_RAYS // rays)
+    for start in range(0, len(on), chunk):
+        idx = on[start:start + chunk]
+        inward = -np.asarray(normals[idx], np.float64)
+        uniforms = point_uniforms(points[idx], rays, POINT_STEP * distance, seed)
+        dirs = cosine_directions(inward, rays, np.random.default_rng(seed), np.float32, uniforms).reshape(-1, 3)
+        origins = np.repeat((points[idx] - center + inward * (OFFSET * distance)).astype(np.float32), rays, axis=0)
+        origins += dirs * np.float32(NEAR * distance)
+        reach = _first_hits(scene, origins, dirs)
+        reach = np.where(np.isfinite(reach), np.minimum(reach, distance), 0.0)
+        out[idx] = reach.reshape(-1, rays).mean(axis=1) / distance
+    return out
+
+
+def _first_hits(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """The distance along each ray to its first hit, at any distance (inf where it meets nothing)."""
+    reach = np.empty(len(origins))
+
+    def block(rows):
+        hit = scene.run(origins[rows], dirs[rows], output=1)
+        reach[rows] = np.where(np.asarray(hit["geomID"]) != -1, np.asarray(hit["tfar"], np.float64), np.inf)
+    in_threads(len(origins), block)
+    return reach
