@@ -4,12 +4,14 @@ stages made, for the writer and the report."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 
 import numpy as np
 
 from aobake.core.settings import BakeSettings
 from aobake.estimators.base import AoResult
+from aobake.estimators.thickness import thickness_distance
 from aobake.io.files import Written
 from aobake.io.scene import Scene
 from aobake.output.maps import MAP_SUFFIXES, write_maps
@@ -37,6 +39,10 @@ class Baked:
     report:    what the bake did (counts, timings, warnings); no outputs.
     plan:      a texture bake's UV layout (``UvPlan``: each image's group and each part's layout); None for a
                vertex bake.
+    maps:      a texture bake's images of the maps beside AO (``--maps``), {name: one per group}
+               (``sampling.mapimages``); {} for a vertex bake or AO alone.
+    vertex_bent: (V, 3) world unit bent normals per vertex (a vertex bake with "bent-normal"), else None.
+    vertex_thickness: (V,) thickness in [0, 1] per vertex (a vertex bake with "thickness"), else None.
     """
 
     scene: Scene
@@ -44,6 +50,9 @@ class Baked:
     images: tuple[AoImage, ...]
     report: BakeReport
     plan: UvPlan | None = None
+    maps: dict = dataclass_field(default_factory=dict)
+    vertex_bent: np.ndarray | None = None
+    vertex_thickness: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -65,10 +74,19 @@ class Computed:
     projection: Projection | None = None
     device: str = "cpu"  # the backend that built the field and ran the estimator
     surface: SurfaceSamples | None = None  # a vertex bake's surface samples and the parts fitted
+    maps: dict = dataclass_field(default_factory=dict)  # a texture bake's images beside AO ({name: images})
 
     @property
     def vertex_ao(self) -> np.ndarray | None:
         return None if self.plan else self.result.ao
+
+    @property
+    def vertex_bent(self) -> np.ndarray | None:
+        return None if self.plan or self.result.bent is None else self.result.bent[:len(self.vertices.points)]
+
+    @property
+    def vertex_thickness(self) -> np.ndarray | None:
+        return None if self.plan else self.result.thickness
 
     @property
     def vertex_normals(self) -> np.ndarray:
@@ -76,13 +94,16 @@ class Computed:
 
     def write(self, output: Path, miss_map: Path | None = None) -> Written:
         """The write stage: AO textures or vertex AO into ``output``, and the projection's miss map."""
+        distance = thickness_distance(self.settings, self.radius)
         if self.plan and Path(output).suffix.lower() in MAP_SUFFIXES:
-            written = write_maps(self.scene, self.plan, self.images, output, self.settings, self.vertex_normals)
+            written = write_maps(self.scene, self.plan, self.images, output, self.settings, self.vertex_normals,
+                                 self.maps, distance)
         elif self.plan:
             written = write_texture_output(self.scene, self.plan, self.images, output, self.settings,
-                                           self.vertex_normals)
+                                           self.vertex_normals, self.maps, distance)
         else:
-            written = write_output(self.scene, self.vertex_ao, output, self.settings, self.vertex_normals)
+            written = write_output(self.scene, self.vertex_ao, output, self.settings, self.vertex_normals,
+                                   self.vertex_bent, self.vertex_thickness)
         if miss_map is not None:
             written = written.plus(write_miss_map(miss_map, self.texels, self.projection, self.plan,
                                                   protected=[self.scene.source, *written.files]))
@@ -90,7 +111,8 @@ class Computed:
 
     def baked(self, clock: Clock) -> Baked:
         """What ``compute_ao`` returns: the arrays and the report, nothing written."""
-        return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock), self.plan)
+        return Baked(self.scene, self.vertex_ao, self.images, self.report(Written((), (), ()), clock), self.plan,
+                     self.maps, self.vertex_bent, self.vertex_thickness)
 
     def report(self, written: Written, clock: Clock) -> BakeReport:
         extra, notes = {"device": self.device, **fit_counts(self.scene, self.surface, self.settings)}, []

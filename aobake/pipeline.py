@@ -23,6 +23,7 @@ from aobake.backends import backend
 from aobake.baked import Baked, Computed
 from aobake.core import registry
 from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low
+from aobake.estimators.base import wants
 from aobake.estimators.stage import combined, evaluate
 from aobake.io.files import check_folder, check_output
 from aobake.io.load import load_scene
@@ -32,6 +33,7 @@ from aobake.projection.occluders import occluder_jobs
 from aobake.projection.stage import HighSource, high_paths, load_sources, project_onto, vertex_directions
 from aobake.report import BakeReport, Clock, Progress
 from aobake.sampling.surface import surface_samples, with_surface
+from aobake.sampling.mapimages import map_images
 from aobake.sampling.texels import ao_images, texel_samples
 from aobake.sampling.vertexfit import fit_vertices
 from aobake.sampling.uv import plan_uvs
@@ -97,7 +99,8 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
         if high:  # sampled along the projection normals: the low-poly ones, smoothed across hard edges
             samples = vertex_directions(scene, vertices)
         if plan:
-            texels = texel_samples(scene, plan, samples.normals, settings.supersample)
+            tangents = wants(settings, "bent-normal") and settings.normal_format != "object"
+            texels = texel_samples(scene, plan, samples.normals, settings.supersample, tangents)
             samples = texels.samples
         else:  # the points over the triangles a least-squares fit reads (none with --vertex-fit point)
             surface = surface_samples(scene, samples, radius, settings.vertex_fit,
@@ -116,12 +119,23 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     with clock("ao"):
         result = combined(results)
         images = ao_images(texels, result.ao, plan, settings.texture_padding) if plan else ()
+        maps = map_images(texels, result, plan, settings) if plan else {}
     if surface is not None and len(surface.face):
         with clock("fit"):
-            result = dataclasses.replace(result, ao=fit_vertices(scene, surface, samples.normals, result.ao,
-                                                                 probes.active))
+            result = _fitted(scene, surface, samples, result, probes.active)
     return Computed(scene, settings, radius, plan, vertices, samples, texels, occlusions, result, images,
-                     high, groups, projection, runner.name, surface)
+                     high, groups, projection, runner.name, surface, maps)
+
+
+def _fitted(scene: Scene, surface, samples, result, active):
+    """A least-squares vertex bake's per-vertex values: AO and thickness fitted over the surface
+    (``sampling.vertexfit``), the bent normals the vertices' own (a direction is not fitted)."""
+    fit = {"ao": fit_vertices(scene, surface, samples.normals, result.ao, active)}
+    if result.thickness is not None:
+        fit["thickness"] = fit_vertices(scene, surface, samples.normals, result.thickness, active)
+    if result.bent is not None:
+        fit["bent"] = result.bent[:len(samples.points)]
+    return dataclasses.replace(result, **fit)
 
 
 def resolve_radius(settings: BakeSettings, scene: Scene) -> float:

@@ -14,8 +14,8 @@
   normal and thickness are the front's).
 - **The maps beside AO** (``--maps``): bent normals come from the estimator where it is directional (the
   cones, the ray tracer); calcAO reads one line per probe and knows no direction, so with it the cones run
-  on the same field for the bent normals alone (its grid holds their taps too: ``geometry.taps.tap_pattern``)
-  and the AO stays calcAO's.  The hidden samples' bent normals are ray traced with their AO.  Thickness is
+  for the bent normals alone, on a field of their own over the same exact SDF (the grid of their taps, as
+  ``--method cones`` builds it), and calcAO's AO, from its own field, is bit for bit what it was.  The hidden samples' bent normals are ray traced with their AO.  Thickness is
   ray traced into the inside (``estimators.thickness``) whatever the estimator.
 """
 
@@ -95,12 +95,22 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
 
 def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) -> AoResult:
     """``result`` with bent normals where the bake asks for them and its estimator made none (calcAO): the
-    cones' on the same field, at the same active samples (their AO unused)."""
+    cones' at the same active samples (their AO unused), through a field of the cones' taps."""
     if result.bent is not None or not wants(settings, "bent-normal"):
         return result
-    cones = cone_ao(occlusion.field, samples.points, samples.normals, radius, cones=settings.cones,
-                    steps=settings.cone_steps, active=samples.active, bent=True)
+    cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
+                    cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)
     return dataclasses.replace(result, bent=cones.bent, evaluations=result.evaluations + cones.evaluations)
+
+
+def _cone_field(occlusion, samples, radius: float, settings):
+    """The field the cones read for calcAO's bent normals: the grid (or the exact SDF at the taps, where
+    fewer: "auto") over the cones' taps of the active samples, from the bake's exact SDF."""
+    from aobake.fields.grid import auto_field
+
+    cones = settings.replace(method="cones", fit_rays=0)
+    on = samples.active
+    return auto_field(occlusion.exact, samples.points[on], samples.normals[on], radius, cones)
 
 
 def _candidates(field, samples, first: float) -> np.ndarray:

@@ -117,38 +117,22 @@ class TapPattern:
 def tap_pattern(normals: np.ndarray, radius: float, settings) -> TapPattern:
     """The taps of the estimator ``settings.method`` names about unit ``normals``: calcAO's probes (the
     normal first) at its tap heights, or, for the cones, the normal (the line the checks of inward normals
-    and thin walls read) and every cone at its steps.  calcAO with bent normals asked for (``--maps
-    bent-normal``, which the cones compute: ``estimators.stage``) reads both: its probes, then the cones,
-    every direction at the heights of both."""
-    axes = cone_set(settings.cones)[0]
-    frame = tangent_frame(normals) if _reads_cones(settings) or _bent(settings) else None
+    and thin walls read) and every cone at its steps."""
     if _reads_cones(settings):
+        axes = cone_set(settings.cones)[0]
+        frame = tangent_frame(normals)
         return TapPattern(pattern_heights(radius, settings), len(axes) + 1,
                           lambda k: normals if k == 0 else cone_direction(axes[k - 1], normals, frame))
     dirs = probe_directions(normals, settings.probes)[0] if settings.probes > 1 else normals[None]
-    if _bent(settings):
-        return TapPattern(pattern_heights(radius, settings), len(dirs) + len(axes),
-                          lambda k: dirs[k] if k < len(dirs) else cone_direction(axes[k - len(dirs)], normals, frame))
     return TapPattern(pattern_heights(radius, settings), len(dirs), lambda k: dirs[k])
 
 
 def pattern_heights(radius: float, settings) -> np.ndarray:
-    """The distances ``tap_pattern`` reads along every direction: calcAO's tap heights, or the cones' steps
-    (both, in order, for calcAO with bent normals; the first is R / 13 in every case)."""
-    if _reads_cones(settings):
-        return cone_steps(radius, settings.cone_steps)
-    heights = tap_heights(radius, settings.taps)
-    return np.union1d(heights, cone_steps(radius, settings.cone_steps)) if _bent(settings) else heights
+    """The distances ``tap_pattern`` reads along every direction: calcAO's tap heights, or the cones' steps."""
+    return cone_steps(radius, settings.cone_steps) if _reads_cones(settings) else tap_heights(radius, settings.taps)
 
 
 def _reads_cones(settings) -> bool:
     from aobake.core import registry
 
     return registry.METHODS[settings.method].estimator == "cones"
-
-
-def _bent(settings) -> bool:
-    """calcAO with bent normals asked for: its grid holds the cones' taps too."""
-    from aobake.core import registry
-
-    return "bent-normal" in getattr(settings, "maps", ()) and registry.METHODS[settings.method].estimator == "calcao"

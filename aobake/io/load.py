@@ -144,6 +144,11 @@ def _load_fbx(path: Path) -> Scene:
     return _load_gltf(path, read_fbx(path))
 
 
+def node_world_matrices(doc: Document) -> dict[int, np.ndarray]:
+    """{node index: its 4 x 4 world matrix} for every node reachable from the default scene."""
+    return dict(_walk_nodes(doc))
+
+
 def _walk_nodes(doc: Document):
     """Yield (node index, world matrix) for every node reachable from the default scene."""
     gltf = doc.gltf

@@ -21,7 +21,7 @@ import numpy as np
 from aobake.core.errors import OutputError
 from aobake.core.settings import BakeSettings
 from aobake.io.files import Written, commit_files, external_files
-from aobake.io.image import encode_exr, encode_png
+from aobake.output.extramaps import encoded, standalone_files
 from aobake.io.scene import Scene
 from aobake.output.existing import multiplied, with_artist_maps
 from aobake.output.pack import check_pack, packed_file
@@ -69,8 +69,9 @@ def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Pat
 
 
 def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
-               normals: np.ndarray | None = None) -> Written:
-    """Write the AO ``images`` as image files at ``output`` (and, for a generated layout, the layout)."""
+               normals: np.ndarray | None = None, maps: dict | None = None, distance: float = 1.0) -> Written:
+    """Write the AO ``images`` as image files at ``output`` (and, for a generated layout, the layout), and the
+    ``maps`` beside AO ({name: one per group}) beside each (``output.extramaps``)."""
     output = Path(output)  # (``check_plan`` refused, after the UV stage, what this could not write)
     products = multiplied(scene, plan, images, settings)
     artist = with_artist_maps(images, products)
@@ -83,12 +84,15 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
                    f"{Path(settings.pack_into).name}, {output.name} (its other channels kept)"]
         said = tuple(line for p in products if p is not None for line in p.warnings)
         return commit_files(files, tuple(changes), said, protected + [Path(settings.pack_into)])
-    for image, path in zip(artist, map_paths(output, plan)):
-        files[path] = encode_exr(image.values) if output.suffix.lower() == ".exr" else \
-            encode_png(image.values, settings.bit_depth)
+    paths = map_paths(output, plan)
+    for image, path in zip(artist, paths):
+        files[path] = encoded(image.values, output.suffix, settings.bit_depth)
     changes = [f"{g.name}: {g.width}x{g.height} AO map {p.name} on " +
                (f"TEXCOORD_{g.texcoord}" if g.texcoord is not None else "a generated layout")
                for g, p in zip(plan.groups, files)]
+    extra = standalone_files(paths, maps or {}, settings)
+    files.update(extra)
+    changes += [f"{p.name} beside it" for p in extra]
     warnings: list[str] = []
     if not generated:  # (the layout's writer says them with its own changes)
         changes += [note for p in products if p is not None for note in p.notes]
@@ -96,7 +100,7 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
     if generated:
         layout = output.with_name(f"{output.stem}_layout.glb")
         more, layout_changes, layout_warnings, _ = texture_files(scene, plan, images, layout, settings, normals,
-                                                                 products)
+                                                                 products, maps, distance)
         files.update(more)
         changes += list(layout_changes) + [f"the map fits a new layout only: written as {layout.name} (the model "
                                            f"with the new UVs, the map wired in)"]

@@ -41,6 +41,7 @@ from aobake.sampling.uv import UvPlan, existing_occlusion
 from aobake.io.files import Written, commit_files, external_files
 from aobake.io.gltf_write import document_from_scene, gltf_files
 from aobake.output.existing import multiplied, with_artist_maps
+from aobake.output.extramaps import map_name, thickness_factor, wire_material
 from aobake.output.pack import packed_file
 from aobake.output.vertex import earlier_bakes, give_plain_materials, occlusion_material, replaced_earlier
 
@@ -50,16 +51,21 @@ LINEAR, LINEAR_MIPMAP_LINEAR, CLAMP_TO_EDGE, REPEAT = 9729, 9987, 33071, 10497
 
 
 def write_texture_output(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path,
-                         settings: BakeSettings, normals: np.ndarray | None = None) -> Written:
-    """Write the AO ``images`` of ``plan`` into a copy of the scene's glTF at ``output``."""
-    files, changes, warnings, protected = texture_files(scene, plan, images, output, settings, normals)
+                         settings: BakeSettings, normals: np.ndarray | None = None, maps: dict | None = None,
+                         distance: float = 1.0) -> Written:
+    """Write the AO ``images`` of ``plan`` into a copy of the scene's glTF at ``output``; ``maps``: the images
+    beside AO ({name: one per group}, ``output.extramaps``), ``distance`` the thickness distance."""
+    files, changes, warnings, protected = texture_files(scene, plan, images, output, settings, normals,
+                                                        maps=maps, distance=distance)
     return commit_files(files, changes, warnings, protected)
 
 
 def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: Path, settings: BakeSettings,
-                  normals: np.ndarray | None = None, products: list | None = None) -> tuple[dict, tuple, tuple, list]:
+                  normals: np.ndarray | None = None, products: list | None = None, maps: dict | None = None,
+                  distance: float = 1.0) -> tuple[dict, tuple, tuple, list]:
     """What ``write_texture_output`` writes: (files, changes, warnings, the inputs it must not overwrite).
     ``products``: ``existing.multiplied``'s for these images, if the caller has them."""
+    maps = maps or {}
     output = Path(output)
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts
@@ -80,7 +86,7 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
     for product in products:
         changes.extend(product.notes if product is not None else ())
         warnings.extend(product.warnings if product is not None else ())
-    for group, image, name, product in zip(plan.groups, images, names, products):
+    for g, (group, image, name, product) in enumerate(zip(plan.groups, images, names, products)):
         if settings.image_format == "exr":
             new_files[output.parent / f"{name}.exr"] = encode_exr(image.values)
         bits = 16 if settings.image_format == "exr" else settings.bit_depth
@@ -96,6 +102,18 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
         png = product.orm if product is not None and product.orm is not None and orm is None else \
             encode_png(pixels, bits)
         texture = _add_image(doc, png, f"{name}.png", is_glb, output, new_files, samplers[wrap])
+        bent_uri = thick = None
+        if "bent-normal" in maps:  # a file beside the output, named in the material (never its normalTexture)
+            bent_uri = f"{map_name(name, output.stem, 'bent-normal')}.png"
+            new_files[output.parent / bent_uri] = encode_png(maps["bent-normal"][g].values, bits)
+            changes.append(f"{group.name}: bent normal map {bent_uri} ({settings.normal_format}), named in the "
+                           f"material's extras.aobake.bentNormal")
+        if "thickness" in maps:
+            thick = _add_image(doc, encode_png(maps["thickness"][g].values, bits),
+                               f"{map_name(name, output.stem, 'thickness')}.png", is_glb, output, new_files,
+                               samplers[wrap])
+            changes.append(f"{group.name}: thickness map as KHR_materials_volume's thicknessTexture "
+                           f"(thicknessFactor {distance:.4g} world units)")
         done = set()
         for i in group.parts:
             part = parts[i]
@@ -117,6 +135,9 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                                                                   changes, [] if quiet else warnings)
                 marked(doc.gltf.materials[variants[(prim.material, k)]].occlusionTexture,
                        existing_occlusion(scene, prim.material) if prim.material in kept else None)
+                if bent_uri or thick is not None:
+                    wire_material(doc, variants[(prim.material, k)], k, bent_uri, thick,
+                                  thickness_factor(doc, part, distance), settings.normal_format)
                 if orm is not None:
                     target = doc.gltf.materials[variants[(prim.material, k)]]
                     target.pbrMetallicRoughness.metallicRoughnessTexture.index = texture

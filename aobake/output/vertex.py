@@ -37,22 +37,28 @@ from aobake.io.gltf import Document
 from aobake.io.gltf_write import document_from_scene, gltf_files
 from aobake.io.marks import mark_colors, marked, occlusion_mark, own_colors, restore_occlusion
 from aobake.io.scene import Scene
+from aobake.output.extramaps import vertex_attributes
 
 RAMP_WIDTH = 256
 
 
 def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSettings,
-                 normals: np.ndarray | None = None) -> Written:
-    """Write per-vertex ``ao`` (V,) for ``scene`` to ``output``; returns what was written."""
+                 normals: np.ndarray | None = None, bent: np.ndarray | None = None,
+                 thickness: np.ndarray | None = None) -> Written:
+    """Write per-vertex ``ao`` (V,) for ``scene`` to ``output``; returns what was written.  ``bent`` (V, 3)
+    world bent normals and ``thickness`` (V,): attributes beside it (``output.extramaps``; glTF only)."""
     output = Path(output)
     suffix = output.suffix.lower()
     if suffix == ".ply":
+        if bent is not None or thickness is not None:
+            raise OutputError(f"{output}: --maps bent-normal and thickness are glTF vertex attributes: bake to a "
+                              f".glb or .gltf, or drop them")
         return commit_files({output: _ply_bytes(scene, ao)}, (), (), [scene.source])
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts  # the loaded document stays as read
     else:
         doc, parts = document_from_scene(scene, normals)
-    changes, warnings = encode_vertex_ao(doc, parts, ao, settings)
+    changes, warnings = encode_vertex_ao(doc, parts, ao, settings, bent, thickness)
     files, extra_warnings = gltf_files(doc, scene.source, output)
     protected = [scene.source] + external_files(scene.document, scene.source)
     return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
@@ -60,8 +66,10 @@ def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSetti
 
 # -- glTF encodings ----------------------------------------------------------
 
-def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSettings):
-    """Add AO for every part (glTF node/mesh/primitive) to ``doc``; returns (changes, warnings)."""
+def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSettings, bent: np.ndarray | None = None,
+                     thickness: np.ndarray | None = None):
+    """Add AO (and ``bent``, ``thickness``, when given) for every part (glTF node/mesh/primitive) to ``doc``;
+    returns (changes, warnings)."""
     gltf = doc.gltf
     changes: list[str] = []
     warnings: list[str] = []
@@ -93,6 +101,7 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
         values = np.clip(ao[part.vertex_offset: part.vertex_offset + part.vertex_count], 0, 1).astype(np.float32)
         prim = gltf.meshes[node_mesh[part.node]].primitives[part.primitive]
         attrs = prim.attributes
+        vertex_attributes(doc, part, prim, bent, thickness)
         if settings.encoding == "attribute":
             setattr(attrs, "_OCCLUSION", doc.add_accessor(values))
         elif settings.encoding == "color":
@@ -112,6 +121,8 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
                 marked(gltf.materials[material_variants[key]].occlusionTexture)
             prim.material = material_variants[key]
     changes.append(f"vertex AO written as {settings.encoding} on {len(parts)} primitive instance(s)")
+    changes += [f"vertex {name} written as {attr}" for name, attr, values in
+                (("bent normals", "_BENT_NORMAL", bent), ("thickness", "_THICKNESS", thickness)) if values is not None]
     give_plain_materials(doc, changes)
     return changes, warnings
 

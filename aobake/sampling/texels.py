@@ -42,6 +42,8 @@ class TexelSamples:
     texel:   (N,) int64 flat texel index (row * width + column) in that image.
     weight:  (N,) float64 share of the texel; weights of one covered texel sum to 1.
     seams:   the smooth UV seams of the images, where their maps are stitched (``sampling.seams``).
+    tangents: (N, 4) each sample's MikkTSpace tangent (unit xyz, w = +-1) on its image's UVs
+             (``sampling.tangents``), for tangent-space maps; None unless asked for.
     """
 
     samples: Samples
@@ -49,6 +51,7 @@ class TexelSamples:
     texel: np.ndarray
     weight: np.ndarray
     seams: Seams | None = None
+    tangents: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for arr in (self.image, self.texel, self.weight):
@@ -63,8 +66,10 @@ class AoImage:
     covered: np.ndarray
 
 
-def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1) -> TexelSamples:
-    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3).
+def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1,
+                  tangents: bool = False) -> TexelSamples:
+    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3);
+    with ``tangents``, their MikkTSpace tangents too (``TexelSamples.tangents``).
 
     Refused (``ResourceError``) before rasterising when the samples would not fit in memory.
     """
@@ -72,7 +77,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
-    out = []  # per image: (points, normals, active, image, texel, weight, part)
+    out, frames = [], []  # per image: (points, normals, active, image, texel, weight, part); (tangents)
     for g, group in enumerate(plan.groups):
         if not group.parts:
             continue
@@ -89,6 +94,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         kept = len(rows)
         points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
         part_of, texel, weight = np.empty(kept, np.int64), np.empty(kept, np.int64), np.empty(kept)
+        frame = np.empty((kept, 4)) if tangents else None
         for k, i in enumerate(group.parts):
             part, layout = scene.parts[i], plan.layouts[i]
             mine = slice(starts[k], starts[k + 1])
@@ -98,6 +104,10 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
                         layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
                         vertex_normals, flat, points[mine], normals[mine], active[mine], texel[mine], weight[mine])
             part_of[mine] = i
+            if tangents:
+                frame[mine] = _tangents_at(scene, part, layout, vertex_normals, rows[mine], hits, hit_weight, tri,
+                                           n, row, group.width, first[k])
+        frames.append(frame)
         del hits, keep, hit_weight, rows
         out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
     if not out:
@@ -107,7 +117,28 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     seams = find_seams(scene, plan, vertex_normals)
     smooth = seams.smooth
     seams = Seams(seams.image[smooth], seams.uv[smooth], smooth[smooth])
-    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight, seams)
+    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight, seams,
+                        _join(frames) if tangents else None)
+
+
+def _tangents_at(scene, part, layout, vertex_normals, rows, hits, hit_weight, tri, n, row, width, first):
+    """(m, 4) the MikkTSpace tangents (``sampling.tangents``) of ``part`` on ``layout``'s UVs at its kept hits
+    ``rows``: the corners' tangents interpolated as the normals are (``_surface_at``, whose other outputs are
+    dropped), w the face's (its three corners share it)."""
+    from aobake.sampling.tangents import mikk_tangents
+
+    own = part.vertex_offset + layout.vertex_map
+    corners = mikk_tangents(scene.vertices[own], vertex_normals[own], layout.uv, layout.faces).reshape(-1, 4)
+    index = np.arange(len(corners)).reshape(-1, 3)
+    m = len(rows)
+    xyz, sign, p = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    for values, target in ((corners[:, :3], xyz), (np.pad(corners[:, 3:], ((0, 0), (0, 2))), sign)):
+        values = np.ascontiguousarray(values)
+        _surface_at(rows, hits.tri, hits.sample, hit_weight, tri, n, row, width, first, layout.tri_face, index, values,
+                    values, np.zeros((len(index), 3)), p, target, np.empty(m, np.bool_), np.empty(m, np.int64),
+                    np.empty(m))
+    out = np.column_stack([xyz, np.where(sign[:, 0] < 0, -1.0, 1.0)])
+    return out
 
 
 def _join(arrays: list) -> np.ndarray:
