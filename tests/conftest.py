@@ -14,6 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = Path(os.environ.get("AOBAKE_ASSETS", ROOT.parent / "shared" / "assets"))
 VALIDATOR = ROOT / "tools" / "validator"
+MIKKTSPACE = ROOT / "tools" / "mikktspace"
 VIEWER = ROOT / "tools" / "viewer"  # three.js in a headless Chromium (tests/test_web_viewer.py)
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
@@ -35,6 +36,12 @@ def ensure_validator() -> str | None:
     """Install tools/validator's pinned gltf-validator (``npm ci``) if it is missing; None when it is
     there, else why not (the validator tests skip with that reason, or fail in CI)."""
     return _npm_ci(VALIDATOR, "gltf-validator", "the glTF validator")
+
+
+def ensure_mikktspace() -> str | None:
+    """Install tools/mikktspace's pinned reference MikkTSpace (the npm build of mikktspace.c), as the
+    validator: the oracle of tests/test_tangents.py."""
+    return _npm_ci(MIKKTSPACE, "mikktspace", "the MikkTSpace reference")
 
 
 def ensure_viewer() -> str | None:

@@ -4,7 +4,8 @@
 //     node tools/viewer/check.mjs MODEL.glb|MODEL.gltf OUT.json
 //
 // Records, per mesh, the occlusion map three.js wired (material.aoMap, its UV channel, the geometry's UV
-// sets) and the vertex colours (COLOR_0 -> geometry.color with material.vertexColors); then renders the
+// sets), the vertex colours (COLOR_0 -> geometry.color with material.vertexColors) and the thickness map
+// (KHR_materials_volume -> MeshPhysicalMaterial.thicknessMap, its channel, thickness); then renders the
 // model under hemisphere light three times: as loaded, with AO off (aoMap and vertex colours removed), and
 // the AO itself (a basic material showing the aoMap or the colours), and writes the three images' pixels
 // (RGBA, base64) for the test to compare: AO on and off must differ exactly where the AO is below 1.
@@ -47,6 +48,9 @@ window.run = async (url) => {
     uvSets: Object.keys(m.geometry.attributes).filter((a) => /^uv\\d*$/.test(a)).sort(),
     color: !!m.geometry.attributes.color, vertexColors: !!m.material.vertexColors,
     metalness: m.material.metalness, roughness: m.material.roughness,
+    thicknessMap: !!m.material.thicknessMap, thickness: m.material.thickness === undefined ? null : m.material.thickness,
+    thicknessChannel: m.material.thicknessMap ? m.material.thicknessMap.channel : null,
+    physical: !!m.material.isMeshPhysicalMaterial,
   }));
   const grab = () => {
     renderer.render(scene, camera);
