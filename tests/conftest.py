@@ -82,15 +82,21 @@ def asset(name: str) -> Path:
     return path
 
 
-def validate(*paths: Path) -> list[dict]:
-    """Run the official Khronos glTF validator; returns one report per file."""
+def node_for(missing: str | None, what: str) -> str:
+    """The node executable for a pinned npm tool (``missing``: its ``ensure_*``'s answer); the test skips
+    (fails in CI) where node or the tool is missing, saying ``what`` can't run."""
     node = shutil.which("node")
-    missing = ensure_validator()
     if node is None or missing:
-        message = f"gltf-validator not installed ({missing})"
+        message = f"{what} can't run ({missing})"
         if IN_CI:
             pytest.fail(message)
         pytest.skip(message)
+    return node
+
+
+def validate(*paths: Path) -> list[dict]:
+    """Run the official Khronos glTF validator; returns one report per file."""
+    node = node_for(ensure_validator(), "gltf-validator")
     out = subprocess.run([node, str(VALIDATOR / "validate.mjs"), *map(str, paths)], capture_output=True,
                          text=True, check=True, timeout=300)
     return json.loads(out.stdout)

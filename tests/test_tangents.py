@@ -3,7 +3,6 @@ mikktspace.c (Don McCurdy's WASM), run by node on the same unindexed triangles."
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 
 import numpy as np
@@ -14,17 +13,12 @@ from aobake.sampling.layout import source_faces
 from aobake.sampling.tangents import mikk_tangents, tangent_space
 from aobake.sampling.vertices import vertex_samples
 
-from conftest import IN_CI, MIKKTSPACE, asset, ensure_mikktspace
+from conftest import MIKKTSPACE, asset, ensure_mikktspace, node_for
 
 
 def reference(tmp_path, positions, normals, uv) -> np.ndarray:
     """(3F, 4) the reference's tangents of the unindexed corners (its own sign: w not negated)."""
-    node, missing = shutil.which("node"), ensure_mikktspace()
-    if node is None or missing:
-        message = f"the MikkTSpace reference can't run ({missing})"
-        if IN_CI:
-            pytest.fail(message)
-        pytest.skip(message)
+    node = node_for(ensure_mikktspace(), "the MikkTSpace reference")
     data = np.concatenate([np.asarray(a, np.float32).ravel() for a in (positions, normals, uv)])
     (tmp_path / "in.bin").write_bytes(data.tobytes())
     subprocess.run([node, str(MIKKTSPACE / "tangents.cjs"), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")],

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import base64
 import json
-import shutil
 import subprocess
 
 import numpy as np
@@ -15,18 +14,13 @@ import pytest
 from aobake.core.settings import DEFAULTS
 from aobake.pipeline import bake
 
-from conftest import IN_CI, ROOT, VIEWER, asset, ensure_viewer
+from conftest import ROOT, VIEWER, asset, ensure_viewer, node_for
 
 SAMPLE = ROOT / "samples" / "blocks.glb"
 
 
 def view(path) -> dict:
-    node, missing = shutil.which("node"), ensure_viewer()
-    if node is None or missing:
-        message = f"the web viewer check can't run ({missing})"
-        if IN_CI:
-            pytest.fail(message)
-        pytest.skip(message)
+    node = node_for(ensure_viewer(), "the web viewer check")
     out = path.with_suffix(".viewer.json")
     run = subprocess.run([node, str(VIEWER / "check.mjs"), str(path), str(out)], capture_output=True, text=True,
                          timeout=300)
