@@ -150,7 +150,7 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
     """A small .glb from plain arrays.
 
     primitives: one dict per primitive (each its own mesh): vertices (n, 3), faces (f, 3),
-                optional normals, uv (n, 2) as TEXCOORD_0, uv1 as TEXCOORD_1, material index.
+                optional normals, uv (n, 2) as TEXCOORD_0, uv1 as TEXCOORD_1, tangents (n, 4), material index.
     materials:  pygltflib.Material objects.
     nodes:      (mesh index, translation) pairs; default one node per mesh at the origin.
     """
@@ -161,7 +161,7 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
 
     def add(data, target):
         data = np.ascontiguousarray(data)
-        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3"}[1 if data.ndim == 1 else data.shape[1]]
+        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[1 if data.ndim == 1 else data.shape[1]]
         comp = pygltflib.UNSIGNED_INT if data.dtype.kind == "u" else pygltflib.FLOAT
         while len(blob) % 4:
             blob.append(0)
@@ -183,6 +183,8 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
             attrs.NORMAL = add(np.asarray(prim["normals"], np.float32), pygltflib.ARRAY_BUFFER)
         if prim.get("uv") is not None:
             attrs.TEXCOORD_0 = add(np.asarray(prim["uv"], np.float32), pygltflib.ARRAY_BUFFER)
+        if prim.get("tangents") is not None:
+            attrs.TANGENT = add(np.asarray(prim["tangents"], np.float32), pygltflib.ARRAY_BUFFER)
         if prim.get("uv1") is not None:
             attrs.TEXCOORD_1 = add(np.asarray(prim["uv1"], np.float32), pygltflib.ARRAY_BUFFER)
         indices = add(np.asarray(prim["faces"], np.uint32).ravel(), pygltflib.ELEMENT_ARRAY_BUFFER)

@@ -123,7 +123,7 @@ def test_ao_alone_computes_no_map(monkeypatch):
         raise AssertionError("computed a map that was not asked for")
 
     for module, name in ((cones_module, "bent_normals"), (stage_module, "raytrace_thickness"),
-                         (stage_module, "_cone_field"), (tangents_module, "mikk_tangents")):
+                         (stage_module, "_cone_field"), (tangents_module, "corner_tangents")):
         monkeypatch.setattr(module, name, never)
     for method in ("auto", "cones"):
         baked = compute_ao(asset("Duck.glb"), method=method, texture=64)

@@ -66,3 +66,25 @@ def test_tangent_space_of_the_frame_itself():
     b = np.cross(n, t[:, :3]) * -1  # glTF: bitangent = w cross(n, t)
     for vector, expected in ((t[:, :3], [1, 0, 0]), (b, [0, 1, 0]), (n, [0, 0, 1])):
         assert np.allclose(tangent_space(vector, n, t), [expected])
+
+
+def test_a_files_own_tangents_are_kept_on_its_uvs(tmp_path):
+    from aobake.core.settings import BakeSettings
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
+
+    from conftest import write_gltf
+
+    quad = dict(vertices=[[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], faces=[[0, 2, 1], [0, 3, 2]],
+                normals=[[0, 1, 0]] * 4, uv=[[0, 0], [1, 0], [1, 1], [0, 1]])
+    write_gltf(tmp_path / "own.glb", [dict(quad, tangents=[[0, 0, 1, 1]] * 4)])
+    write_gltf(tmp_path / "mikk.glb", [quad])
+    found = {}
+    for name in ("own", "mikk"):
+        scene = load_scene(tmp_path / f"{name}.glb")
+        settings = BakeSettings(texture=16, maps=("ao", "bent-normal"))
+        texels = texel_samples(scene, plan_uvs(scene, settings), vertex_samples(scene).normals, 1, True)
+        found[name] = texels.tangents
+    assert np.allclose(found["own"], [0, 0, 1, 1])  # the file's, as written
+    # MikkTSpace's: along +u (+x); v runs along +z, so up the image is -z = w cross(+y, +x): w = +1
+    assert np.allclose(found["mikk"][:, :3], [1, 0, 0]) and (found["mikk"][:, 3] == 1).all()

@@ -40,7 +40,7 @@ from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
-from aobake.geometry.taps import cone_directions, cone_set, cone_steps, tangent_frame
+from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
 CHUNK = 1 << 17  # samples whose cone directions are held at once ((C, CHUNK, 3) floats)
 
@@ -130,9 +130,9 @@ def bent_normals(dirs: np.ndarray, visible: np.ndarray, weights: np.ndarray, axe
     world cone axes about ``normals``, ``visible`` (C, N), ``weights`` (C,), ``axes`` (C, 3) local."""
     shares = weights[:, None] * visible  # (C, N)
     total = np.einsum("kn,kni->ni", shares, dirs)
-    mean = weights @ axes  # (3,) in the frame (tangent, bitangent, normal)
-    tangent, bitangent = tangent_frame(normals)
-    total -= shares.sum(axis=0)[:, None] * (mean[0] * tangent + mean[1] * bitangent)
+    # m in world space: the weighted mean of the world axes less its part along the normal (no frame needed)
+    offset = np.einsum("k,kni->ni", weights, dirs) - (weights @ axes)[2] * normals
+    total -= shares.sum(axis=0)[:, None] * offset
     return unit_or(total, normals)
 
 

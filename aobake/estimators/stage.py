@@ -15,7 +15,8 @@
 - **The maps beside AO** (``--maps``): bent normals come from the estimator where it is directional (the
   cones, the ray tracer); calcAO reads one line per probe and knows no direction, so with it the cones run
   for the bent normals alone, on a field of their own over the same exact SDF (the grid of their taps, as
-  ``--method cones`` builds it), and calcAO's AO, from its own field, is bit for bit what it was.  The hidden samples' bent normals are ray traced with their AO.  Thickness is
+  ``--method cones`` builds it), and calcAO's AO, from its own field, is bit for bit what it was.  The
+  hidden samples' bent normals are ray traced with their AO.  Thickness is
   ray traced into the inside (``estimators.thickness``) whatever the estimator.
 """
 

@@ -4,11 +4,14 @@ images are (``texels.ao_images``: texel means, dilation, seams stitched), so eac
 - **bent-normal**: (H, W, 3) in [0, 1], the unit bent normal v stored as 0.5 + 0.5 v (what a normal map
   holds).  ``normal_format`` "opengl" (default, glTF's): in the texel's MikkTSpace tangent frame, +Y green;
   "directx": the same with green flipped (Unreal, Unity HDRP read it so); "object": the scene's own axes.
-  After the texel means, each texel's vector is normalised again.
+  After the texel means, each texel's vector is normalised again.  It is not stitched along UV seams as
+  AO is: the tangent frames of a seam's two sides differ, so equal values there would be wrong ones.
 - **thickness**: (H, W) in [0, 1] (white = the thickness distance or more).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -44,7 +47,8 @@ def bent_images(texels: TexelSamples, bent: np.ndarray, plan: UvPlan, padding: i
                 normal_format: str) -> tuple[AoImage, ...]:
     """The bent normal images: each component's texel means (as AO's), renormalised, stored 0.5 + 0.5 v."""
     parts = bent_components(bent, texels.samples.normals, texels.tangents, normal_format)
-    channels = [ao_images(texels, 0.5 + 0.5 * parts[:, c], plan, padding) for c in range(3)]
+    unstitched = dataclasses.replace(texels, seams=None)
+    channels = [ao_images(unstitched, 0.5 + 0.5 * parts[:, c], plan, padding) for c in range(3)]
     out = []
     for images in zip(*channels):
         v = np.stack([2.0 * image.values.astype(np.float64) - 1.0 for image in images], axis=-1)

@@ -19,6 +19,10 @@ borrows a neighbour's frame for them), and a vertex with no usable triangle gets
 plane.  tests/test_tangents.py holds this against the reference (tools/mikktspace, the npm build of
 mikktspace.c) on the Duck, the water bottle and spot.
 
+A primitive with its own TANGENT keeps it where the map is baked on its existing UVs (``corner_tangents``):
+glTF's tangents go with the normal texture's UV set, and a file that has them was made with them.  On a
+generated layout (new UVs) they are MikkTSpace's of the new UVs.
+
 ``w`` is given as glTF reads it: the reference's sign negated, as three.js's computeMikkTSpaceTangents does,
 since glTF's UVs run v down (bitangent = w * cross(normal, tangent) points up the image).
 """
@@ -57,6 +61,35 @@ def mikk_tangents(positions: np.ndarray, normals: np.ndarray, uv: np.ndarray, fa
     tangent = np.where(length > 1e-12, tangent / np.maximum(length, 1e-300), fallback)
     w = np.where(np.repeat(orient, 3), -1.0, 1.0)  # glTF's sign: the reference's negated
     return np.column_stack([tangent, w]).reshape(-1, 3, 4)
+
+
+def corner_tangents(scene, part, layout, normals: np.ndarray, existing: bool) -> np.ndarray:
+    """(F, 3, 4) world tangents at the corners of ``layout``'s faces of ``part``: the file's own TANGENT
+    (turned into world space by its node's matrix) where the primitive has one and the map is on its
+    ``existing`` UVs, else MikkTSpace's (``mikk_tangents``) over the world positions and ``normals`` (V, 3)."""
+    own = part.vertex_offset + layout.vertex_map
+    given = _file_tangents(scene, part) if existing else None
+    if given is None:
+        return mikk_tangents(scene.vertices[own], normals[own], layout.uv, layout.faces)
+    return given[layout.vertex_map][layout.faces]
+
+
+def _file_tangents(scene, part) -> np.ndarray | None:
+    """(n, 4) the primitive's TANGENT in world space (xyz by the node's linear map, normalised; w as given),
+    or None where it has none (or the four components are not there)."""
+    doc = scene.document
+    if doc is None or part.mesh is None:
+        return None
+    index = doc.gltf.meshes[part.mesh].primitives[part.primitive].attributes.TANGENT
+    if index is None:
+        return None
+    from aobake.io.load import node_world_matrices
+
+    data = np.asarray(doc.accessor(index), np.float64)
+    if data.ndim != 2 or data.shape != (part.vertex_count, 4):
+        return None
+    linear = node_world_matrices(doc).get(part.node, np.eye(4))[:3, :3]
+    return np.column_stack([_unit(data[:, :3] @ linear.T), np.where(data[:, 3] < 0, -1.0, 1.0)])
 
 
 def _corner_angles(p: np.ndarray, n: np.ndarray) -> np.ndarray:
