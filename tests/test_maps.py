@@ -200,3 +200,25 @@ def test_three_js_reads_the_thickness_map(tmp_path):
     volume = pygltflib.GLTF2().load(str(out)).materials[0].extensions["KHR_materials_volume"]
     assert all(m["thickness"] == pytest.approx(volume["thicknessFactor"]) for m in found["info"])
     assert all(m["thicknessChannel"] == m["aoChannel"] for m in found["info"])
+
+
+@pytest.mark.parametrize("method", ["cones", "raytrace"])
+def test_high_to_low_bent_normals_lean_out_of_the_groove_in_the_low_frame(tmp_path, method):
+    """The bent normal at the projected high-poly point, in the low quad's tangent frame (+u = +x, up the
+    image = +y): in the groove it leans away from the nearer wall (R above 1/2 by the left wall, below by
+    the right), along y (hardly) at all."""
+    from test_high_to_low import GROOVE, grooved_slab, low_plane
+
+    high, low = grooved_slab(tmp_path / "high.obj"), low_plane(tmp_path / "low.glb")
+    size = 32
+    baked = compute_ao(low, high=high, texture=size, uv="existing", radius=0.3, method=method, ray_back=0.5,
+                       ray_front=0.1, padding=0, maps=("ao", "bent-normal"), **({"rays": 1024} if method == "raytrace"
+                                                                                else {}))
+    bent = baked.maps["bent-normal"][0].values
+    x = ((np.arange(size) + 0.5) / size * 2 - 1) * 0.6  # texel columns' x
+    left = np.flatnonzero((x > GROOVE[0]) & (x < GROOVE[0] + 0.06))
+    right = np.flatnonzero((x < GROOVE[1]) & (x > GROOVE[1] - 0.06))
+    rows = slice(4, size - 4)
+    assert (bent[rows][:, left, 0] > 0.6).all() and (bent[rows][:, right, 0] < 0.4).all()
+    # along y: the rays' symmetric; the 9 cones' golden-angle azimuths are not mirror-symmetric (up to 7 deg)
+    assert np.abs(bent[rows, :, 1] - 0.5).max() < (0.08 if method == "cones" else 0.03)
