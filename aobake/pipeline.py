@@ -28,6 +28,7 @@ from aobake.estimators.stage import combined, evaluate
 from aobake.io.files import check_folder, check_output
 from aobake.io.load import load_scene
 from aobake.io.scene import Scene
+from aobake.output.extramaps import check_maps_output
 from aobake.output.maps import check_plan
 from aobake.projection.occluders import occluder_jobs
 from aobake.projection.stage import HighSource, high_paths, load_sources, project_onto, vertex_directions
@@ -55,6 +56,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     settings = bake_settings(settings, changes)
     check_high_to_low(settings, high, cage, miss_map)
     output_path = Path(output_path)
+    check_maps_output(settings, output_path)
     check_output(Path(input_path), output_path, texture=settings.texture is not None,
                  other_inputs=[*(high_paths(high) if high else ()), *([cage] if cage else ()),
                                *([settings.pack_into] if settings.pack_into else ())])

@@ -179,7 +179,7 @@ def test_vertex_attributes(tmp_path):
     gltf = pygltflib.GLTF2().load(str(out))
     attrs = gltf.meshes[0].primitives[0].attributes
     assert gltf.accessors[attrs._BENT_NORMAL].type == "VEC3" and gltf.accessors[attrs._THICKNESS].type == "SCALAR"
-    with pytest.raises(Exception, match="glTF vertex attributes"):
+    with pytest.raises(SettingsError, match="glTF vertex attributes"):
         bake(asset("Duck.glb"), tmp_path / "duck.ply", maps=MAPS)
     assert not (tmp_path / "duck.ply").exists()
 

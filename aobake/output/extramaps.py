@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aobake.core.errors import SettingsError
 from aobake.io.gltf import Document
 from aobake.io.image import encode_exr, encode_png
 from aobake.io.load import node_world_matrices
@@ -30,6 +31,14 @@ from aobake.io.marks import MARK
 SUFFIXES = {"bent-normal": "bent", "thickness": "thickness"}
 VOLUME = "KHR_materials_volume"
 TRANSMISSION = "KHR_materials_transmission"
+
+
+def check_maps_output(settings, output: Path) -> None:
+    """Refuse (``SettingsError``, before the bake) maps beside AO that ``output`` can't hold: a PLY has no
+    place for bent normals or thickness (a vertex bake's are glTF attributes)."""
+    if Path(output).suffix.lower() == ".ply" and len(settings.maps) > 1:
+        raise SettingsError(f"{output}: --maps {','.join(settings.maps[1:])} are glTF vertex attributes (or maps of a "
+                            f"texture bake): bake to a .glb or .gltf, or drop them")
 
 
 def encoded(values: np.ndarray, suffix: str, bits: int) -> bytes:

@@ -50,9 +50,6 @@ def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSetti
     output = Path(output)
     suffix = output.suffix.lower()
     if suffix == ".ply":
-        if bent is not None or thickness is not None:
-            raise OutputError(f"{output}: --maps bent-normal and thickness are glTF vertex attributes: bake to a "
-                              f".glb or .gltf, or drop them")
         return commit_files({output: _ply_bytes(scene, ao)}, (), (), [scene.source])
     if scene.document is not None:
         doc, parts = copy.deepcopy(scene.document), scene.parts  # the loaded document stays as read

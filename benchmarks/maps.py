@@ -1,0 +1,112 @@
+"""The maps beside AO (--maps bent-normal,thickness): their accuracy against 1024-ray references, the AO left
+as it was, and what they cost (a benchmark, not a test: figures, never asserted).
+
+    python benchmarks/maps.py [--assets ../shared/assets] [--rays 1024] [--size 1024] [--repeat 3] [--skip-cost]
+
+Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, bunny, teapot):
+
+- bent normals: the angle (degrees) between each estimator's and a ``--rays``-ray ray-traced bent normal
+  at the same vertices (mean, median, 90th percentile, and the mean weighted by the reference's AO: a
+  nearly shut sample's direction is noise in both and matters little), for calcAO (whose bent normals
+  are the cones'), the cones, and the ray tracer at its default 256 rays;
+- thickness: the mean absolute difference of the default thickness (64 rays a vertex) from the
+  ``--rays``-ray one;
+- AO: the largest difference between each estimator's AO with and without ``--maps`` (0: unchanged).
+
+Cost, in-process (``compute_ao``, the whole bake from the file, best of ``--repeat``), a ``--size`` texture
+bake of spot and of the truck: cones + bent normals over the cones alone; calcAO + bent normals and
+calcAO + thickness over calcAO alone.  Writes benchmarks/results/maps.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from aobake import compute_ao  # noqa: E402
+
+STUDY = ["CesiumMilkTruck.glb", "spot/spot_triangulated.obj", "stanford-bunny.obj", "teapot.obj"]
+COST = ["spot/spot_triangulated.obj", "CesiumMilkTruck.glb"]
+ESTIMATORS = {"calcao": {"method": "auto"}, "cones": {"method": "cones"}, "raytrace": {"method": "raytrace"}}
+MAPS = ("ao", "bent-normal", "thickness")
+
+
+def angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between unit rows of ``a`` and ``b``."""
+    return np.degrees(np.arccos(np.clip(np.einsum("ni,ni->n", a, b), -1.0, 1.0)))
+
+
+def accuracy(path: Path, rays: int) -> dict:
+    """Bent-normal angle errors, thickness errors and AO changes of each estimator on ``path``'s vertices."""
+    reference = compute_ao(path, method="raytrace", rays=rays, maps=MAPS, vertex_fit="point")
+    used = reference.scene.used
+    out = {"vertices": int(used.sum())}
+    for name, how in ESTIMATORS.items():
+        both = compute_ao(path, maps=MAPS, vertex_fit="point", **how)
+        plain = compute_ao(path, vertex_fit="point", **how)
+        error = angles(both.vertex_bent[used], reference.vertex_bent[used])
+        open_ = reference.vertex_ao[used]  # how much is open: a nearly shut sample's direction means little
+        out[name] = {"bent_mean_deg": float(error.mean()), "bent_median_deg": float(np.median(error)),
+                     "bent_p90_deg": float(np.percentile(error, 90)),
+                     "bent_open_weighted_deg": float((error * open_).sum() / max(open_.sum(), 1e-12)),
+                     "thickness_mean_abs": float(np.abs(both.vertex_thickness - reference.vertex_thickness)[used].mean()),
+                     "ao_change_max": float(np.abs(both.vertex_ao - plain.vertex_ao).max())}
+    return out
+
+
+def best_time(path: Path, size: int, repeat: int, **how) -> float:
+    """The best wall time of ``repeat`` in-process texture bakes of ``path`` (nothing written)."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        compute_ao(path, texture=size, **how)
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def cost(path: Path, size: int, repeat: int) -> dict:
+    """Seconds of each bake, and the ratios the issue names."""
+    compute_ao(path, texture=64, method="cones", maps=MAPS)  # compile the kernels first
+    runs = {"cones": dict(method="cones"), "cones+bent": dict(method="cones", maps=MAPS[:2]),
+            "calcao": dict(method="auto"), "calcao+bent": dict(method="auto", maps=MAPS[:2]),
+            "calcao+thickness": dict(method="auto", maps=("ao", "thickness"))}
+    seconds = {name: best_time(path, size, repeat, **how) for name, how in runs.items()}
+    return {"seconds": seconds, "cones_bent_over_cones": seconds["cones+bent"] / seconds["cones"],
+            "calcao_bent_over_calcao": seconds["calcao+bent"] / seconds["calcao"],
+            "thickness_over_ao_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["calcao"],
+            "thickness_over_cones_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["cones"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
+    parser.add_argument("--rays", type=int, default=1024)
+    parser.add_argument("--size", type=int, default=1024)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--skip-cost", action="store_true")
+    args = parser.parse_args()
+    results = {"rays": args.rays, "accuracy": {}, "cost": {}, "size": args.size,
+               "timing": "in-process compute_ao, the whole bake from the file, best of --repeat"}
+    for name in STUDY:
+        results["accuracy"][name] = found = accuracy(args.assets / name, args.rays)
+        print(name, json.dumps({k: v for k, v in found.items()}), flush=True)
+    for name in [] if args.skip_cost else COST:
+        results["cost"][name] = found = cost(args.assets / name, args.size, args.repeat)
+        print(name, json.dumps(found), flush=True)
+    out = ROOT / "benchmarks" / "results" / "maps.json"
+    if args.skip_cost and out.is_file():  # the last run's cost figures stay
+        results["cost"] = json.loads(out.read_text()).get("cost", {})
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
