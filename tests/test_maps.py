@@ -222,3 +222,38 @@ def test_high_to_low_bent_normals_lean_out_of_the_groove_in_the_low_frame(tmp_pa
     assert (bent[rows][:, left, 0] > 0.6).all() and (bent[rows][:, right, 0] < 0.4).all()
     # along y: the rays' symmetric; the 9 cones' golden-angle azimuths are not mirror-symmetric (up to 7 deg)
     assert np.abs(bent[rows, :, 1] - 0.5).max() < (0.08 if method == "cones" else 0.03)
+
+
+def test_blender_reads_the_bent_normal_map_as_a_tangent_space_normal_map(tmp_path):
+    from test_viewers import blender_import
+
+    out = tmp_path / "duck.gltf"
+    bake(asset("Duck.glb"), out, texture=64, maps=("ao", "bent-normal"))
+    materials = blender_import(out, tmp_path)["bent_maps"]
+    assert materials, "no material named its bent normal map in extras Blender kept"
+    for found in materials.values():
+        assert found["has_data"] and found["size"] == [64, 64] and found["channels"] >= 3
+        assert found["normal_map_space"] == "TANGENT" and found["linked"] and found["valid_links"]
+        assert found["uv_map"] and found["uv_map"] in found["uv_maps"] and found["space"] == "opengl"
+
+
+def test_preview_shows_each_map(tmp_path):
+    from aobake.tools.preview import preview
+
+    out = tmp_path / "duck.glb"
+    bake(asset("Duck.glb"), out, texture=64, maps=MAPS)
+    vertex = tmp_path / "duck_v.glb"
+    bake(asset("Duck.glb"), vertex, maps=MAPS)
+    sheets = {}
+    for path in (out, vertex):
+        for name in ("ao", "bent-normal", "thickness"):
+            sheet = tmp_path / f"{path.stem}_{name}.png"
+            preview(path, sheet, views=("front",), size=96, map=name)
+            sheets[path.stem, name] = read_image(sheet)[..., :3]
+    for stem in ("duck", "duck_v"):
+        bent, ao = sheets[stem, "bent-normal"], sheets[stem, "ao"]
+        panel = slice(0, 96 + 40)  # the first panel's columns (and its label)
+        blue = (bent[:, panel, 2] > 0.8) & (bent[:, panel, 0] < 0.8)  # a normal map's flat blue
+        assert blue.sum() > 500 and not np.array_equal(bent[:, panel], ao[:, panel])
+    with pytest.raises(SettingsError, match="no thickness map"):
+        preview(asset("Duck.glb"), tmp_path / "plain.png", views=("front",), size=64, map="thickness")

@@ -371,8 +371,10 @@ def bench(input, texture, reference_rays, quick, plot, json_out):
               help=f"Comma-separated views, from: {', '.join(VIEWS)}.")
 @click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis for the sky light and the framing.")
+@click.option("--map", "map_name", type=click.Choice(("ao", "bent-normal", "thickness")), default="ao",
+              show_default=True, help="The map the first panel shows (a bake with --maps wrote it).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was rendered as JSON.")
-def preview(input, output, compare, size, views, up, as_json):
+def preview(input, output, compare, size, views, up, map_name, as_json):
     """Render what a viewer shows of INPUT: AO alone, sky light and back light without and with AO.
 
     AO is read as a viewer reads it: the material's occlusionTexture through its
@@ -383,6 +385,7 @@ def preview(input, output, compare, size, views, up, as_json):
       aobake preview baked.glb -o baked.png
       aobake preview model.glb -o compare.png --compare reference.glb
       aobake preview baked.glb -o big.png --size 1024 --views front,side
+      aobake preview baked.glb -o thick.png --map thickness
     """
     from aobake.tools.preview import preview as render_preview
 
@@ -392,7 +395,10 @@ def preview(input, output, compare, size, views, up, as_json):
         raise click.UsageError(f"--views {views!r}: give 1 to {len(VIEWS)} of {', '.join(VIEWS)}")
     try:
         settings = DEFAULTS.replace(up=up)
-        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare)
+        if map_name != "ao" and compare:
+            raise click.UsageError("--map shows one file's map; --compare compares AO: drop one of them")
+        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare,
+                               map=map_name)
     except AobakeError as exc:
         fail(exc)
     if as_json:

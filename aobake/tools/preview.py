@@ -24,6 +24,7 @@ import numpy as np
 from aobake.core.errors import SettingsError
 from aobake.io.load import load_scene
 from aobake.io.scene import Scene
+from aobake.tools.mapview import Texture, map_panel
 
 VIEWS = {  # name -> (azimuth, elevation) in degrees about the up axis; 0 azimuth looks from +z (glTF front)
     "front": (30.0, 20.0),
@@ -37,28 +38,6 @@ SKY_COLOR = np.array([0.62, 0.74, 1.0])
 BACK_COLOR = np.array([1.0, 0.93, 0.85])
 BACKGROUND = 0.16
 PANELS = ("AO", "sky", "sky x AO", "back light", "back light x AO")
-
-
-@dataclass(frozen=True)
-class Texture:
-    """A texture as a viewer samples it: pixels (H, W, C) in [0, 1], per-vertex UVs, glTF wrap modes."""
-
-    pixels: np.ndarray
-    uv: np.ndarray
-    wrap: tuple[int, int] = (10497, 10497)  # REPEAT
-
-    def sample(self, uv: np.ndarray) -> np.ndarray:
-        """Bilinear (m, C) samples at glTF UVs (v down, texel centres at half-integers)."""
-        from scipy.ndimage import map_coordinates
-
-        h, w = self.pixels.shape[:2]
-        coords = [uv[:, 1] * h - 0.5, uv[:, 0] * w - 0.5]
-        modes = ["grid-wrap" if m == 10497 else "mirror" if m == 33648 else "nearest" for m in self.wrap[::-1]]
-        if modes[0] != modes[1]:  # map_coordinates takes one mode: wrap by hand, clamp the other
-            coords = [np.mod(c + 0.5, n) - 0.5 if m == "grid-wrap" else c for c, n, m in zip(coords, (h, w), modes)]
-            modes = ["nearest", "nearest"]
-        return np.stack([map_coordinates(self.pixels[..., c], coords, order=1, mode=modes[0])
-                         for c in range(self.pixels.shape[2])], axis=1)
 
 
 @dataclass(frozen=True)
@@ -364,22 +343,21 @@ def contact_sheet(rows: list[tuple[str, list[tuple[str, np.ndarray]]]], title: s
 
 
 def preview(path: str | Path, output: str | Path, *, views=("front", "back", "top"), size: int = 512,
-            up=(0.0, 1.0, 0.0), compare: str | Path | None = None) -> dict:
-    """Render ``path``'s contact sheet (or, with ``compare``, this | reference | difference) into ``output``."""
+            up=(0.0, 1.0, 0.0), compare: str | Path | None = None, map: str = "ao") -> dict:
+    """Render ``path``'s contact sheet (or, with ``compare``, this | reference | difference) into ``output``;
+    ``map`` "bent-normal" or "thickness": that map's panel first, in place of AO's (``tools.mapview``)."""
     from aobake.io.files import check_folder, commit_files
-
     output = Path(output)
     if output.suffix.lower() != ".png":
         raise SettingsError(f"{output}: a preview is a PNG image: give a .png output")
     check_folder(output)
-    look = read_look(path)
-    reference = read_look(compare) if compare else None
-    rows, stats = [], {"file": str(path), "ao_sources": look.sources(), "views": list(views), "size": size}
-    diffs = []
+    look, reference = read_look(path), read_look(compare) if compare else None
+    rows, stats, diffs = [], {"file": str(path), "ao_sources": look.sources(), "views": list(views), "size": size}, []
     for view in views:
         frame = render(look, view, size, up)
-        if reference is None:
-            rows.append((view, list(zip(PANELS, panels(frame)))))
+        if reference is None:  # (another map than AO: its panel first, in AO's place)
+            shown = [map_panel(look, frame, map, BACKGROUND)] + panels(frame)[1:] if map != "ao" else panels(frame)
+            rows.append((view, list(zip(((map,) if map != "ao" else PANELS[:1]) + PANELS[1:], shown))))
             continue
         ref = render(reference, view, size, up)
         diff = difference(frame, ref)

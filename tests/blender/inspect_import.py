@@ -2,10 +2,14 @@
 
 Imports FILE with Blender's own glTF importer and records where a user would find the AO: per material,
 the image linked to the occlusion input of the importer's glTF settings group; per mesh, the colour
-attributes with their per-corner values.
+attributes with their per-corner values.  A bent normal map aobake named in a material's extras (Blender
+keeps glTF extras as custom properties) is wired as a tangent-space normal map, as a user would: an Image
+Texture (Non-Color) into a Normal Map node on the UV map the extras name, into the BSDF's Normal; what was
+built is recorded.
 """
 
 import json
+import os
 import sys
 
 import bpy
@@ -60,5 +64,34 @@ for obj in bpy.data.objects:
     meshes[obj.name] = {"colors": attrs, "uv_maps": [uv.name for uv in mesh.uv_layers],
                         "vertices": len(mesh.vertices), "materials": [m.name for m in mesh.materials if m]}
 
+bent_maps = {}  # the bent normal maps aobake named in extras, wired as tangent-space normal maps
+for mat in bpy.data.materials:
+    extras = mat.get("aobake")
+    bent = extras.get("bentNormal") if extras is not None else None
+    if bent is None:
+        continue
+    bent = bent.to_dict() if hasattr(bent, "to_dict") else dict(bent)
+    image = bpy.data.images.load(os.path.join(os.path.dirname(path), bent["uri"]))
+    image.colorspace_settings.name = "Non-Color"
+    tree = mat.node_tree
+    texture = tree.nodes.new("ShaderNodeTexImage")
+    texture.image = image
+    normal = tree.nodes.new("ShaderNodeNormalMap")
+    normal.space = "TANGENT"
+    users = [o for o in bpy.data.objects if o.type == "MESH" and any(s.material == mat for s in o.material_slots)]
+    uv_maps = [uv.name for uv in users[0].data.uv_layers] if users else []
+    k = int(bent.get("texCoord", 0))
+    normal.uv_map = uv_maps[k] if k < len(uv_maps) else ""
+    tree.links.new(texture.outputs["Color"], normal.inputs["Color"])
+    bsdf = next((n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+    if bsdf is not None:
+        tree.links.new(normal.outputs["Normal"], bsdf.inputs["Normal"])
+    bent_maps[mat.name] = {"uri": bent["uri"], "space": bent.get("space"), "size": list(image.size),
+                       "channels": image.channels, "normal_map_space": normal.space, "uv_map": normal.uv_map,
+                       "uv_maps": uv_maps, "linked": bool(bsdf is not None and bsdf.inputs["Normal"].is_linked),
+                       "has_data": bool(image.has_data), "colorspace": image.colorspace_settings.name,
+                       "valid_links": all(link.is_valid for link in tree.links)}
+
 with open(out, "w") as fh:
-    json.dump({"materials": materials, "meshes": meshes, "blender": bpy.app.version_string}, fh, indent=1)
+    json.dump({"materials": materials, "meshes": meshes, "bent_maps": bent_maps, "blender": bpy.app.version_string},
+              fh, indent=1)
