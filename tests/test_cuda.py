@@ -154,3 +154,18 @@ def test_a_card_too_small_is_a_clear_error(gpu_or_emulated):
             compute_ao(asset("CesiumMilkTruck.glb"), DEFAULTS.replace(device="cuda", texture=512))
     finally:
         pool.set_limit(size=0)
+
+
+@gpu
+@pytest.mark.parametrize("method", ["cones", "auto", "raytrace"])
+def test_gpu_bakes_make_the_maps_the_cpu_makes(method):
+    scene = load_scene(asset("spot/spot_triangulated.obj"))
+    settings = DEFAULTS.replace(method=method, maps=("ao", "bent-normal", "thickness"), vertex_fit="point",
+                                **({"rays": 64} if method == "raytrace" else {}))
+    cpu = compute_ao(scene, settings.replace(device="cpu"))
+    gpu_bake = compute_ao(scene, settings.replace(device="cuda"))
+    assert gpu_bake.report.counts["device"] == "cuda"
+    cos = np.einsum("ni,ni->n", cpu.vertex_bent, gpu_bake.vertex_bent)[scene.used]
+    # the cones read the GPU's grid (float32 band distances); the GPU ray tracer's bent normals are Embree's
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).mean() < (1e-6 if method == "raytrace" else 0.5)
+    assert np.abs(cpu.vertex_thickness - gpu_bake.vertex_thickness).max() < 1e-9  # rays on the CPU both ways

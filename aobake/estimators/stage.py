@@ -95,10 +95,16 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
 
 
 def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) -> AoResult:
-    """``result`` with bent normals where the bake asks for them and its estimator made none (calcAO): the
-    cones' at the same active samples (their AO unused), through a field of the cones' taps."""
+    """``result`` with bent normals where the bake asks for them and its estimator made none: calcAO's are
+    the cones' at the same active samples (their AO unused), through a field of the cones' taps; a ray
+    tracer's that made none (the GPU's) are Embree's, at its rays."""
     if result.bent is not None or not wants(settings, "bent-normal"):
         return result
+    if occlusion.field is None:
+        traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
+                             settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
+                             bent=True)
+        return dataclasses.replace(result, bent=traced.bent)
     cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
                     cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)
     return dataclasses.replace(result, bent=cones.bent, evaluations=result.evaluations + cones.evaluations)
