@@ -184,6 +184,12 @@ def test_vertex_attributes(tmp_path):
     assert not (tmp_path / "duck.ply").exists()
 
 
+def test_exr_bakes_write_float_maps_beside_the_gltf(tmp_path):
+    bake(asset("spot/spot_triangulated.obj"), tmp_path / "spot.gltf", texture=32, maps=MAPS, image_format="exr")
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"spot_ao.exr", "spot_bent.exr", "spot_thickness.exr", "spot_bent.png", "spot_thickness.png"} <= names
+
+
 def test_maps_alone_beside_the_ao_map(tmp_path):
     out = tmp_path / "spot.exr"
     bake(asset("spot/spot_triangulated.obj"), out, texture=32, maps=MAPS, image_format="exr")

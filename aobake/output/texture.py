@@ -113,7 +113,9 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                                f"{map_name(name, output.stem, 'thickness')}.png", is_glb, output, new_files,
                                samplers[wrap])
             changes.append(f"{group.name}: thickness map as KHR_materials_volume's thicknessTexture "
-                           f"(thicknessFactor {distance:.4g} world units)")
+                           f"(thickness distance {distance:.4g} world units)")
+        for key in maps if settings.image_format == "exr" else ():  # float copies beside, as AO's
+            new_files[output.parent / f"{map_name(name, output.stem, key)}.exr"] = encode_exr(maps[key][g].values)
         done = set()
         for i in group.parts:
             part = parts[i]
