@@ -263,3 +263,15 @@ def test_preview_shows_each_map(tmp_path):
         assert blue.sum() > 500 and not np.array_equal(bent[:, panel], ao[:, panel])
     with pytest.raises(SettingsError, match="no thickness map"):
         preview(asset("Duck.glb"), tmp_path / "plain.png", views=("front",), size=64, map="thickness")
+
+
+def test_a_two_sided_sheet_keeps_its_fronts_maps_and_no_thickness():
+    baked = compute_ao(asset("alligator.obj"), maps=MAPS, two_sided="on", vertex_fit="point", up="+z")
+    used = baked.scene.used
+    assert baked.report.counts["two_sided_samples"] > 0
+    assert np.abs(baked.vertex_thickness[used]).max() == 0  # a lone sheet bounds no inside
+    from aobake.sampling.vertices import vertex_samples
+
+    normals = vertex_samples(baked.scene).normals[used]
+    front = np.einsum("ni,ni->n", baked.vertex_bent[used], normals)
+    assert (front > 0.99).mean() > 0.99  # a flat sheet alone, open all round: its front's normal

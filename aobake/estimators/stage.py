@@ -54,7 +54,7 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
         return front
     behind = _seen(estimator, occlusion, dataclasses.replace(samples, points=samples.points[back],
                                                              normals=-normals[back], active=np.ones(len(back), bool),
-                                                             part=None), radius, settings)
+                                                             part=None), radius, ao_alone(settings))
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
     return dataclasses.replace(front, ao=ao, evaluations=front.evaluations + behind.evaluations,
@@ -92,6 +92,12 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     ao[rows] = traced
     return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
                                hidden=result.hidden + len(rows))
+
+
+def ao_alone(settings):
+    """``settings`` baking AO alone (no map beside it): the back sides of two-sided sheets keep the front's."""
+    return settings.replace(maps=("ao",), normal_format="opengl", thickness_distance=None) \
+        if len(settings.maps) > 1 else settings
 
 
 def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) -> AoResult:
