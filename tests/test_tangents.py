@@ -10,7 +10,7 @@ import pytest
 
 from aobake.io.load import load_scene
 from aobake.sampling.layout import source_faces
-from aobake.sampling.tangents import mikk_tangents, tangent_space
+from aobake.sampling.tangents import corner_tangents, mikk_tangents, tangent_space
 from aobake.sampling.vertices import vertex_samples
 
 from conftest import MIKKTSPACE, asset, ensure_mikktspace, node_for
@@ -86,5 +86,9 @@ def test_a_files_own_tangents_are_kept_on_its_uvs(tmp_path):
         texels = texel_samples(scene, plan_uvs(scene, settings), vertex_samples(scene).normals, 1, True)
         found[name] = texels.tangents
     assert np.allclose(found["own"], [0, 0, 1, 1])  # the file's, as written
+    scene = load_scene(tmp_path / "own.glb")
+    part, layout = scene.parts[0], plan_uvs(scene, settings).layouts[0]
+    other = corner_tangents(scene, part, layout, vertex_samples(scene).normals, 1)  # a set they don't go with
+    assert np.allclose(other.reshape(-1, 4)[:, :3], [1, 0, 0])
     # MikkTSpace's: along +u (+x); v runs along +z, so up the image is -z = w cross(+y, +x): w = +1
     assert np.allclose(found["mikk"][:, :3], [1, 0, 0]) and (found["mikk"][:, 3] == 1).all()

@@ -19,9 +19,10 @@ borrows a neighbour's frame for them), and a vertex with no usable triangle gets
 plane.  tests/test_tangents.py holds this against the reference (tools/mikktspace, the npm build of
 mikktspace.c) on the Duck, the water bottle and spot.
 
-A primitive with its own TANGENT keeps it where the map is baked on its existing UVs (``corner_tangents``):
-glTF's tangents go with the normal texture's UV set, and a file that has them was made with them.  On a
-generated layout (new UVs) they are MikkTSpace's of the new UVs.
+A primitive with its own TANGENT keeps it where the map is baked on the UV set its tangents go with
+(``corner_tangents``): glTF's tangents go with the normal texture's set (TEXCOORD_0 without one), and a
+file that has them was made with them.  On another set, or a generated layout, they are MikkTSpace's of
+those UVs.
 
 ``w`` is given as glTF reads it: the reference's sign negated, as three.js's computeMikkTSpaceTangents does,
 since glTF's UVs run v down (bitangent = w * cross(normal, tangent) points up the image).
@@ -63,25 +64,30 @@ def mikk_tangents(positions: np.ndarray, normals: np.ndarray, uv: np.ndarray, fa
     return np.column_stack([tangent, w]).reshape(-1, 3, 4)
 
 
-def corner_tangents(scene, part, layout, normals: np.ndarray, existing: bool) -> np.ndarray:
+def corner_tangents(scene, part, layout, normals: np.ndarray, texcoord: int | None) -> np.ndarray:
     """(F, 3, 4) world tangents at the corners of ``layout``'s faces of ``part``: the file's own TANGENT
-    (turned into world space by its node's matrix) where the primitive has one and the map is on its
-    ``existing`` UVs, else MikkTSpace's (``mikk_tangents``) over the world positions and ``normals`` (V, 3)."""
+    (turned into world space by its node's matrix) where the primitive has one and the map is on the UV set
+    ``texcoord`` its tangents go with, else MikkTSpace's (``mikk_tangents``) over the world positions and
+    ``normals`` (V, 3).  ``texcoord`` None: a generated layout."""
     own = part.vertex_offset + layout.vertex_map
-    given = _file_tangents(scene, part) if existing else None
+    given = _file_tangents(scene, part, texcoord) if texcoord is not None else None
     if given is None:
         return mikk_tangents(scene.vertices[own], normals[own], layout.uv, layout.faces)
     return given[layout.vertex_map][layout.faces]
 
 
-def _file_tangents(scene, part) -> np.ndarray | None:
+def _file_tangents(scene, part, texcoord: int) -> np.ndarray | None:
     """(n, 4) the primitive's TANGENT in world space (xyz by the node's linear map, normalised; w as given),
-    or None where it has none (or the four components are not there)."""
+    or None where it has none, its tangents go with another UV set than ``texcoord`` (its material's
+    normalTexture's), or the four components are not there."""
     doc = scene.document
     if doc is None or part.mesh is None:
         return None
-    index = doc.gltf.meshes[part.mesh].primitives[part.primitive].attributes.TANGENT
-    if index is None:
+    prim = doc.gltf.meshes[part.mesh].primitives[part.primitive]
+    material = doc.gltf.materials[prim.material] if prim.material is not None else None
+    normal = material.normalTexture if material is not None else None
+    index = prim.attributes.TANGENT
+    if index is None or ((normal.texCoord or 0) if normal is not None else 0) != texcoord:
         return None
     from aobake.io.load import node_world_matrices
 

@@ -106,7 +106,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
             part_of[mine] = i
             if tangents:
                 frame[mine] = _tangents_at(scene, part, layout, vertex_normals, rows[mine], hits, hit_weight, tri,
-                                           n, row, group.width, first[k], group.texcoord is not None)
+                                           n, row, group.width, first[k], group.texcoord)
         frames.append(frame)
         del hits, keep, hit_weight, rows
         out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
@@ -121,14 +121,14 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
                         _join(frames) if tangents else None)
 
 
-def _tangents_at(scene, part, layout, vertex_normals, rows, hits, hit_weight, tri, n, row, width, first, existing):
-    """(m, 4) the tangents (``sampling.tangents``: the file's on ``existing`` UVs, or MikkTSpace's) of ``part``
+def _tangents_at(scene, part, layout, vertex_normals, rows, hits, hit_weight, tri, n, row, width, first, texcoord):
+    """(m, 4) the tangents (``sampling.tangents``: the file's on its UV set ``texcoord``, or MikkTSpace's) of ``part``
     on ``layout``'s UVs at its kept hits
     ``rows``: the corners' tangents interpolated as the normals are (``_surface_at``, other outputs dropped),
     w the face's (its three corners share it)."""
     from aobake.sampling.tangents import corner_tangents
 
-    corners = corner_tangents(scene, part, layout, vertex_normals, existing).reshape(-1, 4)
+    corners = corner_tangents(scene, part, layout, vertex_normals, texcoord).reshape(-1, 4)
     index = np.arange(len(corners)).reshape(-1, 3)
     m = len(rows)
     xyz, sign, p = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
