@@ -1,7 +1,8 @@
 """The maps beside AO (--maps bent-normal,thickness): their accuracy against 1024-ray references, the AO left
 as it was, and what they cost (a benchmark, not a test: figures, never asserted).
 
-    python benchmarks/maps.py [--assets ../shared/assets] [--rays 1024] [--size 1024] [--repeat 3] [--skip-cost]
+    python benchmarks/maps.py [--assets ../shared/assets] [--rays 1024] [--size 1024] [--repeat 3]
+                              [--skip-cost] [--skip-accuracy]
 
 Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, bunny, teapot):
 
@@ -13,9 +14,10 @@ Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, 
   ``--rays``-ray one;
 - AO: the largest difference between each estimator's AO with and without ``--maps`` (0: unchanged).
 
-Cost, in-process (``compute_ao``, the whole bake from the file, best of ``--repeat``), a ``--size`` texture
-bake of spot and of the truck: cones + bent normals over the cones alone; calcAO + bent normals and
-calcAO + thickness over calcAO alone.  Writes benchmarks/results/maps.json.
+Cost, in-process (``compute_ao``, the whole bake from the file, best of ``--repeat``; wall and CPU
+seconds, the CPU time every thread's), a ``--size`` texture bake of spot and of the truck: cones + bent
+normals over the cones alone; calcAO + bent normals and calcAO + thickness over calcAO alone.  Writes
+benchmarks/results/maps.json.
 """
 
 from __future__ import annotations
@@ -57,32 +59,39 @@ def accuracy(path: Path, rays: int) -> dict:
         out[name] = {"bent_mean_deg": float(error.mean()), "bent_median_deg": float(np.median(error)),
                      "bent_p90_deg": float(np.percentile(error, 90)),
                      "bent_open_weighted_deg": float((error * open_).sum() / max(open_.sum(), 1e-12)),
-                     "thickness_mean_abs": float(np.abs(both.vertex_thickness - reference.vertex_thickness)[used].mean()),
+                     "thickness_mean_abs": float(np.abs(both.vertex_thickness
+                                                        - reference.vertex_thickness)[used].mean()),
                      "ao_change_max": float(np.abs(both.vertex_ao - plain.vertex_ao).max())}
     return out
 
 
-def best_time(path: Path, size: int, repeat: int, **how) -> float:
-    """The best wall time of ``repeat`` in-process texture bakes of ``path`` (nothing written)."""
-    times = []
+def best_time(path: Path, size: int, repeat: int, **how) -> tuple[float, float]:
+    """(wall, CPU) seconds of the best of ``repeat`` in-process texture bakes of ``path`` (nothing written):
+    the CPU time (every thread's, ``time.process_time``) is the steadier on a shared machine."""
+    best = (float("inf"), float("inf"))
     for _ in range(repeat):
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         compute_ao(path, texture=size, **how)
-        times.append(time.perf_counter() - start)
-    return min(times)
+        best = min(best, (time.perf_counter() - wall, time.process_time() - cpu))
+    return best
 
 
 def cost(path: Path, size: int, repeat: int) -> dict:
-    """Seconds of each bake, and the ratios the issue names."""
+    """Seconds (wall and CPU) of each bake, and the ratios the issue names, of each."""
     compute_ao(path, texture=64, method="cones", maps=MAPS)  # compile the kernels first
     runs = {"cones": dict(method="cones"), "cones+bent": dict(method="cones", maps=MAPS[:2]),
             "calcao": dict(method="auto"), "calcao+bent": dict(method="auto", maps=MAPS[:2]),
             "calcao+thickness": dict(method="auto", maps=("ao", "thickness"))}
-    seconds = {name: best_time(path, size, repeat, **how) for name, how in runs.items()}
-    return {"seconds": seconds, "cones_bent_over_cones": seconds["cones+bent"] / seconds["cones"],
-            "calcao_bent_over_calcao": seconds["calcao+bent"] / seconds["calcao"],
-            "thickness_over_ao_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["calcao"],
-            "thickness_over_cones_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["cones"]}
+    found = {name: best_time(path, size, repeat, **how) for name, how in runs.items()}
+    out = {}
+    for k, clock in enumerate(("wall", "cpu")):
+        seconds = {name: times[k] for name, times in found.items()}
+        out[clock] = {"seconds": seconds, "cones_bent_over_cones": seconds["cones+bent"] / seconds["cones"],
+                      "calcao_bent_over_calcao": seconds["calcao+bent"] / seconds["calcao"],
+                      "thickness_over_ao_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["calcao"],
+                      "thickness_over_cones_bake":
+                          (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["cones"]}
+    return out
 
 
 def main() -> None:
@@ -92,18 +101,22 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--skip-cost", action="store_true")
+    parser.add_argument("--skip-accuracy", action="store_true")
     args = parser.parse_args()
     results = {"rays": args.rays, "accuracy": {}, "cost": {}, "size": args.size,
-               "timing": "in-process compute_ao, the whole bake from the file, best of --repeat"}
-    for name in STUDY:
+               "timing": "in-process compute_ao, the whole bake from the file, best of --repeat; "
+                         "wall and CPU (process_time) seconds"}
+    for name in [] if args.skip_accuracy else STUDY:
         results["accuracy"][name] = found = accuracy(args.assets / name, args.rays)
         print(name, json.dumps({k: v for k, v in found.items()}), flush=True)
     for name in [] if args.skip_cost else COST:
         results["cost"][name] = found = cost(args.assets / name, args.size, args.repeat)
         print(name, json.dumps(found), flush=True)
     out = ROOT / "benchmarks" / "results" / "maps.json"
-    if args.skip_cost and out.is_file():  # the last run's cost figures stay
-        results["cost"] = json.loads(out.read_text()).get("cost", {})
+    last = json.loads(out.read_text()) if out.is_file() else {}
+    for part, skipped in (("cost", args.skip_cost), ("accuracy", args.skip_accuracy)):
+        if skipped:  # the last run's figures stay
+            results[part] = last.get(part, {})
     out.write_text(json.dumps(results, indent=1) + "\n")
     print(f"wrote {out}")
 

@@ -3,7 +3,8 @@ images are (``texels.ao_images``: texel means, dilation, seams stitched), so eac
 
 - **bent-normal**: (H, W, 3) in [0, 1], the unit bent normal v stored as 0.5 + 0.5 v (what a normal map
   holds).  ``normal_format`` "opengl" (default, glTF's): in the texel's MikkTSpace tangent frame, +Y green;
-  "directx": the same with green flipped (Unreal, Unity HDRP read it so); "object": the scene's own axes.
+  "directx": the same with green flipped (Unreal and other DirectX-convention engines read it so; Unity
+  reads +Y, as glTF); "object": the scene's own axes.
   After the texel means, each texel's vector is normalised again.  It is not stitched along UV seams as
   AO is: the tangent frames of a seam's two sides differ, so equal values there would be wrong ones.
 - **thickness**: (H, W) in [0, 1] (white = the thickness distance or more).
