@@ -1,5 +1,6 @@
 """The UV layout of a baked primitive: the frozen type between the uv stage (``uv``, ``atlas``) and the
-texel samples and writers, and the helpers both sides read it with."""
+texel samples and writers, the helpers both sides read it with, and the texture stage's memory estimate
+from the layouts' UV areas (``check_texture_memory``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aobake.core import budget
 from aobake.io.scene import Part, Scene
 
 TILE_SLACK = 1e-4           # UV units a triangle may poke out of its tile (rounding)
@@ -55,3 +57,24 @@ def source_faces(scene: Scene, part: Part) -> np.ndarray:
 def source_key(part: Part):
     """What identifies a source primitive (instances share it)."""
     return (part.mesh, part.primitive) if part.mesh is not None else ("part", part.vertex_offset)
+
+
+def check_texture_memory(plan: UvPlan, supersample: int) -> None:
+    """Estimate the texture stage's memory from the UV area each image's triangles cover; refuse if too much."""
+    texels = samples = 0.0
+    for group in plan.groups:
+        area = 0.0
+        for i in group.parts:
+            t = plan.layouts[i].tri_uv
+            e0, e1 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            area += 0.5 * float(np.nansum(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])))
+        size = group.width * group.height
+        texels += size
+        samples += min(1.0, 1.2 * area) * size * supersample ** 2  # +20%: conservative edges, overlaps
+    needed = samples * budget.BYTES_PER_TEXEL_SAMPLE + texels * budget.BYTES_PER_TEXEL
+    factor = budget.fits_factor(needed)
+    size = max(g.width for g in plan.groups) if plan.groups else 0
+    smaller = 1 << max(3, int(np.floor(np.log2(max(size / np.sqrt(factor), 1)))))
+    advice = (f"use --supersample {max(1, int(supersample / np.sqrt(factor)))}" if supersample > 1 else
+              f"use --texture {smaller} or smaller")
+    budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)

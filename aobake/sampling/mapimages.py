@@ -48,12 +48,10 @@ def bent_images(texels: TexelSamples, bent: np.ndarray, plan: UvPlan, padding: i
                 normal_format: str) -> tuple[AoImage, ...]:
     """The bent normal images: each component's texel means (as AO's), renormalised, stored 0.5 + 0.5 v."""
     parts = bent_components(bent, texels.samples.normals, texels.tangents, normal_format)
-    unstitched = dataclasses.replace(texels, seams=None)
-    channels = [ao_images(unstitched, 0.5 + 0.5 * parts[:, c], plan, padding) for c in range(3)]
     out = []
-    for images in zip(*channels):
-        v = np.stack([2.0 * image.values.astype(np.float64) - 1.0 for image in images], axis=-1)
+    for image in ao_images(dataclasses.replace(texels, seams=None), 0.5 + 0.5 * parts, plan, padding):
+        v = 2.0 * image.values.astype(np.float64) - 1.0
         length = np.linalg.norm(v, axis=-1, keepdims=True)
         v = np.where(length > 1e-6, v / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
-        out.append(AoImage((0.5 + 0.5 * v).astype(np.float32), images[0].covered))
+        out.append(AoImage((0.5 + 0.5 * v).astype(np.float32), image.covered))
     return tuple(out)

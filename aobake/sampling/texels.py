@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aobake.core import budget
 from aobake.core.jit import njit, prange, row_bands
 from aobake.io.scene import Scene
 from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
+from aobake.sampling.layout import check_texture_memory
 from aobake.sampling.seams import Seams, find_seams, stitched
 from aobake.sampling.vertices import Samples
 from aobake.sampling.uv import UvPlan
@@ -146,27 +146,6 @@ def _join(arrays: list) -> np.ndarray:
     return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
 
-def check_texture_memory(plan: UvPlan, supersample: int) -> None:
-    """Estimate the texture stage's memory from the UV area each image's triangles cover; refuse if too much."""
-    texels = samples = 0.0
-    for group in plan.groups:
-        area = 0.0
-        for i in group.parts:
-            t = plan.layouts[i].tri_uv
-            e0, e1 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-            area += 0.5 * float(np.nansum(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])))
-        size = group.width * group.height
-        texels += size
-        samples += min(1.0, 1.2 * area) * size * supersample ** 2  # +20%: conservative edges, overlaps
-    needed = samples * budget.BYTES_PER_TEXEL_SAMPLE + texels * budget.BYTES_PER_TEXEL
-    factor = budget.fits_factor(needed)
-    size = max(g.width for g in plan.groups) if plan.groups else 0
-    smaller = 1 << max(3, int(np.floor(np.log2(max(size / np.sqrt(factor), 1)))))
-    advice = (f"use --supersample {max(1, int(supersample / np.sqrt(factor)))}" if supersample > 1 else
-              f"use --texture {smaller} or smaller")
-    budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)
-
-
 def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int):
     """(keep mask, weight) of hits at flat ``sample`` indices (``row`` to a sample row, ``n`` x ``n`` to a
     texel ``width`` texels wide): the rows at their sample's minimum distance are kept, and weigh
@@ -253,24 +232,28 @@ def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
-    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels, stitched
-    along smooth seams (``sampling.seams``)."""
+    """The AO images: texel means of ``ao`` (one value per sample; or (N, C): images (H, W, C), the
+    covered texels' nearest found once for all channels), dilated by ``padding`` texels, stitched along smooth
+    seams (``sampling.seams``)."""
+    ao = np.asarray(ao, np.float64)
     out = []
     for g, group in enumerate(plan.groups):
-        values = np.zeros((group.height, group.width))
-        weight = np.zeros((group.height, group.width))
-        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g,
-                    row_bands(group.height, group.width), values, weight)
-        covered = weight > 0.5
-        if covered.any() and not covered.all():
-            d2, iy, ix = nearest_covered(covered)
-            image = np.empty((group.height, group.width), np.float32)
-            _dilate(values, weight, d2, iy, ix, padding * padding, image)
-        else:
-            image = _means(values, weight)
-        if texels.seams is not None:
-            image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
-        out.append(AoImage(image, covered))
+        images, nearest = [], None
+        for values in ao.reshape(len(ao), -1).T:
+            total, weight = np.zeros((group.height, group.width)), np.zeros((group.height, group.width))
+            _texel_sums(texels.image, texels.texel, texels.weight, np.ascontiguousarray(values), g,
+                        row_bands(group.height, group.width), total, weight)
+            covered = weight > 0.5
+            if covered.any() and not covered.all():
+                nearest = nearest or nearest_covered(covered)
+                image = np.empty((group.height, group.width), np.float32)
+                _dilate(total, weight, *nearest, padding * padding, image)
+            else:
+                image = _means(total, weight)
+            if texels.seams is not None:
+                image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
+            images.append(image)
+        out.append(AoImage(images[0] if ao.ndim == 1 else np.stack(images, axis=-1), covered))
     return tuple(out)
 
 
