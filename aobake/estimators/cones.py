@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core.jit import njit, prange
-from aobake.estimators.base import AoResult, unit_or, wants
+from aobake.estimators.base import AoResult, wants
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
@@ -127,13 +127,36 @@ def bent_normals(dirs: np.ndarray, visible: np.ndarray, weights: np.ndarray, axe
                  normals: np.ndarray) -> np.ndarray:
     """(N, 3) unit bent normals: sum_k c_k V_k (w_k - m), m the tangential part of the axes' mean (so that
     all cones open give the normal), normalised; the normal where every cone is shut.  ``dirs`` (C, N, 3)
-    world cone axes about ``normals``, ``visible`` (C, N), ``weights`` (C,), ``axes`` (C, 3) local."""
-    shares = weights[:, None] * visible  # (C, N)
-    total = np.einsum("kn,kni->ni", shares, dirs)
-    # m in world space: the weighted mean of the world axes less its part along the normal (no frame needed)
-    offset = np.einsum("k,kni->ni", weights, dirs) - (weights @ axes)[2] * normals
-    total -= shares.sum(axis=0)[:, None] * offset
-    return unit_or(total, normals)
+    world cone axes about ``normals``, ``visible`` (C, N), ``weights`` (C,), ``axes`` (C, 3) local.
+    m in world space is the weighted mean of the world axes less its part along the normal (no frame
+    needed).  One compiled pass (numpy's einsums took 0.27 s of a 1M-texel bake's 0.3 s here)."""
+    out = np.empty((dirs.shape[1], 3))
+    _bent_kernel(np.ascontiguousarray(dirs, np.float64), np.ascontiguousarray(visible, np.float64),
+                 np.asarray(weights, np.float64), float((weights @ axes)[2]),
+                 np.ascontiguousarray(normals, np.float64), out)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _bent_kernel(dirs, visible, weights, lift, normals, out):
+    """out[i]: ``bent_normals``'s sum for sample i, normalised (the normal where it vanishes)."""
+    for i in prange(dirs.shape[1]):
+        total = np.zeros(3)
+        mean = np.zeros(3)
+        share_sum = 0.0
+        for k in range(dirs.shape[0]):
+            share = weights[k] * visible[k, i]
+            share_sum += share
+            for a in range(3):
+                total[a] += share * dirs[k, i, a]
+                mean[a] += weights[k] * dirs[k, i, a]
+        length = 0.0
+        for a in range(3):
+            total[a] -= share_sum * (mean[a] - lift * normals[i, a])
+            length += total[a] * total[a]
+        length = np.sqrt(length)
+        for a in range(3):
+            out[i, a] = total[a] / length if length > 1e-9 else normals[i, a]
 
 
 @njit(cache=True, parallel=True)

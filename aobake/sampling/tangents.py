@@ -122,7 +122,11 @@ def tangent_space(vectors: np.ndarray, normals: np.ndarray, tangents: np.ndarray
     made orthogonal to the unit ``normals`` (Gram-Schmidt), bitangent = w * cross(normal, tangent), as glTF
     and MikkTSpace's shaders build it."""
     t = tangents[:, :3] - normals * np.einsum("ni,ni->n", normals, tangents[:, :3])[:, None]
-    t = np.where(np.linalg.norm(t, axis=1, keepdims=True) > 1e-9, _unit(t), tangent_frame(normals)[0])
-    b = np.cross(normals, t) * np.where(tangents[:, 3:] < 0, -1.0, 1.0)
+    length = np.linalg.norm(t, axis=1, keepdims=True)
+    t /= np.maximum(length, 1e-300)
+    bad = np.flatnonzero(length[:, 0] <= 1e-9)  # a tangent along the normal: any in its plane
+    t[bad] = tangent_frame(normals[bad])[0]
+    b = np.cross(normals, t)
+    b[tangents[:, 3] < 0] *= -1.0
     return np.column_stack([np.einsum("ni,ni->n", vectors, t), np.einsum("ni,ni->n", vectors, b),
                             np.einsum("ni,ni->n", vectors, normals)])
