@@ -275,3 +275,17 @@ def test_a_two_sided_sheet_keeps_its_fronts_maps_and_no_thickness():
     normals = vertex_samples(baked.scene).normals[used]
     front = np.einsum("ni,ni->n", baked.vertex_bent[used], normals)
     assert (front > 0.99).mean() > 0.99  # a flat sheet alone, open all round: its front's normal
+
+
+def test_images_of_no_samples_one_or_three_channels():
+    from types import SimpleNamespace
+
+    from aobake.sampling.texels import TexelSamples, ao_images
+    from aobake.sampling.vertices import Samples
+
+    none = np.zeros(0, np.int64)
+    texels = TexelSamples(Samples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)), none, none.copy(),
+                          np.zeros(0))
+    plan = SimpleNamespace(groups=[SimpleNamespace(width=4, height=4, texcoord=0)])
+    assert ao_images(texels, np.zeros(0), plan, 2)[0].values.shape == (4, 4)
+    assert ao_images(texels, np.zeros((0, 3)), plan, 2)[0].values.shape == (4, 4, 3)

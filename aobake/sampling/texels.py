@@ -239,7 +239,7 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
     out = []
     for g, group in enumerate(plan.groups):
         images, nearest = [], None
-        for values in ao.reshape(len(ao), -1).T:
+        for values in (ao[:, None] if ao.ndim == 1 else ao).T:  # (an empty bake too: no reshape of 0 rows)
             total, weight = np.zeros((group.height, group.width)), np.zeros((group.height, group.width))
             _texel_sums(texels.image, texels.texel, texels.weight, np.ascontiguousarray(values), g,
                         row_bands(group.height, group.width), total, weight)
