@@ -14,6 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = Path(os.environ.get("AOBAKE_ASSETS", ROOT.parent / "shared" / "assets"))
 VALIDATOR = ROOT / "tools" / "validator"
+MIKKTSPACE = ROOT / "tools" / "mikktspace"
 VIEWER = ROOT / "tools" / "viewer"  # three.js in a headless Chromium (tests/test_web_viewer.py)
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
@@ -35,6 +36,12 @@ def ensure_validator() -> str | None:
     """Install tools/validator's pinned gltf-validator (``npm ci``) if it is missing; None when it is
     there, else why not (the validator tests skip with that reason, or fail in CI)."""
     return _npm_ci(VALIDATOR, "gltf-validator", "the glTF validator")
+
+
+def ensure_mikktspace() -> str | None:
+    """Install tools/mikktspace's pinned reference MikkTSpace (the npm build of mikktspace.c), as the
+    validator: the oracle of tests/test_tangents.py."""
+    return _npm_ci(MIKKTSPACE, "mikktspace", "the MikkTSpace reference")
 
 
 def ensure_viewer() -> str | None:
@@ -75,15 +82,21 @@ def asset(name: str) -> Path:
     return path
 
 
-def validate(*paths: Path) -> list[dict]:
-    """Run the official Khronos glTF validator; returns one report per file."""
+def node_for(missing: str | None, what: str) -> str:
+    """The node executable for a pinned npm tool (``missing``: its ``ensure_*``'s answer); the test skips
+    (fails in CI) where node or the tool is missing, saying ``what`` can't run."""
     node = shutil.which("node")
-    missing = ensure_validator()
     if node is None or missing:
-        message = f"gltf-validator not installed ({missing})"
+        message = f"{what} can't run ({missing})"
         if IN_CI:
             pytest.fail(message)
         pytest.skip(message)
+    return node
+
+
+def validate(*paths: Path) -> list[dict]:
+    """Run the official Khronos glTF validator; returns one report per file."""
+    node = node_for(ensure_validator(), "gltf-validator")
     out = subprocess.run([node, str(VALIDATOR / "validate.mjs"), *map(str, paths)], capture_output=True,
                          text=True, check=True, timeout=300)
     return json.loads(out.stdout)
@@ -137,7 +150,7 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
     """A small .glb from plain arrays.
 
     primitives: one dict per primitive (each its own mesh): vertices (n, 3), faces (f, 3),
-                optional normals, uv (n, 2) as TEXCOORD_0, uv1 as TEXCOORD_1, material index.
+                optional normals, uv (n, 2) as TEXCOORD_0, uv1 as TEXCOORD_1, tangents (n, 4), material index.
     materials:  pygltflib.Material objects.
     nodes:      (mesh index, translation) pairs; default one node per mesh at the origin.
     """
@@ -148,7 +161,7 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
 
     def add(data, target):
         data = np.ascontiguousarray(data)
-        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3"}[1 if data.ndim == 1 else data.shape[1]]
+        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[1 if data.ndim == 1 else data.shape[1]]
         comp = pygltflib.UNSIGNED_INT if data.dtype.kind == "u" else pygltflib.FLOAT
         while len(blob) % 4:
             blob.append(0)
@@ -170,6 +183,8 @@ def write_gltf(path, primitives, materials=(), nodes=None, extensions_used=()):
             attrs.NORMAL = add(np.asarray(prim["normals"], np.float32), pygltflib.ARRAY_BUFFER)
         if prim.get("uv") is not None:
             attrs.TEXCOORD_0 = add(np.asarray(prim["uv"], np.float32), pygltflib.ARRAY_BUFFER)
+        if prim.get("tangents") is not None:
+            attrs.TANGENT = add(np.asarray(prim["tangents"], np.float32), pygltflib.ARRAY_BUFFER)
         if prim.get("uv1") is not None:
             attrs.TEXCOORD_1 = add(np.asarray(prim["uv1"], np.float32), pygltflib.ARRAY_BUFFER)
         indices = add(np.asarray(prim["faces"], np.uint32).ravel(), pygltflib.ELEMENT_ARRAY_BUFFER)

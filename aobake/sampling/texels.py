@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aobake.core import budget
 from aobake.core.jit import njit, prange, row_bands
 from aobake.io.scene import Scene
 from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
+from aobake.sampling.layout import check_texture_memory
 from aobake.sampling.seams import Seams, find_seams, stitched
 from aobake.sampling.vertices import Samples
 from aobake.sampling.uv import UvPlan
@@ -42,6 +42,8 @@ class TexelSamples:
     texel:   (N,) int64 flat texel index (row * width + column) in that image.
     weight:  (N,) float64 share of the texel; weights of one covered texel sum to 1.
     seams:   the smooth UV seams of the images, where their maps are stitched (``sampling.seams``).
+    tangents: (N, 4) each sample's MikkTSpace tangent (unit xyz, w = +-1) on its image's UVs
+             (``sampling.tangents``), for tangent-space maps; None unless asked for.
     """
 
     samples: Samples
@@ -49,6 +51,7 @@ class TexelSamples:
     texel: np.ndarray
     weight: np.ndarray
     seams: Seams | None = None
+    tangents: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for arr in (self.image, self.texel, self.weight):
@@ -63,8 +66,10 @@ class AoImage:
     covered: np.ndarray
 
 
-def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1) -> TexelSamples:
-    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3).
+def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1,
+                  tangents: bool = False) -> TexelSamples:
+    """Samples at the texels of every image in ``plan``; probe normals interpolate ``vertex_normals`` (V, 3);
+    with ``tangents``, their MikkTSpace tangents too (``TexelSamples.tangents``).
 
     Refused (``ResourceError``) before rasterising when the samples would not fit in memory.
     """
@@ -72,7 +77,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     face_normals = scene.face_cross()
     length = np.linalg.norm(face_normals, axis=1, keepdims=True)
     face_normals = np.divide(face_normals, length, out=np.zeros_like(face_normals), where=length > 0)
-    out = []  # per image: (points, normals, active, image, texel, weight, part)
+    out, frames = [], []  # per image: (points, normals, active, image, texel, weight, part); (tangents)
     for g, group in enumerate(plan.groups):
         if not group.parts:
             continue
@@ -89,6 +94,7 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
         kept = len(rows)
         points, normals, active = np.empty((kept, 3)), np.empty((kept, 3)), np.empty(kept, np.bool_)
         part_of, texel, weight = np.empty(kept, np.int64), np.empty(kept, np.int64), np.empty(kept)
+        frame = np.empty((kept, 4)) if tangents else None
         for k, i in enumerate(group.parts):
             part, layout = scene.parts[i], plan.layouts[i]
             mine = slice(starts[k], starts[k + 1])
@@ -98,6 +104,10 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
                         layout.tri_face, part.vertex_offset + layout.vertex_map[layout.faces], scene.vertices,
                         vertex_normals, flat, points[mine], normals[mine], active[mine], texel[mine], weight[mine])
             part_of[mine] = i
+            if tangents:
+                frame[mine] = _tangents_at(scene, part, layout, vertex_normals, rows[mine], hits, hit_weight, tri,
+                                           n, row, group.width, first[k], group.texcoord)
+        frames.append(frame)
         del hits, keep, hit_weight, rows
         out.append((points, normals, active, np.full(kept, g, np.int64), texel, weight, part_of))
     if not out:
@@ -107,33 +117,33 @@ def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supers
     seams = find_seams(scene, plan, vertex_normals)
     smooth = seams.smooth
     seams = Seams(seams.image[smooth], seams.uv[smooth], smooth[smooth])
-    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight, seams)
+    return TexelSamples(Samples(points, normals, active, part=part_of), image, texel, weight, seams,
+                        _join(frames) if tangents else None)
+
+
+def _tangents_at(scene, part, layout, vertex_normals, rows, hits, hit_weight, tri, n, row, width, first, texcoord):
+    """(m, 4) the tangents (``sampling.tangents``: the file's on its UV set ``texcoord``, or MikkTSpace's) of ``part``
+    on ``layout``'s UVs at its kept hits
+    ``rows``: the corners' tangents interpolated as the normals are (``_surface_at``, other outputs dropped),
+    w the face's (its three corners share it)."""
+    from aobake.sampling.tangents import corner_tangents
+
+    corners = corner_tangents(scene, part, layout, vertex_normals, texcoord).reshape(-1, 4)
+    index = np.arange(len(corners)).reshape(-1, 3)
+    m = len(rows)
+    xyz, sign, p = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    for values, target in ((corners[:, :3], xyz), (np.pad(corners[:, 3:], ((0, 0), (0, 2))), sign)):
+        values = np.ascontiguousarray(values)
+        _surface_at(rows, hits.tri, hits.sample, hit_weight, tri, n, row, width, first, layout.tri_face, index, values,
+                    values, np.zeros((len(index), 3)), p, target, np.empty(m, np.bool_), np.empty(m, np.int64),
+                    np.empty(m))
+    out = np.column_stack([xyz, np.where(sign[:, 0] < 0, -1.0, 1.0)])
+    return out
 
 
 def _join(arrays: list) -> np.ndarray:
     """``np.concatenate(arrays)``, without the copy for a single array."""
     return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-
-
-def check_texture_memory(plan: UvPlan, supersample: int) -> None:
-    """Estimate the texture stage's memory from the UV area each image's triangles cover; refuse if too much."""
-    texels = samples = 0.0
-    for group in plan.groups:
-        area = 0.0
-        for i in group.parts:
-            t = plan.layouts[i].tri_uv
-            e0, e1 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-            area += 0.5 * float(np.nansum(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0])))
-        size = group.width * group.height
-        texels += size
-        samples += min(1.0, 1.2 * area) * size * supersample ** 2  # +20%: conservative edges, overlaps
-    needed = samples * budget.BYTES_PER_TEXEL_SAMPLE + texels * budget.BYTES_PER_TEXEL
-    factor = budget.fits_factor(needed)
-    size = max(g.width for g in plan.groups) if plan.groups else 0
-    smaller = 1 << max(3, int(np.floor(np.log2(max(size / np.sqrt(factor), 1)))))
-    advice = (f"use --supersample {max(1, int(supersample / np.sqrt(factor)))}" if supersample > 1 else
-              f"use --texture {smaller} or smaller")
-    budget.require(needed, f"a {size}^2 texture bake ({samples:,.0f} samples)", advice)
 
 
 def _nearest(sample: np.ndarray, dist: np.ndarray, row: int, n: int, width: int):
@@ -222,24 +232,28 @@ def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first
 
 
 def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
-    """The AO images: texel means of ``ao`` (one value per sample), dilated by ``padding`` texels, stitched
-    along smooth seams (``sampling.seams``)."""
+    """The AO images: texel means of ``ao`` (one value per sample; or (N, C): images (H, W, C), the
+    covered texels' nearest found once for all channels), dilated by ``padding`` texels, stitched along smooth
+    seams (``sampling.seams``)."""
+    ao = np.asarray(ao, np.float64)
     out = []
     for g, group in enumerate(plan.groups):
-        values = np.zeros((group.height, group.width))
-        weight = np.zeros((group.height, group.width))
-        _texel_sums(texels.image, texels.texel, texels.weight, np.asarray(ao, np.float64), g,
-                    row_bands(group.height, group.width), values, weight)
-        covered = weight > 0.5
-        if covered.any() and not covered.all():
-            d2, iy, ix = nearest_covered(covered)
-            image = np.empty((group.height, group.width), np.float32)
-            _dilate(values, weight, d2, iy, ix, padding * padding, image)
-        else:
-            image = _means(values, weight)
-        if texels.seams is not None:
-            image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
-        out.append(AoImage(image, covered))
+        images, nearest = [], None
+        for values in (ao[:, None] if ao.ndim == 1 else ao).T:  # (an empty bake too: no reshape of 0 rows)
+            total, weight = np.zeros((group.height, group.width)), np.zeros((group.height, group.width))
+            _texel_sums(texels.image, texels.texel, texels.weight, np.ascontiguousarray(values), g,
+                        row_bands(group.height, group.width), total, weight)
+            covered = weight > 0.5
+            if covered.any() and not covered.all():
+                nearest = nearest or nearest_covered(covered)
+                image = np.empty((group.height, group.width), np.float32)
+                _dilate(total, weight, *nearest, padding * padding, image)
+            else:
+                image = _means(total, weight)
+            if texels.seams is not None:
+                image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
+            images.append(image)
+        out.append(AoImage(images[0] if ao.ndim == 1 else np.stack(images, axis=-1), covered))
     return tuple(out)
 
 

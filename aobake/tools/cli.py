@@ -17,6 +17,7 @@ from click.core import ParameterSource
 
 from aobake.core import registry
 from aobake.core.version import __version__
+from aobake.core.checks import NORMAL_FORMATS
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
@@ -165,6 +166,14 @@ def main():
 @click.option("--miss-map", type=click.Path(path_type=Path), default=None, metavar="PNG",
               help="High-to-low texture bakes: write where the projection hit (grey), fell back (yellow) or "
                    "missed (red).")
+@click.option("--maps", default="ao", show_default=True, metavar="ao[,bent-normal][,thickness]",
+              help="What to bake: AO, and beside it bent normals and thickness (each computed only when named; "
+                   "see docs/maps.md).")
+@click.option("--normal-format", type=click.Choice(NORMAL_FORMATS), default=DEFAULTS.normal_format,
+              show_default=True, help="A bent normal map's space: tangent space with +Y green (opengl, glTF's), "
+                                      "green flipped (directx), or the scene's own axes (object).")
+@click.option("--thickness-distance", type=click.FloatRange(0, None, min_open=True), default=None, metavar="DIST",
+              help="How far thickness rays reach, world units; the map's white. [default: the AO radius]")
 @click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
               help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
@@ -362,8 +371,10 @@ def bench(input, texture, reference_rays, quick, plot, json_out):
               help=f"Comma-separated views, from: {', '.join(VIEWS)}.")
 @click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis for the sky light and the framing.")
+@click.option("--map", "map_name", type=click.Choice(("ao", "bent-normal", "thickness")), default="ao",
+              show_default=True, help="The map the first panel shows (a bake with --maps wrote it).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was rendered as JSON.")
-def preview(input, output, compare, size, views, up, as_json):
+def preview(input, output, compare, size, views, up, map_name, as_json):
     """Render what a viewer shows of INPUT: AO alone, sky light and back light without and with AO.
 
     AO is read as a viewer reads it: the material's occlusionTexture through its
@@ -374,6 +385,7 @@ def preview(input, output, compare, size, views, up, as_json):
       aobake preview baked.glb -o baked.png
       aobake preview model.glb -o compare.png --compare reference.glb
       aobake preview baked.glb -o big.png --size 1024 --views front,side
+      aobake preview baked.glb -o thick.png --map thickness
     """
     from aobake.tools.preview import preview as render_preview
 
@@ -383,7 +395,10 @@ def preview(input, output, compare, size, views, up, as_json):
         raise click.UsageError(f"--views {views!r}: give 1 to {len(VIEWS)} of {', '.join(VIEWS)}")
     try:
         settings = DEFAULTS.replace(up=up)
-        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare)
+        if map_name != "ao" and compare:
+            raise click.UsageError("--map shows one file's map; --compare compares AO: drop one of them")
+        stats = render_preview(input, output, views=names, size=size, up=settings.up_vector, compare=compare,
+                               map=map_name)
     except AobakeError as exc:
         fail(exc)
     if as_json:
@@ -442,8 +457,9 @@ def flag_conflict(explicit: set[str], flags: dict, quality: str | None = None) -
         return "--hidden-rays is for the estimators that read a field; --method raytrace traces every sample"
     if "probes" in explicit and flags.get("method") in ("raytrace", "cones"):
         return f"--probes is calcAO's, and --method {flags['method']} is another estimator: drop one of them"
+    bent = "bent-normal" in str(flags.get("maps", ""))  # (with calcAO the cones make the bent normals)
     for field in ("cones", "cone_steps", "fit_rays"):
-        if field in explicit and flags.get("method") != "cones":
+        if field in explicit and flags.get("method") != "cones" and not (bent and field != "fit_rays"):
             return f"{name(field)} applies to --method cones: add it, or drop {name(field)}"
     if "channel" in explicit and flags.get("pack_into") is None:
         return "--channel names the channel of --pack-into IMAGE: add it, or drop --channel"
