@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
+from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
 from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_uniforms
 
 TEXEL_THICKNESS_RAYS = 16   # per texel (each texel's rays differ; the map averages neighbours)
@@ -64,18 +64,8 @@ def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         dirs = cosine_directions(inward, rays, np.random.default_rng(seed), np.float32, uniforms).reshape(-1, 3)
         origins = np.repeat((points[idx] - center + inward * (OFFSET * distance)).astype(np.float32), rays, axis=0)
         origins += dirs * np.float32(NEAR * distance)
-        reach = _first_hits(scene, origins, dirs)
+        _, _, reach = first_hits(scene, origins, dirs)  # (inf where the ray meets nothing at any distance)
         reach = np.where(np.isfinite(reach), np.minimum(reach, distance), 0.0)
         out[idx] = reach.reshape(-1, rays).mean(axis=1) / distance
     return out
 
-
-def _first_hits(scene, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """The distance along each ray to its first hit, at any distance (inf where it meets nothing)."""
-    reach = np.empty(len(origins))
-
-    def block(rows):
-        hit = scene.run(origins[rows], dirs[rows], output=1)
-        reach[rows] = np.where(np.asarray(hit["geomID"]) != -1, np.asarray(hit["tfar"], np.float64), np.inf)
-    in_threads(len(origins), block)
-    return reach

@@ -17,6 +17,7 @@ NEAR = 1e-6    # and count hits from this fraction of R along the ray: a ray tha
                # where faces of other parts meet flat, as at the foot of a sheet) does not hit it at t = 0
 
 
+UNBOUNDED = 1e37  # a ray's length where it has none (embreex's own default)
 _LAST = Kept()  # the (scene, center) built last (geometry.closest keeps its tree alike)
 
 
@@ -142,6 +143,26 @@ def _loaded_embree() -> str | None:
     except OSError:
         pass
     return None
+
+
+def first_hits(scene, origins, directions, limit=UNBOUNDED):
+    """(triangle or -1, (u, v), distance or inf) of the first hit of each ray from ``origins`` along unit
+    ``directions`` (centred coordinates), at most ``limit`` (a scalar or one per ray) long, in blocks on
+    every core (``in_threads``): the projection's rays and thickness's."""
+    n = len(origins)
+    origins, directions = np.array(origins, np.float32), np.array(directions, np.float32)
+    limit = np.array(np.broadcast_to(np.asarray(limit, np.float32), (n,)))  # (embreex writes into it)
+    face, uv, distance = np.empty(n, np.int64), np.empty((n, 2)), np.empty(n)
+
+    def block(rows):
+        res = scene.run(np.ascontiguousarray(origins[rows]), np.ascontiguousarray(directions[rows]),
+                        dists=np.ascontiguousarray(limit[rows]), output=1)
+        face[rows] = res["primID"]
+        uv[rows, 0], uv[rows, 1] = res["u"], res["v"]
+        distance[rows] = np.where(face[rows] >= 0, res["tfar"], np.inf)
+
+    in_threads(n, block)
+    return face, uv, distance
 
 
 def in_threads(n: int, block) -> None:

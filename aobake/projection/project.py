@@ -26,7 +26,7 @@ import numpy as np
 
 from aobake.core.jit import njit, prange
 from aobake.geometry.closest import closest_points
-from aobake.geometry.rays import embree_scene, in_threads
+from aobake.geometry.rays import embree_scene, first_hits
 from aobake.io.scene import Scene
 from aobake.sampling.vertices import Samples, face_area_normals
 
@@ -149,8 +149,8 @@ def _landing(points, face, bary, found, vertices, faces, vertex_normals, face_cr
 def _cast(scene, points, directions, front, back, cage):
     """(face index or -1, (u, v) barycentrics) of each sample's ray hit."""
     if cage is None:
-        ahead = _first_hit(scene, points, directions, front)
-        behind = _first_hit(scene, points, -directions, back)
+        ahead = first_hits(scene, points, directions, front)
+        behind = first_hits(scene, points, -directions, back)
         use_behind = ((behind[2] < ahead[2]) & (behind[0] >= 0)) | (ahead[0] < 0)
         face = np.where(use_behind, behind[0], ahead[0])
         uv = np.where(use_behind[:, None], behind[1], ahead[1])
@@ -160,27 +160,8 @@ def _cast(scene, points, directions, front, back, cage):
     flat = length <= 1e-12 * max(1.0, float(np.abs(points).max(initial=0.0)))
     origins = np.where(flat[:, None], points + front * directions, cage)
     dirs = np.where(flat[:, None], -directions, toward / np.maximum(length, 1e-300)[:, None])
-    face, uv, _ = _first_hit(scene, origins, dirs, np.where(flat, front, length) + back)
+    face, uv, _ = first_hits(scene, origins, dirs, np.where(flat, front, length) + back)
     return face, uv
-
-
-def _first_hit(scene, origins, directions, limit):
-    """(face or -1, (u, v), distance or inf) of rays from ``origins`` along unit ``directions``, at most
-    ``limit`` (a scalar or one per ray) long, in blocks on every core (``rays.in_threads``)."""
-    n = len(origins)
-    origins, directions = np.array(origins, np.float32), np.array(directions, np.float32)
-    limit = np.array(np.broadcast_to(np.asarray(limit, np.float32), (n,)))  # (embreex writes into it)
-    face, uv, distance = np.empty(n, np.int64), np.empty((n, 2)), np.empty(n)
-
-    def block(rows):
-        res = scene.run(np.ascontiguousarray(origins[rows]), np.ascontiguousarray(directions[rows]),
-                        dists=np.ascontiguousarray(limit[rows]), output=1)
-        face[rows] = res["primID"]
-        uv[rows, 0], uv[rows, 1] = res["u"], res["v"]
-        distance[rows] = np.where(face[rows] >= 0, res["tfar"], np.inf)
-
-    in_threads(n, block)
-    return face, uv, distance
 
 
 def _nearest(vertices, faces, points, reach):
