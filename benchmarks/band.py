@@ -2,7 +2,9 @@
 searches, with every grid node searched and with the far odd nodes interpolated, the rule forced on every
 mesh (the bake applies it to dense meshes alone: ``band.dense_mesh``).
 
-    python benchmarks/band.py [--assets ../shared/assets]
+    python benchmarks/band.py [--assets ../shared/assets] [--large]
+
+``--large`` adds the 1.1M bunny (dense: there the forced rule is the one a bake applies).
 
 Per-vertex bake, default settings (R = 10% of the diagonal, cell R/12); error in 8-bit steps (x 255), as
 benchmarks/grid_error.py; ``searched``: the exact distance searches the grid took; seconds: the grid's build
@@ -53,10 +55,11 @@ def run(scene, interpolate: bool) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
+    ap.add_argument("--large", action="store_true", help="also the 1.1M bunny (minutes: its exact reference)")
     args = ap.parse_args()
     print(f"{'asset':28s} {'dense':>5s} | every node searched: {'mean':>5s} {'p99':>5s} {'searched':>9s} {'s':>5s} | "
           f"far nodes interpolated: {'mean':>5s} {'p99':>5s} {'searched':>9s} {'s':>5s}")
-    for name in ASSETS:
+    for name in ASSETS + (["derived/stanford-bunny_subdiv2_1.1M.ply"] if args.large else []):
         scene = load_scene(args.assets / name)
         exact = exact_module.ExactSdf(scene.vertices, scene.faces)
         dense = band.dense_mesh(exact, 0.1 * scene.diagonal / 12)

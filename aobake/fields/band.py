@@ -38,6 +38,7 @@ from aobake.fields.signs import _mark_sign_nodes, grid_signs
 FAR_CELLS = 6.0        # an odd node is interpolated where all its even neighbours are this many cells from surfaces
 SPREAD_CELLS = 4.0     # and their closest points lie within this many cells of each other (one smooth sheet)
 DENSE_TRIANGLES = 40.0  # a dense mesh: this many triangles (or more) in a cell's area, on the mean
+SURVEYED = 65536       # triangles, evenly spread, whose mean area ``dense_mesh`` takes (not 17.8M cross products)
 MIN_NODES = 65536      # grids of fewer nodes are computed exactly (the interpolation's bookkeeping would not pay)
 
 
@@ -45,7 +46,7 @@ def dense_mesh(exact: ExactSdf, cell: float) -> bool:
     """Whether ``exact``'s triangles are small against ``cell``: ``DENSE_TRIANGLES`` or more in a cell's area."""
     if not len(exact.faces):
         return False
-    v, f = exact.vertices, exact.faces
+    v, f = exact.vertices, exact.faces[::max(1, len(exact.faces) // SURVEYED)]  # (the mean of a spread sample)
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum()
     return area > 0 and len(f) * cell * cell / area >= DENSE_TRIANGLES
 
