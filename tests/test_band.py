@@ -114,3 +114,29 @@ def test_signs_where_two_dense_sheets_face_each_other(monkeypatch):
     assert (np.sign(values) == np.sign(truth)).all()
     # the medial plane between the sheets, where the distance folds, is searched: no fold averaged away
     assert np.abs(values - truth).max() < cell / 4
+
+
+def test_a_real_scans_ao_through_the_band_is_the_exact_bands(monkeypatch):
+    # igea (a real scan, 269k triangles; the rule forced, as benchmarks/band.py does): calcAO through its
+    # default grid (R/12) with the far nodes interpolated against the same grid with every node searched
+    from aobake.estimators.calcao import calc_ao
+    from aobake.io.load import load_scene
+    from aobake.sampling.vertices import vertex_samples
+
+    from conftest import asset
+
+    scene = load_scene(asset("igea.ply"))
+    samples = vertex_samples(scene)
+    points, normals = samples.points[::4], samples.normals[::4]
+    radius = 0.1 * scene.diagonal
+    exact = ExactSdf(scene.vertices, scene.faces)
+    monkeypatch.setattr(band, "DENSE_TRIANGLES", 0.0)
+    ao = {}
+    for interpolate in (False, True):
+        monkeypatch.setattr(band, "MIN_NODES", 0 if interpolate else 1 << 62)
+        searched = exact.queries
+        grid = build_grid(exact, points, normals, tap_heights(radius, 5), radius / 12)
+        ao[interpolate] = (calc_ao(grid, points, normals, radius).ao, exact.queries - searched)
+    off = np.abs(ao[True][0] - ao[False][0])
+    assert ao[True][1] < 0.8 * ao[False][1]  # (the far nodes were interpolated)
+    assert off.mean() < 0.5 / 255 and off.max() < 0.03, (off.mean(), off.max())

@@ -62,7 +62,8 @@ def _attach(scene, vertices: np.ndarray, faces: np.ndarray) -> bool:
     before the handle is used, and the library is the very one embreex loaded."""
     lib = _library()
     handle = _scene_handle(scene) if lib is not None else None
-    if handle is None or len(vertices) >= 2 ** 32 or faces.max(initial=0) >= len(vertices):
+    if (handle is None or len(vertices) >= 2 ** 32 or faces.max(initial=0) >= len(vertices)
+            or faces.min(initial=0) < 0):
         return False
     import ctypes
 
