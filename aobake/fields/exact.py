@@ -3,20 +3,24 @@
 Sign convention (owned here): negative inside.  The sign comes from the generalized winding number
 (libigl's fast winding number): a point is inside where |w| > 1/2.  That stays right on open meshes,
 triangle soups, overlapping parts and inside-out shells (|w| ignores orientation), where ray parity and
-pseudo-normal signs break.  Distances are exact double precision point-mesh distances (libigl's AABB
+pseudo-normal signs break.  On one large closed shell, where w is an integer, it is counted exactly by
+ray crossings instead (``fields.crossings``: no tree of its own).  Distances are exact double precision point-mesh distances (libigl's AABB
 tree, or fcpw's bounded closest-point search where a bound is known).  Coordinates are shifted to the
 scene's centre first, so far-from-origin assets keep their precision.
 """
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 
 import igl
 import numpy as np
 
+from aobake.fields import crossings
 from aobake.geometry.bounds import row_bounds
 from aobake.geometry.closest import ClosestPoints, closest_points
+from aobake.geometry.rays import embree_scene
 
 CHUNK = 1 << 20  # points per libigl call: bounds temporary memory (~100 MB)
 FAR = 1e30       # the distance where there is no occluder at all (finite, so 0 * FAR stays 0)
@@ -38,8 +42,9 @@ class ExactSdf:
         each in a thread of its own, while the caller goes on (marking a grid's cells): both libraries
         release the GIL, and each tree is waited for where it is first used.  ``closest``: what builds the
         band's bounded closest-point search from (vertices, faces) (default ``geometry.closest.closest_points``,
-        fcpw); ``winding``: what builds the winding number's from (vertices, solid faces) (default libigl's
-        ``FastWindingNumberBVH``).  The CUDA backend's both run on the GPU."""
+        fcpw); ``winding``: what builds the winding number's from (vertices, solid faces) (default: ray crossings
+        in the mesh's Embree scene for one large closed shell, ``fields.crossings``; libigl's
+        ``FastWindingNumberBVH`` for anything else).  The CUDA backend's both run on the GPU."""
         self.center = row_bounds(vertices).mean(axis=0) if len(vertices) else np.zeros(3)
         self.vertices = np.ascontiguousarray(vertices - self.center, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
@@ -51,8 +56,10 @@ class ExactSdf:
         self._closest = closest or closest_points
         self._fcpw = _Built(self._closest, self.vertices, self.faces, when="thread" if band else "first use") \
             if len(self.faces) else None
-        self._winding = (_Built(winding or _libigl_winding, self.vertices, self.solid,
-                                 when="thread" if band else "now")
+        whole = self.solid is self.faces or (self.solid.shape == self.faces.shape
+                                             and np.array_equal(self.solid, self.faces))
+        build = winding or functools.partial(_default_winding, vertices if whole else None, self.center)
+        self._winding = (_Built(build, self.vertices, self.solid, when="thread" if band else "now")
                          if len(self.solid) else None)
 
     @property
@@ -186,6 +193,17 @@ def inside_sign(w: np.ndarray) -> np.ndarray:
 def exact_field(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, settings) -> ExactSdf:
     """The field "exact" (registry.FIELDS): the exact SDF itself, read at every tap."""
     return exact
+
+
+def _default_winding(world: np.ndarray | None, center: np.ndarray, vertices: np.ndarray, faces: np.ndarray):
+    """The winding number's tree of the solid (``vertices``, ``world`` shifted by ``-center``): ray
+    crossings in the Embree scene of ``world`` for one closed shell of ``crossings.MIN_TRIANGLES`` or more,
+    where the solid is all the field's triangles (``world`` given: the scene the projection and the hidden
+    samples' rays trace, built once), else libigl's."""
+    if world is not None and len(faces) >= crossings.MIN_TRIANGLES and crossings.closed_shell(faces, len(vertices)):
+        extent = float(np.linalg.norm(np.subtract(*row_bounds(vertices)[::-1])))
+        return crossings.CrossingWinding(embree_scene(world, faces), center, extent)
+    return _libigl_winding(vertices, faces)
 
 
 def _libigl_winding(vertices: np.ndarray, faces: np.ndarray):
