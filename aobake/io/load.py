@@ -259,7 +259,8 @@ def _trimesh_geometries(path: Path, fmt: str):
         if isinstance(geom, trimesh.Trimesh):
             pos = np.asarray(geom.vertices, np.float64)
             tri = np.asarray(geom.faces, np.int64).reshape(-1, 3)
-            given = "vertex_normals" in geom._cache and fmt != "stl"
+            # (the cache's own dict: ``in geom._cache`` first hashes the whole mesh, 0.15 s on 1.6M triangles)
+            given = "vertex_normals" in getattr(geom._cache, "cache", geom._cache) and fmt != "stl"
             nrm = np.asarray(geom.vertex_normals, np.float64) if given else None
             uv = getattr(geom.visual, "uv", None)
             uv = np.asarray(uv, np.float64) if uv is not None and len(uv) == len(pos) else None
