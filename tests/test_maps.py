@@ -15,6 +15,7 @@ from aobake.core.errors import SettingsError
 from aobake.core.settings import BakeSettings
 from aobake.estimators import cones as cones_module
 from aobake.estimators import stage as stage_module
+from aobake.estimators import thickness as thickness_module
 from aobake.estimators.cones import cone_ao
 from aobake.estimators.raytrace import raytrace_ao
 from aobake.estimators.thickness import raytrace_thickness
@@ -122,7 +123,8 @@ def test_ao_alone_computes_no_map(monkeypatch):
     def never(*args, **kwargs):
         raise AssertionError("computed a map that was not asked for")
 
-    for module, name in ((cones_module, "bent_normals"), (stage_module, "raytrace_thickness"),
+    for module, name in ((cones_module, "bent_normals"), (stage_module, "bake_thickness"),
+                         (thickness_module, "field_thickness"), (thickness_module, "raytrace_thickness"),
                          (stage_module, "_cone_field"), (tangents_module, "corner_tangents")):
         monkeypatch.setattr(module, name, never)
     for method in ("auto", "cones"):
@@ -130,6 +132,9 @@ def test_ao_alone_computes_no_map(monkeypatch):
         assert baked.maps == {}
     with pytest.raises(AssertionError, match="not asked"):  # (the spies are where the maps are made)
         compute_ao(asset("Duck.glb"), method="cones", texture=64, maps=("ao", "bent-normal"))
+    for how in ({"method": "auto"}, {"method": "auto", "thickness_method": "rays"}):
+        with pytest.raises(AssertionError, match="not asked"):
+            compute_ao(asset("Duck.glb"), texture=64, maps=("ao", "thickness"), **how)
 
 
 def test_bad_maps_are_refused():
@@ -265,11 +270,15 @@ def test_preview_shows_each_map(tmp_path):
         preview(asset("Duck.glb"), tmp_path / "plain.png", views=("front",), size=64, map="thickness")
 
 
-def test_a_two_sided_sheet_keeps_its_fronts_maps_and_no_thickness():
-    baked = compute_ao(asset("alligator.obj"), maps=MAPS, two_sided="on", vertex_fit="point", up="+z")
+@pytest.mark.parametrize("thickness", ["field", "rays"])
+def test_a_two_sided_sheet_keeps_its_fronts_maps_and_no_thickness(thickness):
+    baked = compute_ao(asset("alligator.obj"), maps=MAPS, two_sided="on", vertex_fit="point", up="+z",
+                       thickness_method=thickness)
     used = baked.scene.used
     assert baked.report.counts["two_sided_samples"] > 0
-    assert np.abs(baked.vertex_thickness[used]).max() == 0  # a lone sheet bounds no inside
+    # a lone sheet bounds no inside: every ray escapes (0); the field behind it reads t cos(theta), a wall of
+    # no thickness (0 to rounding: t - d / cos(theta) at coordinates of 1000, 1e-8 of D)
+    assert np.abs(baked.vertex_thickness[used]).max() < 1e-6
     from aobake.sampling.vertices import vertex_samples
 
     normals = vertex_samples(baked.scene).normals[used]

@@ -13,6 +13,7 @@ from aobake.core.errors import SettingsError
 
 MAP_NAMES = ("ao", "bent-normal", "thickness")  # --maps: what a bake writes (AO is always baked)
 NORMAL_FORMATS = ("opengl", "directx", "object")  # --normal-format: a bent normal map's space and green
+THICKNESS_METHODS = ("auto", "field", "rays")  # --thickness-method: the field (auto: where one is read), or rays
 FLOORS = ("off", "auto")
 
 
@@ -69,8 +70,14 @@ def check_ranges(settings, ranges: dict, integers: tuple[str, ...]) -> None:
 
 def check_maps(settings) -> None:
     """Refuse map options without the map they shape: ``normal_format`` without "bent-normal",
-    ``thickness_distance`` without "thickness" (in ``settings.maps``)."""
+    ``thickness_distance`` and ``thickness_method`` without "thickness" (in ``settings.maps``); and field
+    thickness with the ray tracer, which builds no field."""
     if settings.normal_format != "opengl" and "bent-normal" not in settings.maps:
         raise SettingsError("--normal-format shapes the bent normal map: add --maps ao,bent-normal, or drop it")
     if settings.thickness_distance is not None and "thickness" not in settings.maps:
         raise SettingsError("--thickness-distance shapes the thickness map: add --maps ao,thickness, or drop it")
+    if settings.thickness_method != "auto" and "thickness" not in settings.maps:
+        raise SettingsError("--thickness-method shapes the thickness map: add --maps ao,thickness, or drop it")
+    if settings.thickness_method == "field" and settings.method == "raytrace":
+        raise SettingsError("--thickness-method field reads the distance field, which --method raytrace does not "
+                            "build: use --thickness-method rays (or auto), or another --method")

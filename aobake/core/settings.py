@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from aobake.core import registry
-from aobake.core.checks import NORMAL_FORMATS, check_maps, check_ranges, floor_value, maps_value
+from aobake.core.checks import NORMAL_FORMATS, THICKNESS_METHODS, check_maps, check_ranges, floor_value, maps_value
 from aobake.core.checks import choice as _choice
 from aobake.core.errors import SettingsError
 
@@ -164,8 +164,11 @@ class BakeSettings:
                      (docs/maps.md); each is computed only when named.
     normal_format:   a bent normal map's space: "opengl" (tangent space, +Y green: glTF's),
                      "directx" (tangent space, green flipped) or "object" (the scene's space).
-    thickness_distance: how far thickness rays reach, world units (``None``: the AO radius);
-                     the thickness map is the mean distance over it (1 = this thick or more).
+    thickness_distance: how far thickness reaches into the inside, world units (``None``: the AO
+                     radius); the thickness map is the mean distance over it (1 = this thick or more).
+    thickness_method: "field" (read from the distance field into the inside), "rays" (ray traced:
+                     the reference) or "auto" (the field where the estimator reads one: calcAO and
+                     the cones; rays with "raytrace").
     """
 
     radius: float | None = None
@@ -212,6 +215,7 @@ class BakeSettings:
     maps: tuple[str, ...] = ("ao",)
     normal_format: str = "opengl"
     thickness_distance: float | None = None
+    thickness_method: str = "auto"
 
     def __post_init__(self) -> None:
         check_ranges(self, RANGES, INTEGERS)
@@ -248,6 +252,7 @@ class BakeSettings:
         object.__setattr__(self, "floor", floor_value(self.floor))
         object.__setattr__(self, "maps", maps_value(self.maps))
         _choice("normal_format", self.normal_format, NORMAL_FORMATS)
+        _choice("thickness_method", self.thickness_method, THICKNESS_METHODS)
         check_maps(self)
         if self.probes not in PROBE_COUNTS:
             raise SettingsError(f"setting 'probes' = {self.probes!r} is not valid: pick one of "

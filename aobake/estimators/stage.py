@@ -16,8 +16,9 @@
   cones, the ray tracer); calcAO reads one line per probe and knows no direction, so with it the cones run
   for the bent normals alone, on a field of their own over the same exact SDF (the grid of their taps, as
   ``--method cones`` builds it), and calcAO's AO, from its own field, is bit for bit what it was.  The
-  hidden samples' bent normals are ray traced with their AO.  Thickness is
-  ray traced into the inside (``estimators.thickness``) whatever the estimator.
+  hidden samples' bent normals are ray traced with their AO.  Thickness is read from the field into the
+  inside with calcAO and the cones, traced with the ray tracer (``estimators.thickness``: the choice); the
+  hidden samples' thickness is ray traced, as their AO is.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.base import AoResult, Estimator, wants
 from aobake.estimators.cones import cone_ao
-from aobake.estimators.thickness import raytrace_thickness, thickness_distance, thickness_rays
+from aobake.estimators.thickness import bake_thickness
 from aobake.estimators.raytrace import lift_directions, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
@@ -44,17 +45,16 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
     its field can't see ray traced.  Samples of two-sided sheets (``occlusion.back``) get the mean of their
     front and back AO."""
     normals = samples.normals if occlusion.normals is None else occlusion.normals
-    front = _seen(estimator, occlusion, dataclasses.replace(samples, normals=normals), radius, settings)
+    front, hidden = _seen(estimator, occlusion, dataclasses.replace(samples, normals=normals), radius, settings)
     if wants(settings, "thickness"):
-        front = dataclasses.replace(front, thickness=raytrace_thickness(
-            occlusion.vertices, occlusion.occluders, samples.points, normals, thickness_distance(settings, radius),
-            thickness_rays(settings), samples.active, built=occlusion.rays))
+        front = dataclasses.replace(front, thickness=bake_thickness(occlusion, samples, normals, radius, settings,
+                                                                    hidden))
     back = occlusion.back
     if not len(back):
         return front
     behind = _seen(estimator, occlusion, dataclasses.replace(samples, points=samples.points[back],
                                                              normals=-normals[back], active=np.ones(len(back), bool),
-                                                             part=None), radius, ao_alone(settings))
+                                                             part=None), radius, ao_alone(settings))[0]
     ao = front.ao.copy()
     ao[back] = 0.5 * (ao[back] + behind.ao)
     return dataclasses.replace(front, ao=ao, evaluations=front.evaluations + behind.evaluations,
@@ -62,17 +62,19 @@ def evaluate(estimator: Estimator, occlusion, samples, radius: float, settings) 
                                fits=front.fits + behind.fits)
 
 
-def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> AoResult:
-    """``estimator``'s AO where its field sees the sample, the ray tracer's where it can't."""
+def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> tuple[AoResult, np.ndarray]:
+    """``estimator``'s AO where its field sees the sample, the ray tracer's where it can't; and the rows it
+    can't see (the hidden samples)."""
     rays = settings.hidden_rays if settings.hidden_rays is not None else \
         TEXEL_HIDDEN_RAYS if settings.texture else VERTEX_HIDDEN_RAYS
+    none = np.zeros(0, np.int64)
     if not rays or getattr(estimator, "sees_hidden", False) or occlusion.vertices is None:
-        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings)
+        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step
     rows = hidden_samples(occlusion.rays, occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
                           _candidates(occlusion.field, samples, first), radius, first)
     if not len(rows):
-        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings)
+        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     active = samples.active.copy()
     active[rows] = False  # the estimator skips them (and a fit to rays leaves them out)
     seen = dataclasses.replace(samples, active=active)
@@ -91,13 +93,13 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     ao = result.ao.copy()
     ao[rows] = traced
     return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
-                               hidden=result.hidden + len(rows))
+                               hidden=result.hidden + len(rows)), rows
 
 
 def ao_alone(settings):
     """``settings`` baking AO alone (no map beside it): the back sides of two-sided sheets keep the front's."""
-    return settings.replace(maps=("ao",), normal_format="opengl", thickness_distance=None) \
-        if len(settings.maps) > 1 else settings
+    return settings.replace(maps=("ao",), normal_format="opengl", thickness_distance=None,
+                            thickness_method="auto") if len(settings.maps) > 1 else settings
 
 
 def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) -> AoResult:

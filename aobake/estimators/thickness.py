@@ -1,4 +1,5 @@
-"""Thickness (``--maps thickness``): how far the inside reaches behind each sample, by rays (Embree).
+"""Thickness (``--maps thickness``): how far the inside reaches behind each sample; the ray version (Embree, the
+reference) here, the field version in ``estimators.field_thickness``, and the choice (``bake_thickness``).
 
 What Substance's "Thickness Map from Mesh" measures: from a point p with unit normal n, ``rays`` directions
 are drawn from the cosine-weighted lobe about the inward normal -n, each ray is cast into the inside, and the
@@ -17,18 +18,53 @@ The rays start just inside the surface (``OFFSET`` of D), and are drawn from a h
 (``raytrace.point_uniforms``): the two sides of a UV seam read the same points and get the same value.
 By default 16 stratified rays a texel and 64 a vertex (``THICKNESS_RAYS``); ``--method raytrace``'s
 ``--rays`` with that method (the reference).
+
+Which one a bake uses (``--thickness-method``, setting ``thickness_method``): "auto" reads the field where
+the bake's estimator has one (calcAO, the cones) and traces rays where it has none (``--method raytrace``);
+"field" and "rays" choose.  With the field, the samples the field can't see (``stage``'s hidden samples,
+ray traced for their AO) get ray traced thickness too.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
+from aobake.core import registry
+from aobake.estimators.field_thickness import TEXEL_DIRECTIONS, VERTEX_DIRECTIONS, field_thickness
 from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_uniforms
+from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
 
 TEXEL_THICKNESS_RAYS = 16   # per texel (each texel's rays differ; the map averages neighbours)
 VERTEX_THICKNESS_RAYS = 64  # per vertex: few samples, each shown
 POINT_STEP = 1e-6  # the grid (in D) whose cells seed each sample's rays
+
+
+def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, settings,
+                   hidden: np.ndarray) -> np.ndarray:
+    """(N,) thickness of a bake's ``samples`` about the probe ``normals``: from the field or by rays, as
+    ``settings`` choose (``uses_field``), the ``hidden`` samples (rows the field can't see) by rays."""
+    distance = thickness_distance(settings, radius)
+    rays = thickness_rays(settings)
+    if not uses_field(settings) or occlusion.exact is None:
+        return raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points, normals, distance, rays,
+                                  samples.active, built=occlusion.rays)
+    seen = samples.active.copy()
+    seen[hidden] = False
+    directions = TEXEL_DIRECTIONS if settings.texture else VERTEX_DIRECTIONS
+    out, _ = field_thickness(occlusion.exact, occlusion.field, samples.points, normals, distance, radius,
+                             settings.cell_ratio, directions, active=seen)
+    if len(hidden):
+        out[hidden] = raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points[hidden],
+                                         normals[hidden], distance, rays, built=occlusion.rays)
+    return out
+
+
+def uses_field(settings) -> bool:
+    """Whether a bake's thickness is read from the field: ``thickness_method`` "field", or "auto" with an
+    estimator that reads one."""
+    if settings.thickness_method == "auto":
+        return registry.METHODS[settings.method].field is not None
+    return settings.thickness_method == "field"
 
 
 def thickness_rays(settings) -> int:

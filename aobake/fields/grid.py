@@ -16,6 +16,7 @@ from aobake.core.jit import njit, prange, use_kernel
 from aobake.fields.exact import ExactSdf
 from aobake.fields.band import band_values
 from aobake.fields.tapfield import TapField
+from aobake.fields.trilinear import _trilinear, _trilinear_numpy, trilinear_at  # noqa: F401  (trilinear_at: the kernels')
 from aobake.geometry.bounds import row_bounds
 from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_pattern
 
@@ -146,7 +147,8 @@ class GridPair:
 
 
 def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray,
-               cell: float, taps_if_fewer: bool = False) -> "SdfGrid | TapField":
+               cell: float, taps_if_fewer: bool = False, *, limit: float | None = None,
+               known: "SdfGrid | None" = None) -> "SdfGrid | TapField":
     """A grid holding exact values at the corners of every cell a tap p + h d falls in.
 
     ``points`` are (N, 3); ``normals`` the directions d: (N, 3), (P, N, 3) or a ``TapPattern`` (P sets
@@ -154,6 +156,11 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
     the keys of their cells.  ``taps_if_fewer``: a ``TapField`` instead where the taps cost no more than
     the grid's nodes and its thin-wall check's exact reads (``TAP_COST``; the check reads as many values as
     the taps themselves on a small bake: the alligator's sheet, 16k taps, 12k nodes).
+
+    ``limit``: node values are exact under it and clamped beyond (default the taps' reach plus two cells:
+    every value a tap reads).  ``known``: a grid of the same ``cell`` whose node values are taken where a
+    node of this one coincides with one of its nodes (this grid's nodes are laid on its lattice), so only
+    the others are computed (field thickness over the AO's grid: ``fields.thickness``).
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     count, direction = _direction_sets(normals)
@@ -161,6 +168,8 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
     reach = float(np.abs(heights).max()) if len(heights) else 0.0
     lo, hi = row_bounds(points) - exact.center + [[-reach], [reach]]
     origin = np.floor(lo / cell) * cell - cell
+    if known is not None:  # on its lattice: node (i, j, k) here is node (i, j, k) + shift there
+        origin = known.origin + np.floor((lo - cell - known.origin) / cell) * cell
     shape = tuple(int(v) for v in np.floor((hi - origin) / cell).astype(np.int64) + 3)
     dense = int(np.prod(np.asarray(shape, np.int64)))
     taps = len(points) * len(heights) * count
@@ -193,9 +202,35 @@ def build_grid(exact: ExactSdf, points: np.ndarray, normals, heights: np.ndarray
         return TapField(exact, reach, len(nodes), dense)
     ijk = np.stack(np.unravel_index(nodes, shape, order="F"), axis=1)
     # A node of a tap's cell is within the tap's height plus a cell diagonal of the surface it started on.
-    values = band_values(exact, ijk, origin, cell, reach + 2 * cell)
+    limit = reach + 2 * cell if limit is None else limit
+    if known is None:
+        values = band_values(exact, ijk, origin, cell, limit)
+    else:
+        values = known_values(known, ijk + np.rint((origin - known.origin) / cell).astype(np.int64))
+        fresh = np.isnan(values)
+        values[fresh] = band_values(exact, ijk[fresh], origin, cell, limit) if fresh.any() else 0.0
     return SdfGrid(center=exact.center.copy(), origin=origin, cell=float(cell), shape=shape,
                    cells=cells, corners=corners, values=values, lookup=lookup)
+
+
+def known_values(grid: SdfGrid, ijk: np.ndarray) -> np.ndarray:
+    """``grid``'s node values at nodes ``ijk`` (N, 3) of its lattice; NaN where it computed none."""
+    out = np.full(len(ijk), np.nan)
+    shape = np.asarray(grid.shape, np.int64)
+    inside = np.flatnonzero(((ijk >= 0) & (ijk < shape)).all(axis=1))
+    keys = _cell_keys(ijk[inside], shape)  # (a node's key ravels as a cell's)
+    own = (grid.cells[:, None] + _cell_keys(CORNERS, grid.shape)[None, :]).ravel()
+    if grid.dense <= DENSE_LIMIT:  # a dense map from node key to value slot
+        slot = np.full(grid.dense, -1, np.int64)
+        slot[own] = grid.corners.ravel()
+        found = slot[keys]
+    else:
+        order = np.argsort(own, kind="stable")
+        own, slots = own[order], grid.corners.ravel()[order]
+        at = np.minimum(np.searchsorted(own, keys), len(own) - 1)
+        found = np.where(own[at] == keys, slots[at], -1)
+    out[inside[found >= 0]] = grid.values[found[found >= 0]]
+    return out
 
 
 def sample_grid(exact: ExactSdf, points: np.ndarray, normals: np.ndarray, radius: float, taps: int = 5,
@@ -327,69 +362,3 @@ def _tap_key(points, normals, heights, center, origin, cell, shape, p, k):
     j = int(np.floor(((points[p, 1] + heights[k] * normals[p, 1] - center[1]) - origin[1]) / cell))
     n = int(np.floor(((points[p, 2] + heights[k] * normals[p, 2] - center[2]) - origin[2]) / cell))
     return i + shape[0] * (j + shape[1] * n)
-
-
-@njit(cache=True, parallel=True)
-def _trilinear(local, shape, cells, lookup, corners, values, out):
-    """Trilinear SDF at grid-unit points into ``out``; NaN where a point has no built cell.
-
-    (A flag set inside prange would not be seen after it: the NaN is the report.)
-    """
-    for p in prange(len(local)):
-        out[p] = trilinear_at(local[p, 0], local[p, 1], local[p, 2], shape, cells, lookup, corners, values)
-
-
-def _trilinear_numpy(local, shape, cells, lookup, corners, values, out):
-    """``_trilinear`` for small inputs: the same arithmetic, operation for operation (the same bits)."""
-    f = np.floor(local)
-    with np.errstate(invalid="ignore"):
-        ijk = f.astype(np.int64)
-    nx, ny, nz = shape
-    inside = ((ijk >= 0).all(axis=1) & (ijk[:, 0] < nx - 1) & (ijk[:, 1] < ny - 1) & (ijk[:, 2] < nz - 1)
-              & np.isfinite(local).all(axis=1))
-    out[:] = np.nan
-    at = np.flatnonzero(inside)
-    key = ijk[at, 0] + nx * (ijk[at, 1] + ny * ijk[at, 2])
-    if len(lookup):
-        row = lookup[key].astype(np.int64)
-    else:
-        row = np.searchsorted(cells, key)
-        found = row < len(cells)
-        found[found] = cells[row[found]] == key[found]
-        row[~found] = -1
-    at, row = at[row >= 0], row[row >= 0]
-    t = local[at] - f[at]
-    tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-    v = values[corners[row]]
-    x00 = v[:, 0] * (1 - tx) + v[:, 1] * tx
-    x10 = v[:, 2] * (1 - tx) + v[:, 3] * tx
-    x01 = v[:, 4] * (1 - tx) + v[:, 5] * tx
-    x11 = v[:, 6] * (1 - tx) + v[:, 7] * tx
-    out[at] = (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz
-
-
-@njit(cache=True, inline="always")
-def trilinear_at(x, y, z, shape, cells, lookup, corners, values):
-    """The trilinear SDF at one grid-unit point (``SdfGrid``'s arrays; ``lookup`` empty: binary search
-    of ``cells``); NaN where the point has no built cell.  Also calcAO's fused kernel (ao.py) reads it."""
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    fx, fy, fz = np.floor(x), np.floor(y), np.floor(z)
-    i, j, k = int(fx), int(fy), int(fz)
-    if i < 0 or j < 0 or k < 0 or i >= nx - 1 or j >= ny - 1 or k >= nz - 1:
-        return np.nan
-    key = i + nx * (j + ny * k)
-    if len(lookup):
-        row = lookup[key]
-    else:
-        row = np.searchsorted(cells, key)
-        if row >= len(cells) or cells[row] != key:
-            row = -1
-    if row < 0:
-        return np.nan
-    tx, ty, tz = x - fx, y - fy, z - fz
-    c = corners[row]
-    x00 = values[c[0]] * (1 - tx) + values[c[1]] * tx
-    x10 = values[c[2]] * (1 - tx) + values[c[3]] * tx
-    x01 = values[c[4]] * (1 - tx) + values[c[5]] * tx
-    x11 = values[c[6]] * (1 - tx) + values[c[7]] * tx
-    return (x00 * (1 - ty) + x10 * ty) * (1 - tz) + (x01 * (1 - ty) + x11 * ty) * tz

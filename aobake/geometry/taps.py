@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aobake.core.jit import njit, prange, use_kernel
+
 
 def tap_heights(radius: float, taps: int = 5) -> np.ndarray:
     """The K tap distances along the normal, in world units (last one = radius)."""
@@ -136,3 +138,64 @@ def _reads_cones(settings) -> bool:
     from aobake.core import registry
 
     return registry.METHODS[settings.method].estimator == "cones"
+
+
+def thickness_steps(distance: float, steps: int) -> np.ndarray:
+    """The distances into the inside at which field thickness reads its field: ``steps`` evenly spaced,
+    D / steps .. D (the exit between two reads is found by interpolation, so no spacing is favoured)."""
+    return float(distance) * np.arange(1, steps + 1) / steps
+
+
+def thickness_set(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Field thickness's directions: ((count, 3) unit axes in the frame (tangent, bitangent, normal), all
+    below the tangent plane, and (count,) weights summing to 1): the cones' Fibonacci set of the cosine
+    lobe (``cone_set``) mirrored through the tangent plane, so each direction stands for an equal share of
+    the cosine lobe about -n."""
+    axes, weights, _ = cone_set(count)
+    return axes * np.array([1.0, 1.0, -1.0]), weights
+
+
+def thickness_pattern(normals: np.ndarray, distance: float, count: int, steps: int) -> TapPattern:
+    """The taps of field thickness about unit outward ``normals``: ``thickness_set(count)``'s directions at
+    ``thickness_steps``, made by ``frame_direction`` (whose bits the thickness kernel's reads share)."""
+    axes = thickness_set(count)[0]
+    normals = np.ascontiguousarray(normals, np.float64)
+    return TapPattern(thickness_steps(distance, steps), count, lambda k: frame_direction(normals, axes[k]))
+
+
+def frame_direction(normals: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(N, 3) world directions of ``axis`` (in the frame (tangent, bitangent, normal), ``frame_axis``'s frame)
+    about each unit normal: compiled from ``SMALL`` rows on (``use_kernel``), else ``frame_axis`` run by numpy
+    on the columns: the same operations in the same order, the same bits."""
+    out = np.empty((len(normals), 3))
+    a0, a1, a2 = (float(v) for v in axis)
+    if use_kernel(len(normals)):
+        _frame_directions(normals, a0, a1, a2, out)
+        return out
+    out[:, 0], out[:, 1], out[:, 2] = frame_axis.py_func(normals[:, 0], normals[:, 1], normals[:, 2], a0, a1, a2)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _frame_directions(normals, a0, a1, a2, out):
+    for i in prange(normals.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = frame_axis(normals[i, 0], normals[i, 1], normals[i, 2], a0, a1, a2)
+
+
+@njit(cache=True, inline="always")
+def frame_axis(nx, ny, nz, a0, a1, a2):
+    """The world direction of axis (a0, a1, a2) in the frame (t, b, n) of the unit normal (nx, ny, nz): t = n x
+    (the x axis, or y where n is near x), normalised, b = n x t (``raytrace._cosine_kernel``'s frame)."""
+    hx = 1.0 * (abs(nx) < 0.9)  # (written for numbers and arrays alike: numpy's path runs it on columns)
+    hy = 1.0 - hx
+    tx, ty, tz = -nz * hy, nz * hx, nx * hy - ny * hx
+    length = np.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx / length, ty / length, tz / length
+    bx, by, bz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+    return a0 * tx + a1 * bx + a2 * nx, a0 * ty + a1 * by + a2 * ny, a0 * tz + a1 * bz + a2 * nz
+
+
+def thickness_directions(normals: np.ndarray, count: int) -> np.ndarray:
+    """(count, N, 3) world directions of ``thickness_set`` about each unit outward normal (the pattern's)."""
+    normals = np.ascontiguousarray(normals, np.float64)
+    return np.stack([frame_direction(normals, axis) for axis in thickness_set(count)[0]])

@@ -17,7 +17,7 @@ from click.core import ParameterSource
 
 from aobake.core import registry
 from aobake.core.version import __version__
-from aobake.core.checks import NORMAL_FORMATS
+from aobake.core.checks import NORMAL_FORMATS, THICKNESS_METHODS
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
@@ -173,7 +173,11 @@ def main():
               show_default=True, help="A bent normal map's space: tangent space with +Y green (opengl, glTF's), "
                                       "green flipped (directx), or the scene's own axes (object).")
 @click.option("--thickness-distance", type=click.FloatRange(0, None, min_open=True), default=None, metavar="DIST",
-              help="How far thickness rays reach, world units; the map's white. [default: the AO radius]")
+              help="How far thickness reaches into the inside, world units; the map's white. [default: the AO radius]")
+@click.option("--thickness-method", type=click.Choice(THICKNESS_METHODS), default=DEFAULTS.thickness_method,
+              show_default=True, help="Thickness from the distance field (field) or ray traced (rays, the "
+                                      "reference); auto = the field with calcAO and the cones, rays with "
+                                      "--method raytrace.")
 @click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
               help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
