@@ -154,6 +154,30 @@ def test_numpy_tap_cells_equal_the_kernels():
     assert np.array_equal(np.flatnonzero(mark), np.unique(keys))
 
 
+def test_numpy_frame_directions_equal_the_kernels():
+    """Field thickness's directions (``geometry.taps.frame_direction``): the grid's marks and the kernel's reads
+    place their taps with them, so both paths must give the same bits (normals near the x axis included)."""
+    from aobake.geometry.taps import _frame_directions, frame_direction, thickness_set
+
+    rng = np.random.default_rng(5)
+    normals = rng.normal(size=(3000, 3))
+    normals[:500] = [1.0, 0.0, 0.0] + 0.2 * rng.normal(size=(500, 3))  # (the frame's switch at |n_x| = 0.9)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    for axis in thickness_set(9)[0]:
+        kernel = np.empty((len(normals), 3))
+        _frame_directions(normals, *(float(v) for v in axis), kernel)
+        with as_before_numba():
+            assert np.array_equal(frame_direction(normals, axis), kernel)
+
+
+def test_a_small_vertex_bake_with_thickness_never_imports_numba(tmp_path):
+    code = ("import sys, aobake; "  # (field thickness through the exact taps: the numpy walk)
+            f"aobake.bake({str(asset('spot/spot_triangulated.obj'))!r}, {str(tmp_path / 'spot.glb')!r}, "
+            "maps=('ao', 'thickness')); print('numba' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert done.stdout.strip().splitlines()[-1] == "False"
+
+
 @pytest.mark.parametrize("odd", [None, np.nan, np.inf, -np.inf])
 def test_row_bounds_equal_numpys_min_and_max(odd):
     rng = np.random.default_rng(11)

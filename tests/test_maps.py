@@ -18,7 +18,12 @@ from aobake.estimators import stage as stage_module
 from aobake.estimators import thickness as thickness_module
 from aobake.estimators.cones import cone_ao
 from aobake.estimators.raytrace import raytrace_ao
+from aobake.estimators.field_thickness import STEPS, field_thickness
 from aobake.estimators.thickness import raytrace_thickness
+from aobake.fields.exact import ExactSdf
+from aobake.fields.grid import SdfGrid, build_grid, sample_grid
+from aobake.fields.thickness import slack
+from aobake.geometry.taps import thickness_directions, thickness_pattern, thickness_set, thickness_steps
 from aobake.pipeline import bake
 from aobake.sampling import tangents as tangents_module
 
@@ -104,6 +109,180 @@ def test_slab_thickness_is_the_clamped_mean_chord(t, distance):
 def test_a_sheet_is_not_thick():
     sheet = trimesh.Trimesh([[-5, 0, -5], [5, 0, -5], [5, 0, 5], [-5, 0, 5]], [[0, 2, 1], [0, 3, 2]])
     assert raytrace_thickness(np.asarray(sheet.vertices), np.asarray(sheet.faces), ORIGIN, UP, 1.0, 256)[0] == 0
+
+
+def field_both(mesh, points, normals, distance, directions, solid=None):
+    """Field thickness at ``points`` through the grid over the AO grid's lattice (the bake's path) and through
+    the exact SDF (the walk's numpy path), and the AO grid's cell."""
+    exact = ExactSdf(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), solid, band=True)
+    grid = sample_grid(exact, points, normals, distance)  # (an AO grid of radius D: cell D / 12)
+    through = field_thickness(exact, grid, points, normals, distance, distance, 1 / 12, directions)[0]
+    return through, field_thickness(exact, exact, points, normals, distance, distance, 1 / 12, directions)[0], grid.cell
+
+
+def lobe_mean(directions, value):
+    """The K directions' own quadrature of the cosine lobe: sum_k c_k value(cos theta_k)."""
+    axes, weights = thickness_set(directions)
+    return float(weights @ value(-axes[:, 2]))
+
+
+@pytest.mark.parametrize("directions", [9, 32])
+def test_field_sphere_thickness_is_four_thirds_of_its_radius(directions):
+    r, distance = 1.0, 2.5
+    sphere = trimesh.creation.icosphere(5, radius=r)
+    p = np.asarray(sphere.vertices)[::97]
+    n = p / np.linalg.norm(p, axis=1, keepdims=True)
+    grid, exact, cell = field_both(sphere, p, n, distance, directions)
+    chords = lobe_mean(directions, lambda cos: 2 * r * cos) / distance  # the chords along the K directions
+    assert chords == pytest.approx(4 * r / 3 / distance, abs=0.002)  # the Fibonacci set's quadrature of 2/3
+    # The exit between reads s = D / 5 apart is where d, interpolated linearly, is 0: inside a sphere d is
+    # convex along a chord (d'' <= 1 / r), so that root falls short by at most s^2 / (8 r) in d, over the
+    # chord's slope cos(theta) at the exit; the grid's trilinear reads err by 3 c^2 / (8 r) more.
+    s = distance / STEPS
+    walk = lobe_mean(directions, lambda cos: s * s / (8 * r * cos)) / distance
+    reads = lobe_mean(directions, lambda cos: 3 * cell * cell / (8 * r * cos)) / distance
+    assert np.abs(exact - chords).max() <= walk
+    assert np.abs(grid - chords).max() <= walk + reads
+    assert (exact <= chords + 1e-9).all()  # (short, never long: the secant of a convex d)
+
+
+@pytest.mark.parametrize("t, distance", [(0.3, 1.0), (0.3, 0.2), (0.1, 2.0), (0.05, 1.0)])
+@pytest.mark.parametrize("directions", [9, 32])
+def test_field_slab_thickness_is_the_clamped_mean_chord(t, distance, directions):
+    expected = (2 * t - t * t / distance) / distance if t < distance else 1.0
+    slab = box_mesh((-50, -t, -50), (50, 0, 50))
+    grid, exact, _ = field_both(slab, ORIGIN, UP, distance, directions)
+    chords = lobe_mean(directions, lambda cos: np.minimum(t / cos, distance)) / distance
+    # a plane's field is linear, so the grid reads it exactly and the interpolated exit is exact, as is the
+    # first read's "wall parallel to the surface" (t < D / 5): the K directions' own quadrature, to the
+    # distance search's float32 (fcpw's, on coordinates of 50: ~1e-8 of D here)
+    assert grid[0] == pytest.approx(chords, abs=1e-6) and exact[0] == pytest.approx(chords, abs=1e-6)
+    # and that quadrature against the closed form: the midpoint rule in cos^2(theta) of min(t / cos, D),
+    # whose kink and t / cos growth it under-reads (at t / D = 0.05 with 9 directions: 0.090 for 0.0975)
+    assert chords == pytest.approx(expected, abs=0.008 if directions == 9 else 0.003)
+
+
+def test_field_sheet_is_not_thick():
+    sheet = trimesh.Trimesh([[-5, 0, -5], [5, 0, -5], [5, 0, 5], [-5, 0, 5]], [[0, 2, 1], [0, 3, 2]])
+    for solid in (None, np.zeros((0, 3), np.int64)):  # signed by its winding number (1/2: outside), or unsigned
+        grid, exact, _ = field_both(sheet, ORIGIN, UP, 1.0, 9, solid)
+        assert grid[0] == 0 and exact[0] == 0  # behind it d = t cos(theta): a wall of no thickness
+
+
+def test_field_leaves_through_an_opening_as_rays_escape():
+    """A sphere with its top cap cut off (a hole 0.87 r across): from the bottom, the directions up through the
+    hole leave where the winding number crosses 1/2, no surface there; the field counts them 0, as the rays
+    that escape count 0, and reads far less than the closed sphere's 4r/3."""
+    sphere = trimesh.creation.icosphere(5, radius=1.0)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    cup = trimesh.Trimesh(v, f[v[f].mean(axis=1)[:, 2] < 0.5], process=False)
+    p = v[v[:, 2] < -0.9]
+    n = p / np.linalg.norm(p, axis=1, keepdims=True)
+    grid, exact, _ = field_both(cup, p, n, 2.5, 32)
+    rays = raytrace_thickness(v, np.asarray(cup.faces), p, n, 2.5, 1024).mean()
+    closed = 4 / 3 / 2.5
+    # measured: rays 0.349, exact 0.394, grid 0.421 (the closed sphere 0.533): near the rim |d| is too small
+    # for the bracket to break, and those directions count the way to the winding number's 1/2 crossing
+    assert abs(exact.mean() - rays) < 0.3 * (closed - rays) and abs(grid.mean() - rays) < 0.45 * (closed - rays)
+
+
+def test_field_thickness_takes_the_ao_grids_values_where_its_nodes_are_the_same():
+    from aobake.fields import grid as grid_module
+    from aobake.fields.thickness import thickness_field
+
+    sphere = trimesh.creation.icosphere(4, radius=1.0)
+    p = np.asarray(sphere.vertices)
+    n = p / np.linalg.norm(p, axis=1, keepdims=True)
+    exact = ExactSdf(p, np.asarray(sphere.faces), band=True)
+    ao = sample_grid(exact, p, n, 0.5)
+    taken = []
+    known_values = grid_module.known_values
+
+    def spy(*args):
+        values = known_values(*args)
+        taken.append(~np.isnan(values))  # (the caller fills the NaNs in place)
+        return values
+    grid_module.known_values = spy
+    try:
+        on = thickness_field(exact, ao, p, n, 0.35, 0.5, 1 / 12, 9, STEPS)  # (D < R: a box of its own)
+    finally:
+        grid_module.known_values = known_values
+    alone = build_grid(exact, p, thickness_pattern(n, 0.35, 9, STEPS), thickness_steps(0.35, STEPS), ao.cell,
+                       limit=on.cell * 2 + 0.35 / STEPS)
+    assert 0.05 < taken[0].mean() < 0.9  # (some nodes the AO grid had, round the surface; most it had not)
+    dirs = thickness_directions(n, 9)
+    probe = np.concatenate([p + h * dirs[k] for k in range(9) for h in thickness_steps(0.35, STEPS)])
+    near = np.abs(exact(probe)) < 0.35 / STEPS  # (values are exact within a spacing and two cells, clamped beyond)
+    assert near.mean() > 0.3 and np.abs(on(probe) - exact(probe))[near].max() < 0.05 * ao.cell  # (no shift)
+    assert np.abs(on(probe) - alone(probe)).max() < 1e-12  # the AO's values are the exact SDF's, as its own
+
+
+def test_the_field_walk_and_its_kernel_are_one_rule(monkeypatch):
+    """The grid kernel (``_march``) and the numpy walk (``_walk``: exact fields, small grids) on the same
+    reads: the grid read as a field by numpy (``SdfGrid.__call__``: the kernel's trilinear bits)."""
+    import aobake.estimators.field_thickness as ft
+
+    monkeypatch.setattr(ft, "use_kernel", lambda rows: True)  # (the kernel, however few the taps)
+
+    mesh = asset("spot/spot_triangulated.obj")
+    scene = compute_ao(mesh, vertex_fit="point").scene
+    exact = ExactSdf(scene.vertices, scene.faces, band=True)
+    from aobake.sampling.vertices import vertex_samples
+
+    samples = vertex_samples(scene)
+    p, n = samples.points[samples.active][::7], samples.normals[samples.active][::7]
+    ao = sample_grid(exact, p, n, 0.3)
+    kernel, inside = field_thickness(exact, ao, p, n, 0.3, 0.3, 1 / 12, 16)
+    assert isinstance(inside, SdfGrid) and inside is not ao
+    dirs = thickness_directions(n, 16)
+    t = thickness_steps(0.3, STEPS)
+    axes, weights = thickness_set(16)
+    reads = np.stack([np.stack([inside(p + h * dirs[k]) for h in t]) for k in range(16)])
+    walked = weights @ np.minimum(ft._walk(reads, t, -axes[:, 2], slack(inside, 0.3)), 0.3) / 0.3
+    assert np.abs(walked - kernel).max() < 1e-12 and kernel.std() > 0.05
+
+
+def test_field_thickness_agrees_with_the_rays_on_spot():
+    """Per vertex, field thickness (32 directions) against the ray version (64 rays) and the 1024-ray
+    reference: measured on spot (benchmarks/maps.py) 0.009 from the reference in the mean (the rays' 64:
+    0.009), 0.002 in bias; the bounds leave room for the reference's own noise."""
+    def thickness(**how):
+        return compute_ao(asset("spot/spot_triangulated.obj"), maps=("ao", "thickness"), vertex_fit="point",
+                          **how).vertex_thickness
+    field, rays = thickness(), thickness(thickness_method="rays")
+    reference = thickness(method="raytrace", rays=1024)
+    assert np.abs(field - reference).mean() < 0.012 and abs((field - reference).mean()) < 0.005
+    assert np.abs(field - rays).mean() < 0.016
+    assert np.abs(rays - reference).mean() < 0.012  # (the reference is the rays': a check of the check)
+
+
+def test_hidden_samples_get_ray_traced_thickness(tmp_path, monkeypatch):
+    """A box sunk half into a larger one: its vertices inside the larger box are hidden from the field (ray
+    traced for their AO), and their thickness is the rays' too, the others' the field's."""
+    big, small = box_mesh((-1, -1, -1), (1, 1, 1)), box_mesh((0.5, 0.5, 0.5), (1.5, 1.5, 1.5))
+    path = tmp_path / "sunk.obj"
+    trimesh.util.concatenate([big, small]).export(path)
+    traced = []
+    real = thickness_module.raytrace_thickness
+    monkeypatch.setattr(thickness_module, "raytrace_thickness",
+                        lambda *args, **kwargs: traced.append((args[2], real(*args, **kwargs))) or traced[-1][1])
+    baked = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", radius=0.5)
+    assert baked.report.counts["hidden_samples_ray_traced"] > 0 and len(traced) == 1
+    points, values = traced[0]
+    assert len(points) == baked.report.counts["hidden_samples_ray_traced"]
+    in_big, in_small = (np.abs(points) < 1).all(axis=1), ((points > 0.5) & (points < 1.5)).all(axis=1)
+    assert (in_big | in_small).all() and in_big.any() and in_small.any()  # (each box's corner in the other)
+    at = [int(np.flatnonzero((baked.scene.vertices == q).all(axis=1))[0]) for q in points]
+    assert np.array_equal(baked.vertex_thickness[at], values)
+
+
+def test_thickness_method_is_checked():
+    with pytest.raises(SettingsError, match="--thickness-method shapes"):
+        BakeSettings(thickness_method="field")
+    with pytest.raises(SettingsError, match="--method raytrace does not build"):
+        BakeSettings(thickness_method="field", method="raytrace", maps="ao,thickness")
+    with pytest.raises(SettingsError, match="thickness_method"):
+        BakeSettings(thickness_method="cones", maps="ao,thickness")
 
 
 @pytest.mark.parametrize("method", ["auto", "cones", "raytrace"])

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.jit import njit, prange
+from aobake.core.jit import njit, prange, use_kernel
 from aobake.fields.grid import SdfGrid
 from aobake.fields.trilinear import packed_at
 from aobake.fields.thickness import slack, thickness_field
@@ -56,13 +56,14 @@ def field_thickness(exact, field, points: np.ndarray, normals: np.ndarray, dista
     axes, weights = thickness_set(directions)
     lean = -axes[:, 2]  # cos(theta_k): each direction's cosine with -n
     gap = slack(inside, distance)
-    packed = inside.values[inside.corners] if isinstance(inside, SdfGrid) else None  # (``packed_at``)
+    fused = isinstance(inside, SdfGrid) and use_kernel(len(on) * directions * steps)  # (else numpy: no numba start)
+    packed = inside.values[inside.corners] if fused else None  # (``packed_at``)
     for start in range(0, len(on), CHUNK):
         rows = on[start:start + CHUNK]
         p = np.ascontiguousarray(points[rows], np.float64)
         n = np.ascontiguousarray(normals[rows], np.float64)
         part = np.empty(len(rows))
-        if isinstance(inside, SdfGrid):
+        if fused:
             missed = np.zeros(len(rows), np.bool_)
             lookup = inside.lookup if inside.lookup is not None else np.zeros(0, np.int32)
             _march(p, n, axes, t, lean, weights, gap, inside.center, inside.origin, inside.cell,
@@ -79,7 +80,8 @@ def field_thickness(exact, field, points: np.ndarray, normals: np.ndarray, dista
 
 def _walk(reads: np.ndarray, t: np.ndarray, lean: np.ndarray, gap: float) -> np.ndarray:
     """(K, N) exit distances (D where none) of reads (K, steps, N) at taps ``t`` along directions of cosine
-    ``lean`` with -n: the kernel's walk (``_march``), vectorised over the samples, for the exact fields."""
+    ``lean`` with -n: the kernel's walk (``_march``), vectorised over the samples, for the exact fields and
+    small grids (read by numpy: a small vertex bake starts no numba)."""
     reach = np.full((reads.shape[0], reads.shape[2]), t[-1])
     t0, d0 = np.zeros(reach.shape), np.zeros(reach.shape)
     live = np.ones(reach.shape, bool)
