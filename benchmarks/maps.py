@@ -10,14 +10,15 @@ Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, 
   at the same vertices (mean, median, 90th percentile, and the mean weighted by the reference's AO: a
   nearly shut sample's direction is noise in both and matters little), for calcAO (whose bent normals
   are the cones'), the cones, and the ray tracer at its default 256 rays;
-- thickness: the mean absolute difference of the default thickness (64 rays a vertex) from the
-  ``--rays``-ray one;
+- thickness: the mean absolute difference of the default thickness from the ``--rays``-ray one: the field's
+  (32 directions a vertex) with calcAO and the cones, and the ray version's (64 rays a vertex,
+  ``--thickness-method rays``) beside it;
 - AO: the largest difference between each estimator's AO with and without ``--maps`` (0: unchanged).
 
 Cost, in-process (``compute_ao``, the whole bake from the file, best of ``--repeat``; wall and CPU
 seconds, the CPU time every thread's), a ``--size`` texture bake of spot and of the truck: cones + bent
-normals over the cones alone; calcAO + bent normals and calcAO + thickness over calcAO alone.  Writes
-benchmarks/results/maps.json.
+normals over the cones alone; calcAO + bent normals and calcAO + thickness (the field's, and the rays') over
+calcAO alone; cones + thickness over the cones alone.  Writes benchmarks/results/maps.json.
 """
 
 from __future__ import annotations
@@ -62,6 +63,10 @@ def accuracy(path: Path, rays: int) -> dict:
                      "thickness_mean_abs": float(np.abs(both.vertex_thickness
                                                         - reference.vertex_thickness)[used].mean()),
                      "ao_change_max": float(np.abs(both.vertex_ao - plain.vertex_ao).max())}
+        if name != "raytrace":  # (its thickness is the rays' already)
+            rays = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", thickness_method="rays", **how)
+            out[name]["thickness_rays_mean_abs"] = float(np.abs(rays.vertex_thickness
+                                                                - reference.vertex_thickness)[used].mean())
     return out
 
 
@@ -81,7 +86,9 @@ def cost(path: Path, size: int, repeat: int) -> dict:
     compute_ao(path, texture=64, method="cones", maps=MAPS)  # compile the kernels first
     runs = {"cones": dict(method="cones"), "cones+bent": dict(method="cones", maps=MAPS[:2]),
             "calcao": dict(method="auto"), "calcao+bent": dict(method="auto", maps=MAPS[:2]),
-            "calcao+thickness": dict(method="auto", maps=("ao", "thickness"))}
+            "calcao+thickness": dict(method="auto", maps=("ao", "thickness")),
+            "calcao+thickness-rays": dict(method="auto", maps=("ao", "thickness"), thickness_method="rays"),
+            "cones+thickness": dict(method="cones", maps=("ao", "thickness"))}
     found = {name: best_time(path, size, repeat, **how) for name, how in runs.items()}
     out = {}
     for k, clock in enumerate(("wall", "cpu")):
@@ -90,7 +97,11 @@ def cost(path: Path, size: int, repeat: int) -> dict:
                       "calcao_bent_over_calcao": seconds["calcao+bent"] / seconds["calcao"],
                       "thickness_over_ao_bake": (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["calcao"],
                       "thickness_over_cones_bake":
-                          (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["cones"]}
+                          (seconds["calcao+thickness"] - seconds["calcao"]) / seconds["cones"],
+                      "thickness_rays_over_ao_bake":
+                          (seconds["calcao+thickness-rays"] - seconds["calcao"]) / seconds["calcao"],
+                      "cones_thickness_over_cones_bake":
+                          (seconds["cones+thickness"] - seconds["cones"]) / seconds["cones"]}
     return out
 
 

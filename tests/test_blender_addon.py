@@ -28,3 +28,9 @@ def test_the_addon_bakes_onto_the_users_objects(tmp_path):
     for name, material in found["materials"].items():  # the map on the material, packed into the .blend
         assert material["image"] and material["size"] == [64, 64] and material["packed"], name
         assert 0 <= material["min"] < 0.9 and material["max"] <= 1
+    assert found["maps"]  # --maps ao,bent-normal,thickness --normal-format directx, passed on
+    for name, material in found["materials"].items():
+        thickness, bent = material["aobake thickness"], material["aobake bent normal"]
+        assert thickness["size"] == bent["size"] == [64, 64] and thickness["packed"] and bent["packed"], name
+        assert thickness["file"].endswith("_thickness.png") and bent["file"].endswith("_bent.png")
+        assert max(thickness["red"]) > 0 and len(set(bent["green"])) > 1  # (baked maps, not blank images)

@@ -64,8 +64,18 @@ def export_selection(path: str) -> None:
                               export_yup=True, export_animations=False)
 
 
-def bake_arguments(src: str, out: str, report: str, texture: int, radius_fraction: float) -> list[str]:
+MAP_NODES = {"bent-normal": ("_bent", "aobake bent normal"), "thickness": ("_thickness", "aobake thickness")}
+
+
+def bake_arguments(src: str, out: str, report: str, texture: int, radius_fraction: float,
+                   maps: tuple = ("ao",), normal_format: str = "opengl") -> list[str]:
+    """The command's arguments: ``maps`` beside AO as ``--maps`` (docs/maps.md), ``normal_format`` with a bent
+    normal map (the command refuses it without one)."""
     args = ["bake", src, out, "--report", report, "-v", "--radius-fraction", f"{radius_fraction:g}"]
+    if len(maps) > 1:
+        args += ["--maps", ",".join(maps)]
+        if "bent-normal" in maps and normal_format != "opengl":
+            args += ["--normal-format", normal_format]
     return args + (["--texture", str(texture)] if texture else [])
 
 
@@ -140,15 +150,13 @@ def apply_texture_ao(objects, report: dict) -> int:
         path, k = found.get(material.name, default or (None, 0))
         if path is None:
             continue
-        if path not in images:
-            images[path] = bpy.data.images.load(path, check_existing=False)
-            images[path].colorspace_settings.name = "Non-Color"
-            images[path].pack()
         material.use_nodes = True
         nodes = material.node_tree.nodes
-        node = nodes.get("aobake AO") or nodes.new("ShaderNodeTexImage")
-        node.name = node.label = "aobake AO"
-        node.image = images[path]
+        node = _image_node(nodes, "aobake AO", path, images)
+        for suffix, name in MAP_NODES.values():  # the maps beside it (--maps), where the bake wrote them
+            beside = os.path.splitext(path)[0] + suffix + ".png"
+            if os.path.isfile(beside):
+                _image_node(nodes, name, beside, images).location = (node.location.x, node.location.y - 300)
         layers = [obj.data.uv_layers for obj in objects if material in [s.material for s in obj.material_slots]]
         if layers and k < len(layers[0]):
             mapping = nodes.get("aobake AO UV") or nodes.new("ShaderNodeUVMap")
@@ -163,6 +171,19 @@ def apply_texture_ao(objects, report: dict) -> int:
     return done
 
 
+def _image_node(nodes, name: str, path: str, images: dict):
+    """The Image Texture node ``name`` of a material's ``nodes`` (made where missing), showing the image at
+    ``path``, loaded once (``images``), non-colour data, packed into the .blend."""
+    if path not in images:
+        images[path] = bpy.data.images.load(path, check_existing=False)
+        images[path].colorspace_settings.name = "Non-Color"
+        images[path].pack()
+    node = nodes.get(name) or nodes.new("ShaderNodeTexImage")
+    node.name = node.label = name
+    node.image = images[path]
+    return node
+
+
 class AOBAKE_OT_bake(bpy.types.Operator):
     """Bake ambient occlusion of the selected objects with aobake"""
 
@@ -174,6 +195,18 @@ class AOBAKE_OT_bake(bpy.types.Operator):
                                    description="AO map size in texels (0: vertex AO, a colour attribute)")
     radius_fraction: bpy.props.FloatProperty(name="Radius", default=0.1, min=0.001, max=1.0,
                                              description="AO radius as a share of the selection's size")
+    bent_normal: bpy.props.BoolProperty(name="Bent normals", default=False,
+                                        description="Also bake a bent normal map (texture bakes: an image node "
+                                                    "'aobake bent normal' beside the AO's)")
+    thickness: bpy.props.BoolProperty(name="Thickness", default=False,
+                                      description="Also bake a thickness map (texture bakes: an image node "
+                                                  "'aobake thickness' beside the AO's)")
+    normal_format: bpy.props.EnumProperty(
+        name="Normal format", default="opengl",
+        items=[("opengl", "OpenGL", "Tangent space, +Y green (glTF, Blender, Unity)"),
+               ("directx", "DirectX", "Tangent space, green flipped (Unreal)"),
+               ("object", "Object", "The scene's own axes")],
+        description="The bent normal map's space")
 
     _process = None
     _timer = None
@@ -189,7 +222,9 @@ class AOBAKE_OT_bake(bpy.types.Operator):
         self._out = os.path.join(self._folder, "ao.png" if self.texture else "baked.glb")
         self._report = os.path.join(self._folder, "report.json")
         export_selection(src)
-        args = _command(context) + bake_arguments(src, self._out, self._report, self.texture, self.radius_fraction)
+        maps = ("ao",) + (("bent-normal",) if self.bent_normal else ()) + (("thickness",) if self.thickness else ())
+        args = _command(context) + bake_arguments(src, self._out, self._report, self.texture, self.radius_fraction,
+                                                  maps, self.normal_format)
         self._process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self._lines = []
         if follow:  # its lines as they come: "[stage] start" for each stage (-v)

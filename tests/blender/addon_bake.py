@@ -2,10 +2,12 @@
 
 Enables the add-on in ADDONS (blender_addon/), points its preferences at COMMAND, imports SAMPLE, bakes the
 selection through the add-on's operator, per vertex, then (after a Smart UV Project packs every object's
-islands into one layout) as a 64^2 map, and records what landed on the user's own objects.
+islands into one layout) as a 64^2 map, then again with the bent normal and thickness maps (DirectX
+normals), and records what landed on the user's own objects.
 """
 
 import json
+import os
 import sys
 
 import addon_utils
@@ -46,5 +48,16 @@ for material in {s.material for o in meshes for s in o.material_slots if s.mater
                                          "size": list(image.size) if image else None,
                                          "packed": bool(image and image.packed_file),
                                          "min": min(pixels, default=None), "max": max(pixels, default=None)}
+found["maps"] = bpy.ops.aobake.bake(texture=64, bent_normal=True, thickness=True,
+                                    normal_format="directx") == {"FINISHED"}
+for material in {s.material for o in meshes for s in o.material_slots if s.material}:
+    for name in ("aobake bent normal", "aobake thickness"):
+        node = material.node_tree.nodes.get(name)
+        image = node.image if node else None
+        pixels = list(image.pixels) if image else []
+        found["materials"][material.name][name] = {
+            "size": list(image.size) if image else None, "packed": bool(image and image.packed_file),
+            "file": os.path.basename(image.filepath) if image else None,
+            "green": pixels[1::4], "red": pixels[0::4]}
 with open(out, "w") as fh:
     json.dump(found, fh)
