@@ -22,6 +22,7 @@ from pathlib import Path
 from aobake.backends import backend
 from aobake.baked import Baked, Computed
 from aobake.core import registry
+from aobake.core.ahead import Ahead
 from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low
 from aobake.estimators.base import wants
 from aobake.estimators.stage import combined, evaluate
@@ -65,8 +66,10 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     clock = Clock(progress)
     with clock("load"):
         scene = load_scene(input_path)
+        # (the low-poly layout unwrapped in a forked child while the high-poly source loads: core.ahead)
+        uvs = Ahead(plan_uvs, scene, settings) if high and settings.texture else None
         source, cage_scene = load_sources(scene, high, cage)
-    baked = _compute(scene, settings, clock, source, cage_scene, output_path)
+    baked = _compute(scene, settings, clock, source, cage_scene, output_path, uvs)
     with clock("write"):
         written = baked.write(output_path, miss_map)
     return baked.report(written, clock)
@@ -86,14 +89,14 @@ def compute_ao(source: str | Path | Scene, settings: BakeSettings | None = None,
 
 
 def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSource | None = None,
-             cage: Scene | None = None, output: Path | None = None) -> Computed:
+             cage: Scene | None = None, output: Path | None = None, uvs: Ahead | None = None) -> Computed:
     radius = resolve_radius(settings, high.scene if high else scene)
     runner = backend(settings.device)
     estimator = runner.estimator(registry.METHODS[settings.method].estimator)
     plan = texels = projection = groups = surface = None
     if settings.texture:
         with clock("uv"):
-            plan = plan_uvs(scene, settings)
+            plan = uvs.result() if uvs is not None else plan_uvs(scene, settings)
             if output is not None:  # what the write stage could not do is refused now
                 check_plan(scene, plan, settings, output)
     with clock("samples"):

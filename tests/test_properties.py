@@ -205,3 +205,45 @@ def test_touching_bodies_one_ulp_apart_merge_the_same_anywhere():
     scene = scene_of(boxes)
     moved = Scene(scene.vertices + 4.0, scene.normals, scene.faces, (), ROOT, "obj")
     assert np.abs(ao_of(scene, 0.5) - ao_of(moved, 0.5)).max() <= 1e-6
+
+
+def test_the_thin_wall_check_searches_only_taps_near_a_surface(tmp_path, monkeypatch):
+    """The thin-wall share is the same when the taps the grid reads far from every surface are skipped
+    (no surface crosses their cells) as when every tap is searched: a thin pane, an open CAD shell, a game
+    scene; the skip takes most of the searches."""
+    from conftest import box_mesh, write_gltf
+
+    from aobake.fields import grid as grid_module
+    from aobake.fields.build import build_field
+    from aobake.io.load import load_scene
+    from aobake.sampling.vertices import vertex_samples as samples_of
+    from aobake.geometry.taps import pattern_heights
+
+    floor = box_mesh((-1, -0.2, -1), (1, 0, 1))
+    pane = box_mesh((-1.5, 0.069, -1.5), (1.5, 0.071, 1.5))
+    thin = write_gltf(tmp_path / "thin.glb", [dict(vertices=floor.vertices, faces=floor.faces),
+                                              dict(vertices=pane.vertices, faces=pane.faces)])
+    searched = []
+    clear = grid_module.CLEAR_CELLS
+    real = ExactSdf.unsigned_band
+    monkeypatch.setattr(ExactSdf, "unsigned_band", lambda self, p, *a, **k: searched.append(len(p)) or real(self, p, *a, **k))
+    for path, radius in [(thin, 0.13), (ROOT.parent / "shared" / "assets" / "ADIS16480.STL", None),
+                         (ROOT.parent / "shared" / "assets" / "CesiumMilkTruck.glb", None)]:
+        scene = load_scene(path)
+        samples = samples_of(scene)
+        settings = DEFAULTS.replace(method="grid", radius=radius)
+        r = radius if radius is not None else settings.radius_fraction * scene.diagonal
+        occlusion = build_field(scene, samples, r, settings)
+        heights = pattern_heights(r, settings)
+        args = (occlusion.exact, occlusion.field, samples.points, samples.normals, heights)
+        searched.clear()
+        skipping = grid_module.thin_wall_share(*args)
+        skipped_count = sum(searched)
+        monkeypatch.setattr(grid_module, "CLEAR_CELLS", np.inf)
+        searched.clear()
+        every = grid_module.thin_wall_share(*args)
+        monkeypatch.setattr(grid_module, "CLEAR_CELLS", clear)
+        assert skipping == every, path
+        assert skipped_count < sum(searched), path
+        if path == thin:
+            assert every > 0

@@ -97,6 +97,10 @@ def small_pages() -> bool:
 
 
 def tune_command_line() -> None:
-    """The command line's process settings: malloc keeps freed memory, numpy's arrays take small pages."""
+    """The command line's process settings: malloc keeps freed memory, numpy's arrays take small pages,
+    and work may be started ahead in a forked child (``core.ahead``)."""
+    from aobake.core import ahead
+
     keep_freed_memory()
     small_pages()
+    ahead.allow()

@@ -25,6 +25,11 @@ prange = range    # outside a kernel; numba's prange inside one (set when the ke
 _LOCK = threading.RLock()  # a threaded scheduler's workers may call a kernel first at the same time
 
 
+def started() -> bool:
+    """Whether numba has been imported and a kernel made in this process (its threads may be running)."""
+    return _started
+
+
 class Deferred:
     """A kernel compiled by ``numba.njit(**options)`` on its first call."""
 

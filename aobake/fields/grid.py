@@ -26,6 +26,7 @@ from aobake.geometry.taps import TapPattern, probe_directions, tap_heights, tap_
 # (the alligator's grid costs 0.22 s against its taps' 0.12 s).
 TAP_COST = 1.0
 THIN_CHECK_SAMPLES = 4096  # samples whose taps a grid's thin-wall check reads exactly (``thin_wall_share``)
+CLEAR_CELLS = 2.5  # a tap the grid reads farther than this from a surface has none in its cell (thin_wall_share)
 
 # The 8 corners of a cell, as (i, j, k) offsets, in trilinear weight order.
 CORNERS = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], np.int64)
@@ -281,7 +282,13 @@ def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndar
     Only taps whose side is certain count (``ExactSdf.clear_sign``): a thin wall's inside has a winding
     number near 1 and its outside near 0, while a tap whose winding number is near 1/2 (beside an open
     shell's rim) is on no side a thin wall could hide; computing those at full accuracy cost ADIS16480.STL's
-    vertex bake 0.55 of this check's 0.85 s."""
+    vertex bake 0.55 of this check's 0.85 s.
+
+    Only taps the grid reads within ``CLEAR_CELLS`` cells of a surface are searched: where a surface
+    crosses a tap's cell, each of its corners lies within the cell's diagonal of it (sqrt 3 cells, a third
+    more where ``band`` interpolated a far corner), and so does their trilinear mean; a tap read farther
+    has no surface in its cell, which lies all on its corners' side, whose signs are exact.  On the 1.6M
+    scan's 2048^2 pair the far taps' searches were 0.46 s of 0.53."""
     if not len(points):
         return 0.0
     pick = np.linspace(0, len(points) - 1, min(len(points), limit)).astype(np.int64)
@@ -289,8 +296,9 @@ def thin_wall_share(exact: ExactSdf, grid: "SdfGrid | GridPair", points: np.ndar
     g = grid(taps)
     local = taps - exact.center
     sign, certain = exact.clear_sign(local)
-    e = exact.unsigned_band(local, float(np.abs(heights).max()) + 2 * grid.cell) * sign  # taps are within reach
-    wrong = (np.sign(g) != np.sign(e)) & (np.abs(g - e) > grid.cell / 4) & certain
+    near = np.flatnonzero(~(np.abs(g) > CLEAR_CELLS * grid.cell))  # (and NaN: no cell of the grid's)
+    e = exact.unsigned_band(local[near], float(np.abs(heights).max()) + 2 * grid.cell) * sign[near]
+    wrong = (np.sign(g[near]) != np.sign(e)) & (np.abs(g[near] - e) > grid.cell / 4) & certain[near]
     return float(wrong.sum() / max(1, certain.sum()))
 
 
