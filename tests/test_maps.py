@@ -266,7 +266,7 @@ def test_hidden_samples_get_ray_traced_thickness(tmp_path, monkeypatch):
     real = thickness_module.raytrace_thickness
     monkeypatch.setattr(thickness_module, "raytrace_thickness",
                         lambda *args, **kwargs: traced.append((args[2], real(*args, **kwargs))) or traced[-1][1])
-    baked = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", radius=0.5)
+    baked = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", radius=0.5, thickness_method="field")
     assert baked.report.counts["hidden_samples_ray_traced"] > 0 and len(traced) == 1
     points, values = traced[0]
     assert len(points) == baked.report.counts["hidden_samples_ray_traced"]
@@ -274,6 +274,22 @@ def test_hidden_samples_get_ray_traced_thickness(tmp_path, monkeypatch):
     assert (in_big | in_small).all() and in_big.any() and in_small.any()  # (each box's corner in the other)
     at = [int(np.flatnonzero((baked.scene.vertices == q).all(axis=1))[0]) for q in points]
     assert np.array_equal(baked.vertex_thickness[at], values)
+
+
+def test_auto_thickness_reads_the_field_on_one_closed_solid_and_rays_elsewhere(tmp_path, monkeypatch):
+    """auto: the field on a closed solid (spot, split at its UV seams, is one once welded), rays on two
+    interpenetrating boxes (the field's inside is their union) and on an open mesh (the teapot)."""
+    big, small = box_mesh((-1, -1, -1), (1, 1, 1)), box_mesh((0.5, 0.5, 0.5), (1.5, 1.5, 1.5))
+    sunk = tmp_path / "sunk.obj"
+    trimesh.util.concatenate([big, small]).export(sunk)
+    read = []
+    real = thickness_module.field_thickness
+    monkeypatch.setattr(thickness_module, "field_thickness", lambda *a, **k: read.append(1) or real(*a, **k))
+    for path, field in [(asset("spot/spot_triangulated.obj"), True), (sunk, False), (asset("teapot.obj"), False)]:
+        read.clear()
+        baked = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point")
+        assert bool(read) == field, path
+        assert baked.vertex_thickness is not None and np.isfinite(baked.vertex_thickness).all()
 
 
 def test_thickness_method_is_checked():

@@ -167,8 +167,8 @@ class BakeSettings:
     thickness_distance: how far thickness reaches into the inside, world units (``None``: the AO
                      radius); the thickness map is the mean distance over it (1 = this thick or more).
     thickness_method: "field" (read from the distance field into the inside), "rays" (ray traced:
-                     the reference) or "auto" (the field where the estimator reads one: calcAO and
-                     the cones; rays with "raytrace").
+                     the reference) or "auto" (the field where the estimator reads one, calcAO and
+                     the cones, and the occluders are one closed solid; rays elsewhere).
     """
 
     radius: float | None = None

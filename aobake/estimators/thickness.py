@@ -20,8 +20,12 @@ By default 16 stratified rays a texel and 64 a vertex (``THICKNESS_RAYS``); ``--
 ``--rays`` with that method (the reference).
 
 Which one a bake uses (``--thickness-method``, setting ``thickness_method``): "auto" reads the field where
-the bake's estimator has one (calcAO, the cones) and traces rays where it has none (``--method raytrace``);
-"field" and "rays" choose.  With the field, the samples the field can't see (``stage``'s hidden samples,
+the bake's estimator has one (calcAO, the cones) and the occluders are one closed solid (``one_solid``:
+spot, fandisk, the Duck, a closed scan), and traces rays elsewhere: with ``--method raytrace``, and on open
+meshes, sheets and scenes of several parts, where the field's inside (the union of the parts, across
+their openings' winding numbers) is not the rays' (which stop at the first face of the part a ray enters:
+the truck's interpenetrating parts read 0.08 thicker from the field, 0.097 from the 1024-ray reference
+against the rays' 0.011; benchmarks/maps.py); "field" and "rays" choose.  With the field, the samples the field can't see (``stage``'s hidden samples,
 ray traced for their AO) get ray traced thickness too.
 """
 
@@ -30,9 +34,11 @@ from __future__ import annotations
 import numpy as np
 
 from aobake.core import registry
+from aobake.fields.crossings import closed_shell
 from aobake.estimators.field_thickness import TEXEL_DIRECTIONS, VERTEX_DIRECTIONS, field_thickness
 from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_uniforms
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
+from aobake.sampling.vertices import groups_of_equal_rows
 
 TEXEL_THICKNESS_RAYS = 16   # per texel (each texel's rays differ; the map averages neighbours)
 VERTEX_THICKNESS_RAYS = 64  # per vertex: few samples, each shown
@@ -45,7 +51,7 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     ``settings`` choose (``uses_field``), the ``hidden`` samples (rows the field can't see) by rays."""
     distance = thickness_distance(settings, radius)
     rays = thickness_rays(settings)
-    if not uses_field(settings) or occlusion.exact is None:
+    if not uses_field(settings, occlusion) or occlusion.exact is None:
         return raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points, normals, distance, rays,
                                   samples.active, built=occlusion.rays)
     seen = samples.active.copy()
@@ -59,12 +65,22 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     return out
 
 
-def uses_field(settings) -> bool:
+def uses_field(settings, occlusion) -> bool:
     """Whether a bake's thickness is read from the field: ``thickness_method`` "field", or "auto" with an
-    estimator that reads one."""
+    estimator that reads one, over one closed solid (``one_solid``)."""
     if settings.thickness_method == "auto":
-        return registry.METHODS[settings.method].field is not None
+        return registry.METHODS[settings.method].field is not None and one_solid(occlusion)
     return settings.thickness_method == "field"
+
+
+def one_solid(occlusion) -> bool:
+    """Whether the occluders are one closed solid: one closed manifold shell once vertices at the same
+    position are one (``fields.crossings.closed_shell``; UV seams split a mesh's vertices, not its surface)."""
+    faces = occlusion.occluders
+    if occlusion.vertices is None or not len(faces):
+        return False
+    group = groups_of_equal_rows(occlusion.vertices)
+    return closed_shell(group[faces], int(group.max()) + 1)
 
 
 def thickness_rays(settings) -> int:

@@ -176,8 +176,9 @@ def main():
               help="How far thickness reaches into the inside, world units; the map's white. [default: the AO radius]")
 @click.option("--thickness-method", type=click.Choice(THICKNESS_METHODS), default=DEFAULTS.thickness_method,
               show_default=True, help="Thickness from the distance field (field) or ray traced (rays, the "
-                                      "reference); auto = the field with calcAO and the cones, rays with "
-                                      "--method raytrace.")
+                                      "reference); auto = the field with calcAO and the cones on one closed "
+                                      "solid, rays on open meshes, sheets, several parts and with --method "
+                                      "raytrace.")
 @click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
               help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
