@@ -4,15 +4,15 @@ as it was, and what they cost (a benchmark, not a test: figures, never asserted)
     python benchmarks/maps.py [--assets ../shared/assets] [--rays 1024] [--size 1024] [--repeat 3]
                               [--skip-cost] [--skip-accuracy]
 
-Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, bunny, teapot):
+Accuracy, per vertex (``--vertex-fit point``) of the study assets (truck, spot, bunny, teapot, fandisk, alligator):
 
 - bent normals: the angle (degrees) between each estimator's and a ``--rays``-ray ray-traced bent normal
   at the same vertices (mean, median, 90th percentile, and the mean weighted by the reference's AO: a
   nearly shut sample's direction is noise in both and matters little), for calcAO (whose bent normals
   are the cones'), the cones, and the ray tracer at its default 256 rays;
-- thickness: the mean absolute difference of the default thickness from the ``--rays``-ray one: the field's
-  (32 directions a vertex) with calcAO and the cones, and the ray version's (64 rays a vertex,
-  ``--thickness-method rays``) beside it;
+- thickness: the mean absolute difference of the default thickness (``auto``: the field on one closed
+  solid, the rays elsewhere) from the ``--rays``-ray one, and beside it the field's (32 directions a
+  vertex, ``--thickness-method field``) and the rays' (64 a vertex, ``--thickness-method rays``);
 - AO: the largest difference between each estimator's AO with and without ``--maps`` (0: unchanged).
 
 Cost, in-process (``compute_ao``, the whole bake from the file, best of ``--repeat``; wall and CPU
@@ -36,7 +36,8 @@ sys.path.insert(0, str(ROOT))
 
 from aobake import compute_ao  # noqa: E402
 
-STUDY = ["CesiumMilkTruck.glb", "spot/spot_triangulated.obj", "stanford-bunny.obj", "teapot.obj"]
+STUDY = ["CesiumMilkTruck.glb", "spot/spot_triangulated.obj", "stanford-bunny.obj", "teapot.obj", "fandisk.obj",
+         "alligator.obj"]  # (the accuracy study's set, with spot, without the 1.1M bunny)
 COST = ["spot/spot_triangulated.obj", "CesiumMilkTruck.glb"]
 ESTIMATORS = {"calcao": {"method": "auto"}, "cones": {"method": "cones"}, "raytrace": {"method": "raytrace"}}
 MAPS = ("ao", "bent-normal", "thickness")
@@ -64,9 +65,10 @@ def accuracy(path: Path, rays: int) -> dict:
                                                         - reference.vertex_thickness)[used].mean()),
                      "ao_change_max": float(np.abs(both.vertex_ao - plain.vertex_ao).max())}
         if name != "raytrace":  # (its thickness is the rays' already)
-            rays = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", thickness_method="rays", **how)
-            out[name]["thickness_rays_mean_abs"] = float(np.abs(rays.vertex_thickness
-                                                                - reference.vertex_thickness)[used].mean())
+            for method in ("rays", "field"):
+                made = compute_ao(path, maps=("ao", "thickness"), vertex_fit="point", thickness_method=method, **how)
+                out[name][f"thickness_{method}_mean_abs"] = float(np.abs(made.vertex_thickness
+                                                                         - reference.vertex_thickness)[used].mean())
     return out
 
 

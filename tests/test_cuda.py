@@ -168,4 +168,6 @@ def test_gpu_bakes_make_the_maps_the_cpu_makes(method):
     cos = np.einsum("ni,ni->n", cpu.vertex_bent, gpu_bake.vertex_bent)[scene.used]
     # the cones read the GPU's grid (float32 band distances); the GPU ray tracer's bent normals are Embree's
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).mean() < (1e-6 if method == "raytrace" else 0.5)
-    assert np.abs(cpu.vertex_thickness - gpu_bake.vertex_thickness).max() < 1e-9  # rays on the CPU both ways
+    # raytrace: rays on the CPU both ways; the others read spot's thickness from the field (one closed solid),
+    # the GPU's grid with float32 band distances
+    assert np.abs(cpu.vertex_thickness - gpu_bake.vertex_thickness).max() < (1e-9 if method == "raytrace" else 1e-6)
