@@ -1,4 +1,4 @@
-"""Field thickness (``--thickness-method field``, the default with calcAO and the cones): how far the inside
+"""Field thickness (``--thickness-method field``; auto's with calcAO and the cones on one closed solid): how far the inside
 reaches behind each sample, read from the signed distance field (negative inside) instead of traced.
 
 From a point p with unit outward normal n, along each of K fixed directions w_k over the cosine lobe about -n
