@@ -1,5 +1,5 @@
-"""Field thickness (``--thickness-method field``; auto's with calcAO and the cones on one closed solid): how far the inside
-reaches behind each sample, read from the signed distance field (negative inside) instead of traced.
+"""Field thickness (``--thickness-method field``; auto's with calcAO and the cones on one closed solid): how
+far the inside reaches behind each sample, read from the signed distance field (negative inside), not traced.
 
 From a point p with unit outward normal n, along each of K fixed directions w_k over the cosine lobe about -n
 (``geometry.taps.thickness_set``: the cones' Fibonacci set mirrored inward, equal weights c_k = 1 / K), the
