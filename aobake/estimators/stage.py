@@ -17,8 +17,8 @@
   for the bent normals alone, on a field of their own over the same exact SDF (the grid of their taps, as
   ``--method cones`` builds it), and calcAO's AO, from its own field, is bit for bit what it was.  The
   hidden samples' bent normals are ray traced with their AO.  Thickness is read from the field into the
-  inside with calcAO and the cones on one closed solid, traced elsewhere (``estimators.thickness``: the choice); the
-  hidden samples' thickness is ray traced, as their AO is.
+  inside with calcAO and the cones on one closed solid, traced elsewhere (``estimators.thickness``: the
+  choice); the hidden samples' thickness is ray traced, as their AO is.
 """
 
 from __future__ import annotations

@@ -25,8 +25,8 @@ spot, fandisk, the Duck, a closed scan), and traces rays elsewhere: with ``--met
 meshes, sheets and scenes of several parts, where the field's inside (the union of the parts, across
 their openings' winding numbers) is not the rays' (which stop at the first face of the part a ray enters:
 the truck's interpenetrating parts read 0.08 thicker from the field, 0.097 from the 1024-ray reference
-against the rays' 0.011; benchmarks/maps.py); "field" and "rays" choose.  With the field, the samples the field can't see (``stage``'s hidden samples,
-ray traced for their AO) get ray traced thickness too.
+against the rays' 0.011; benchmarks/maps.py); "field" and "rays" choose.  With the field, the samples the
+field can't see (``stage``'s hidden samples, ray traced for their AO) get ray traced thickness too.
 """
 
 from __future__ import annotations
