@@ -11,11 +11,20 @@ import pytest
 import trimesh
 
 from aobake.fields import crossings, exact as exact_module
-from aobake.fields.crossings import CrossingWinding, closed_shell
+from aobake.fields.crossings import CrossingWinding
 from aobake.fields.exact import ExactSdf
 from aobake.geometry.rays import embree_scene
 
 ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
+
+
+def closed_shell(faces, n):
+    """``crossings.closed_shell`` by both of its paths (the kernel's and numpy's), which must agree."""
+    faces = np.asarray(faces, np.int64)
+    kernel = bool(crossings._closed_shell(faces, n))
+    assert crossings._closed_shell_numpy(faces, n) == kernel
+    assert crossings.closed_shell(faces, n) == kernel
+    return kernel
 
 
 def test_closed_shells_told_apart():

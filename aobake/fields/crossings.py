@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aobake.core.jit import njit
+from aobake.core.jit import njit, use_kernel
 from aobake.geometry.rays import in_threads
 
 MIN_TRIANGLES = 200_000  # a shell this large is signed by crossings (libigl's tree: 1.5 s on 1.6M)
@@ -41,9 +41,27 @@ def closed_shell(faces: np.ndarray, vertex_count: int) -> bool:
     inside, as two boxes stacked on shared vertices would hold), and every triangle is reached from every
     other across shared vertices.  By vertex index: a mesh split at UV seams is not one shell here."""
     faces = np.ascontiguousarray(faces, np.int64)
-    if not len(faces) or vertex_count >= 2 ** 31:
+    if not len(faces) or vertex_count >= 2 ** 31 or faces.min() < 0 or faces.max() >= vertex_count:
         return False
+    if not use_kernel(len(faces)):
+        return _closed_shell_numpy(faces, int(vertex_count))
     return bool(_closed_shell(faces, int(vertex_count)))
+
+
+def _closed_shell_numpy(faces: np.ndarray, n: int) -> bool:
+    """``_closed_shell``'s test with numpy and scipy (a small mesh's: numba's start costs more): the
+    directed edges, each once, are their own reverses as a set; one connected piece."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    forward, backward = np.sort(a * n + b), np.sort(b * n + a)
+    if (forward[1:] == forward[:-1]).any() or not np.array_equal(forward, backward):
+        return False
+    used = np.unique(a)
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    return bool(len(np.unique(label[used])) == 1)
 
 
 class CrossingWinding:
