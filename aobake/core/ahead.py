@@ -7,7 +7,9 @@ through a pipe): the 1.6M pair's uv stage 0.9 -> 0 s.
 
 Only the command line's own process forks (``allow``, from ``budget.tune_command_line``: a library
 caller's process is never forked), where ``os.fork`` exists, no other Python thread runs and numba's
-threads have not started (a child forked beside running threads could find a lock held for good).
+threads have not started (a child forked beside running threads could find a lock held for good;
+the BLAS worker threads numpy and scipy start at import are parked, and OpenBLAS re-arms them across a
+fork with its own ``pthread_atfork`` handlers).
 Anywhere else, and where the child dies, the work runs in the parent at ``result()``; what the work
 raised in the child is raised there again.
 """

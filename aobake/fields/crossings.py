@@ -84,7 +84,8 @@ class CrossingWinding:
         if len(split):
             third = self._count(q[split], DIRECTIONS[2])
             a, b = first[split], second[split]
-            w[split] = np.where((third == a) | (third == b), third, np.clip(third, np.minimum(a, b), np.maximum(a, b)))
+            middle = np.clip(third, np.minimum(a, b), np.maximum(a, b))  # (all three differ: the median)
+            w[split] = np.where((third == a) | (third == b), third, middle)
         return w.astype(np.float64)
 
     def _count(self, q: np.ndarray, direction: np.ndarray) -> np.ndarray:

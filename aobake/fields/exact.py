@@ -4,9 +4,9 @@ Sign convention (owned here): negative inside.  The sign comes from the generali
 (libigl's fast winding number): a point is inside where |w| > 1/2.  That stays right on open meshes,
 triangle soups, overlapping parts and inside-out shells (|w| ignores orientation), where ray parity and
 pseudo-normal signs break.  On one large closed shell, where w is an integer, it is counted exactly by
-ray crossings instead (``fields.crossings``: no tree of its own).  Distances are exact double precision point-mesh distances (libigl's AABB
-tree, or fcpw's bounded closest-point search where a bound is known).  Coordinates are shifted to the
-scene's centre first, so far-from-origin assets keep their precision.
+ray crossings instead (``fields.crossings``: no tree of its own).  Distances are exact double precision
+point-mesh distances (libigl's AABB tree, or fcpw's bounded closest-point search where a bound is known).
+Coordinates are shifted to the scene's centre first, so far-from-origin assets keep their precision.
 """
 
 from __future__ import annotations
@@ -39,8 +39,10 @@ class ExactSdf:
         """Distances to ``faces``; the sign from the winding number of ``solid_faces`` (default: ``faces``).
 
         ``band``: ``band`` will be called, so its closest-point tree and the winding number's are built now,
-        each in a thread of its own, while the caller goes on (marking a grid's cells): both libraries
-        release the GIL, and each tree is waited for where it is first used.  ``closest``: what builds the
+        each in a thread of its own, while the caller goes on (marking a grid's cells), and each tree is
+        waited for where it is first used.  fcpw and libigl hold the GIL while they build (and fcpw while it
+        searches: a spinning Python thread stalls for the whole call), so the threads overlap only the
+        caller's work outside the GIL (Embree's rays, numpy's large operations).  ``closest``: what builds the
         band's bounded closest-point search from (vertices, faces) (default ``geometry.closest.closest_points``,
         fcpw); ``winding``: what builds the winding number's from (vertices, solid faces) (default: ray crossings
         in the mesh's Embree scene for one large closed shell, ``fields.crossings``; libigl's
@@ -200,7 +202,8 @@ def _default_winding(world: np.ndarray | None, center: np.ndarray, vertices: np.
     crossings in the Embree scene of ``world`` for one closed shell of ``crossings.MIN_TRIANGLES`` or more,
     where the solid is all the field's triangles (``world`` given: the scene the projection and the hidden
     samples' rays trace, built once), else libigl's."""
-    if world is not None and len(faces) >= crossings.MIN_TRIANGLES and crossings.closed_shell(faces, len(vertices)):
+    large = world is not None and len(faces) >= crossings.MIN_TRIANGLES
+    if large and crossings.closed_shell(faces, len(vertices)):
         extent = float(np.linalg.norm(np.subtract(*row_bounds(vertices)[::-1])))
         return crossings.CrossingWinding(embree_scene(world, faces), center, extent)
     return _libigl_winding(vertices, faces)
