@@ -17,7 +17,9 @@ from aobake.io.scene import Scene
 from aobake.output.maps import MAP_SUFFIXES, write_maps
 from aobake.output.missmap import write_miss_map
 from aobake.output.texture import write_texture_output
+from aobake.output.usd import write_usd_output
 from aobake.output.vertex import write_output
+from aobake.io.usd import USD_SUFFIXES
 from aobake.projection.groups import Groups
 from aobake.projection.project import Projection
 from aobake.projection.stage import HighSource, projection_warnings
@@ -95,7 +97,11 @@ class Computed:
     def write(self, output: Path, miss_map: Path | None = None) -> Written:
         """The write stage: AO textures or vertex AO into ``output``, and the projection's miss map."""
         distance = thickness_distance(self.settings, self.radius)
-        if self.plan and Path(output).suffix.lower() in MAP_SUFFIXES:
+        if Path(output).suffix.lower() in USD_SUFFIXES:
+            written = write_usd_output(self.scene, output, self.settings, ao=self.vertex_ao, bent=self.vertex_bent,
+                                       thickness=self.vertex_thickness, plan=self.plan, images=self.images,
+                                       maps=self.maps, distance=distance)
+        elif self.plan and Path(output).suffix.lower() in MAP_SUFFIXES:
             written = write_maps(self.scene, self.plan, self.images, output, self.settings, self.vertex_normals,
                                  self.maps, distance)
         elif self.plan:

@@ -23,7 +23,7 @@ from aobake.backends import backend
 from aobake.baked import Baked, Computed
 from aobake.core import registry
 from aobake.core.ahead import Ahead
-from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low
+from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low, variant_choices
 from aobake.estimators.base import wants
 from aobake.estimators.stage import combined, evaluate
 from aobake.io.files import check_folder, check_output
@@ -65,7 +65,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
         check_folder(Path(miss_map))
     clock = Clock(progress)
     with clock("load"):
-        scene = load_scene(input_path)
+        scene = load_scene(input_path, variant_choices(settings))
         # (the low-poly layout unwrapped in a forked child while the high-poly source loads: core.ahead)
         uvs = Ahead(plan_uvs, scene, settings) if high and settings.texture else None
         source, cage_scene = load_sources(scene, high, cage)
@@ -83,7 +83,7 @@ def compute_ao(source: str | Path | Scene, settings: BakeSettings | None = None,
     check_high_to_low(settings, high, cage)
     clock = Clock(progress)
     with clock("load"):
-        scene = source if isinstance(source, Scene) else load_scene(source)
+        scene = source if isinstance(source, Scene) else load_scene(source, variant_choices(settings))
         high_source, cage_scene = load_sources(scene, high, cage)
     return _compute(scene, settings, clock, high_source, cage_scene).baked(clock)
 

@@ -81,3 +81,16 @@ def check_maps(settings) -> None:
     if settings.thickness_method == "field" and settings.method == "raytrace":
         raise SettingsError("--thickness-method field reads the distance field, which --method raytrace does not "
                             "build: use --thickness-method rays (or auto), or another --method")
+
+
+def usd_variants_value(value) -> tuple[str, ...]:
+    """``usd_variants`` as a tuple of ``"set=selection"`` (a string may hold several, comma-separated)."""
+    items = value.split(",") if isinstance(value, str) else list(value or ())
+    out = []
+    for item in items:
+        item = str(item).strip()
+        name, sep, choice = item.partition("=")
+        if not sep or not name.strip() or not choice.strip():
+            raise SettingsError(f"setting 'usd_variants': {item!r} is not SET=SELECTION (e.g. wheels=wheelRed)")
+        out.append(f"{name.strip()}={choice.strip()}")
+    return tuple(out)

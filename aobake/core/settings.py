@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from aobake.core import registry
-from aobake.core.checks import NORMAL_FORMATS, THICKNESS_METHODS, check_maps, check_ranges, floor_value, maps_value
+from aobake.core.checks import (NORMAL_FORMATS, THICKNESS_METHODS, check_maps, check_ranges, floor_value, maps_value,
+                                usd_variants_value)
 from aobake.core.checks import choice as _choice
 from aobake.core.errors import SettingsError
 
@@ -169,6 +170,12 @@ class BakeSettings:
     thickness_method: "field" (read from the distance field into the inside), "rays" (ray traced:
                      the reference) or "auto" (the field where the estimator reads one, calcAO and
                      the cones, and the occluders are one closed solid; rays elsewhere).
+    usd_variants:    USD input: variant selections ``"set=selection"``, each made on every prim
+                     that has that variant set (in the stage's session layer: the files are not
+                     touched); the file's own selections otherwise.
+    usd_flatten:     USD output: the whole composed stage flattened into the output layer, instead
+                     of a layer that sublayers the input.
+    usd_display_color: USD vertex bakes: also multiply the AO into ``primvars:displayColor``.
     """
 
     radius: float | None = None
@@ -216,6 +223,9 @@ class BakeSettings:
     normal_format: str = "opengl"
     thickness_distance: float | None = None
     thickness_method: str = "auto"
+    usd_variants: tuple[str, ...] = ()
+    usd_flatten: bool = False
+    usd_display_color: bool = False
 
     def __post_init__(self) -> None:
         check_ranges(self, RANGES, INTEGERS)
@@ -225,7 +235,8 @@ class BakeSettings:
                               ("existing_color", EXISTING_COLOR), ("existing_occlusion", EXISTING_OCCLUSION),
                               ("vertex_fit", VERTEX_FITS)):
             _choice(name, getattr(self, name), choices)
-        for name in ("sky", "pack_orm", "include_unlit", "blend_occludes"):
+        object.__setattr__(self, "usd_variants", usd_variants_value(self.usd_variants))
+        for name in ("sky", "pack_orm", "include_unlit", "blend_occludes", "usd_flatten", "usd_display_color"):
             if not isinstance(getattr(self, name), bool):
                 raise SettingsError(f"setting {name!r} must be true or false, got {getattr(self, name)!r}")
         if isinstance(self.uv, int) and not isinstance(self.uv, bool):
@@ -341,8 +352,13 @@ def resolve_settings(layers: Sequence[tuple[str, Mapping[str, Any]]] = (), quali
     return settings.replace(**flags) if flags else settings
 
 
-BATCH_OUTPUT_TYPES = ("glb", "gltf", "ply")  # what a folder batch may write
-INPUT_SUFFIXES = (".gltf", ".glb", ".fbx", ".obj", ".ply", ".stl", ".off")  # what a bake reads (io.load)
+BATCH_OUTPUT_TYPES = ("glb", "gltf", "ply", "usda", "usdc", "usdz")  # what a folder batch may write
+INPUT_SUFFIXES = (".gltf", ".glb", ".fbx", ".usd", ".usda", ".usdc", ".usdz", ".obj", ".ply", ".stl", ".off")  # what a bake reads (io.load)
+
+
+def variant_choices(settings: BakeSettings) -> dict[str, str]:
+    """``usd_variants`` as {set: selection}."""
+    return dict(item.split("=", 1) for item in settings.usd_variants)
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

@@ -11,8 +11,10 @@ from urllib.parse import unquote
 
 from aobake.core.errors import OutputError
 from aobake.io.gltf import Document
+from aobake.io.usd import USD_SUFFIXES
 
-OUTPUT_SUFFIXES = (".glb", ".gltf", ".ply", ".png", ".exr")  # .png, .exr: a texture bake's maps alone
+OUTPUT_SUFFIXES = (".glb", ".gltf", ".ply", ".png", ".exr",  # .png, .exr: a texture bake's maps alone
+                   ".usda", ".usdc", ".usd", ".usdz")  # USD: a layer over a USD input (output.usd)
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,9 @@ def check_output(input_path: Path, output_path: Path, texture: bool = False, oth
     if not texture and output_path.suffix.lower() in (".png", ".exr"):
         raise OutputError(f"{output_path}: an image output is a texture bake's AO map alone: add --texture SIZE, "
                           f"or bake vertex AO to a .glb, .gltf or .ply")
+    if output_path.suffix.lower() in USD_SUFFIXES and input_path.suffix.lower() not in USD_SUFFIXES:
+        raise OutputError(f"{output_path}: a USD output is a layer over a USD input's stage; {input_path.name} "
+                          f"is not USD: bake it to a .glb or .gltf")
     if texture and output_path.suffix.lower() == ".ply":
         raise OutputError(f"{output_path}: a texture bake writes glTF (the image is wired in as the "
                           f"occlusionTexture): pick a .glb or .gltf output")

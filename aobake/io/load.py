@@ -1,7 +1,7 @@
 """Stage 1, load: any supported file -> one world-space triangle ``Scene``.
 
 glTF scenes are flattened through their node hierarchy (FBX files too, read
-into a glTF document by ``fbx``); OBJ, PLY, STL and OFF
+into a glTF document by ``fbx``, and USD stages, composed by usd-core into one by ``usd``); OBJ, PLY, STL and OFF
 load through trimesh (plus a decoder for PLY ``tristrips``, which trimesh
 alone reads as a point cloud), plain OBJ files through ``objread`` (the same
 result, without trimesh's 0.3 s import).  Every world vertex remembers the source part
@@ -22,14 +22,16 @@ from aobake.core.settings import INPUT_SUFFIXES
 from aobake.io.gltf import Document, node_local_matrix, open_document
 from aobake.io.objread import read_plain_obj
 from aobake.io.scene import Part, Scene
+from aobake.io.usd import USD_SUFFIXES
 
 GLTF_SUFFIXES = (".gltf", ".glb")
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off")
 SUPPORTED_SUFFIXES = INPUT_SUFFIXES
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Load ``path`` (glTF/GLB, FBX, OBJ, PLY, STL, OFF) into a world-space ``Scene``."""
+def load_scene(path: str | Path, variants: dict[str, str] | None = None) -> Scene:
+    """Load ``path`` (glTF/GLB, FBX, USD, OBJ, PLY, STL, OFF) into a world-space ``Scene``; ``variants``: a USD
+    stage's variant selections, {set: selection} on every prim with that set."""
     path = Path(path)
     suffix = path.suffix.lower()
     if not path.exists():
@@ -40,6 +42,8 @@ def load_scene(path: str | Path) -> Scene:
         scene = _load_gltf(path)
     elif suffix == ".fbx":
         scene = _load_fbx(path)
+    elif suffix in USD_SUFFIXES:
+        scene = _load_usd(path, variants)
     elif suffix in MESH_SUFFIXES:
         scene = _load_mesh_file(path, suffix[1:])
     else:
@@ -142,6 +146,14 @@ def _load_fbx(path: Path) -> Scene:
     from aobake.io.fbx import read_fbx
 
     return _load_gltf(path, read_fbx(path))
+
+
+def _load_usd(path: Path, variants: dict[str, str] | None) -> Scene:
+    from aobake.io.usd import read_usd
+
+    doc, source = read_usd(path, variants)
+    scene = _load_gltf(path, doc)
+    return dataclasses.replace(scene, format="usd", usd=source, warnings=scene.warnings + source.notes)
 
 
 def node_world_matrices(doc: Document) -> dict[int, np.ndarray]:

@@ -60,12 +60,14 @@ class Scene:
     faces:     (F, 3) int64 indices into vertices.
     parts:     the source pieces, in order; part i owns a contiguous vertex range.
     source:    the input path.
-    format:    "gltf", "glb", "fbx", "obj", "ply", "stl" or "off".
-    document:  the parsed glTF document (None for other formats).
+    format:    "gltf", "glb", "fbx", "usd", "obj", "ply", "stl" or "off".
+    document:  the parsed glTF document (None for other formats; FBX and USD are read into one).
     warnings:  what the loader skipped or repaired, in words.
     uv0:       (V, 2) float64 first UV set of non-glTF input in glTF's convention
                (v down), NaN rows where a part has none; None if no part has UVs.
                glTF UV sets are read from ``document`` (``part_texcoords``).
+    usd:       a USD input's ``io.usd.UsdSource``: where each glTF mesh came from in the composed stage
+               (for the USD writer); None for other formats.
     """
 
     vertices: np.ndarray
@@ -77,6 +79,7 @@ class Scene:
     document: Document | None = None
     warnings: tuple[str, ...] = ()
     uv0: np.ndarray | None = None
+    usd: object | None = None
 
     def __post_init__(self) -> None:
         v, n, f = self.vertices, self.normals, self.faces

@@ -181,6 +181,14 @@ def main():
                                       "raytrace.")
 @click.option("--floor", default=str(DEFAULTS.floor), show_default=True, metavar="off|auto|HEIGHT",
               help="A floor plane that occludes (a prop's contact shadow): auto = under the lowest point, along --up.")
+@click.option("--usd-variant", "usd_variants", multiple=True, metavar="SET=NAME",
+              help="USD input: select NAME in the variant set SET on every prim that has that set (repeatable; "
+                   "made in the stage's session layer: the files are not touched).")
+@click.option("--usd-flatten", is_flag=True, default=DEFAULTS.usd_flatten,
+              help="USD output: the composed stage flattened into the output layer, instead of a layer that "
+                   "sublayers the input.")
+@click.option("--usd-display-color", is_flag=True, default=DEFAULTS.usd_display_color,
+              help="USD vertex bakes: also multiply the AO into primvars:displayColor (primvars:ao always).")
 @click.option("--config", type=click.Path(path_type=Path), default=None,
               help="TOML file of settings (keys are the setting names, e.g. radius_fraction = 0.05); "
                    "flags override it.")
@@ -205,11 +213,14 @@ def main():
 @click.pass_context
 def bake(ctx, input, output, output_option, config, report, verbose, quiet, quality, include, exclude, jobs, force,
          fail_fast, scheduler, out_type, preview_png, high, cage, miss_map, **flags):
-    """Bake AO of INPUT into OUTPUT (.glb, .gltf or .ply): per vertex, or textures with --texture.
+    """Bake AO of INPUT into OUTPUT (.glb, .gltf, .ply, or .usda/.usdc/.usdz of a USD INPUT): per vertex, or
+    textures with --texture.
 
     glTF input keeps everything the bake does not touch; other formats become
     a new .glb/.gltf, or a .ply with vertex colours.  A texture bake wires one
-    AO image per material in as its occlusionTexture.
+    AO image per material in as its occlusionTexture.  A USD output is a new
+    layer that sublayers INPUT unchanged: primvars:ao, or AO images wired into
+    each UsdPreviewSurface's occlusion input (see docs/usd.md).
 
     \b
     Examples:
@@ -225,6 +236,8 @@ def bake(ctx, input, output, output_option, config, report, verbose, quiet, qual
       aobake bake model.glb out.glb --method raytrace --rays 256
       aobake bake model.glb out.glb --method cones
       aobake bake prop.glb prop_ao.glb --floor auto
+      aobake bake tractor.usda tractor_ao.usda --texture 1024
+      aobake bake kit.usda kit_ao.usdz --usd-variant wheels=wheelRed
 
     High-to-low: the AO of a high-poly source (a sculpt, a scan), projected
     onto INPUT's texels or vertices.
