@@ -153,7 +153,8 @@ def _load_usd(path: Path, variants: dict[str, str] | None) -> Scene:
 
     doc, source = read_usd(path, variants)
     scene = _load_gltf(path, doc)
-    return dataclasses.replace(scene, format="usd", usd=source, warnings=scene.warnings + source.notes)
+    parts = tuple(dataclasses.replace(p, name=source.part_label(p.mesh, p.primitive)) for p in scene.parts)
+    return dataclasses.replace(scene, format="usd", usd=source, parts=parts, warnings=scene.warnings + source.notes)
 
 
 def node_world_matrices(doc: Document) -> dict[int, np.ndarray]:

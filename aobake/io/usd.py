@@ -32,6 +32,7 @@ import pygltflib
 
 from aobake.core.errors import LoadError
 from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
+from aobake.io.marks import marked
 
 INSTALL = "pip install 'aobake[usd]' (usd-core)"
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
@@ -104,6 +105,13 @@ class UsdSource:
     notes: tuple[str, ...] = ()
     prims: int = 0  # composed prims walked
     default_prim: str | None = None
+
+    def part_label(self, mesh: int, primitive: int) -> str:
+        """A readable name of a glTF primitive of the document: its mesh prim, and its subset or material."""
+        record = self.meshes[mesh].primitives[primitive]
+        where = f"subset {record.subset.rsplit('/', 1)[-1]}" if record.subset else \
+            f"material {record.material}" if record.material else "no material"
+        return f"{self.meshes[mesh].path} ({where})"
 
     def describe(self) -> dict:
         """For ``aobake info``: units, variants, the meshes and what became of them."""
@@ -222,6 +230,7 @@ def read_usd(path: Path, variants: dict[str, str] | None = None) -> tuple[Docume
     if not reader.meshes:
         raise LoadError(f"{path}: the stage holds no UsdGeom.Mesh to bake ({walked} prims composed, none "
                         f"a visible render mesh)")
+    reader.notes.extend(mesh_notes(reader.meshes))
     doc.buffers = [bytes(doc.new_data)]
     gltf.buffers = [pygltflib.Buffer(byteLength=len(doc.new_data))]
     for view in gltf.bufferViews:
@@ -231,6 +240,21 @@ def read_usd(path: Path, variants: dict[str, str] | None = None) -> tuple[Docume
     return doc, UsdSource(path, tuple(reader.meshes), up, meters, _selections(stage),
                           tuple(sorted((variants or {}).items())), tuple(reader.notes), walked,
                           str(default.GetPath()) if default else None)
+
+
+def mesh_notes(meshes) -> list[str]:
+    """What the bake makes of subdivision surfaces and skinned meshes, in words (for info and the report)."""
+    notes = []
+    for scheme in sorted({m.subdivision for m in meshes} - {"none"}):
+        these = [m.path for m in meshes if m.subdivision == scheme]
+        notes.append(f"{len(these)} mesh(es) are {scheme} subdivision surfaces (e.g. {these[0]}): baked at their "
+                     f"control cage, with normals from the cage's faces (USD ignores a subdivision mesh's authored "
+                     f"normals); subdivide them first for the limit surface's AO")
+    skinned = [m.path for m in meshes if m.skinned]
+    if skinned:
+        notes.append(f"{len(skinned)} skinned mesh(es) (e.g. {skinned[0]}): baked at their bind pose (the points as "
+                     f"authored; no animation applied)")
+    return notes
 
 
 def _selections(stage) -> tuple[tuple[str, str, str], ...]:
@@ -352,7 +376,12 @@ class _Reader:
             if colours is not None:
                 colours = colours.reshape(len(indices), 3).astype(np.float64)
                 columns.append(colours)
-        keys = np.column_stack(columns)
+        baked = None
+        earlier = pv_api.GetPrimvar("ao")
+        if earlier and earlier.HasValue():
+            baked = _corner_values(earlier, time, counts, indices, face_of_corner, where, self.notes)
+            baked = None if baked is None else baked.reshape(len(indices), -1)[:, 0]
+        keys = np.column_stack(columns + ([baked[:, None]] if baked is not None else []))
         welded, corner_vertex_all = _unique_rows(keys)
         per_point = len(welded) == len(np.unique(indices))
         # the materials: each materialBind subset's faces, then the faces of none
@@ -392,8 +421,10 @@ class _Reader:
             if colours is not None:
                 attrs.COLOR_0 = self.doc.add_accessor(np.clip(colours[rows], 0, 1).astype(np.float32))
             tri = local[tri_corner[tris]].astype(np.uint32)
+            if baked is not None:  # an earlier bake's primvars:ao, as a viewer reads it (aobake preview)
+                attrs._OCCLUSION = self.doc.add_accessor(np.clip(baked[rows], 0, 1).astype(np.float32))
             primitives.append(pygltflib.Primitive(
-                attributes=attrs, mode=4, material=self._material(prim.GetStage(), material),
+                attributes=attrs, mode=4, material=self._material(prim.GetStage(), material, uv_names),
                 indices=self.doc.add_accessor(tri.ravel(), target=ELEMENT_ARRAY_BUFFER)))
             records.append(UsdPrimitive(corners, local[corners].astype(np.int64), tri_corner[tris], indices[rows],
                                         material, subset))
@@ -414,12 +445,23 @@ class _Reader:
         self.meshes.append(UsdMesh(str(prim.GetPath()), len(indices), len(points), tuple(records),
                                    tuple(uv_names), per_point, root, instancer, scheme, skinned, world))
 
-    def _material(self, stage, path: str | None) -> int | None:
-        """The glTF material of a bound USD material (made once per path)."""
+    def _material(self, stage, path: str | None, uv_names: list[str]) -> int | None:
+        """The glTF material of a bound USD material (made once per path), with the occlusion map its
+        UsdPreviewSurface reads, if any (``uv_names``: the st sets of the mesh first bound to it)."""
         if path in self.materials:
             return self.materials[path]
         gltf = self.doc.gltf
-        gltf.materials.append(preview_material(stage, path))
+        material = preview_material(stage, path)
+        found = occlusion_map(stage, path)
+        if found is not None and found[1] in uv_names:
+            data, varname, ours = found
+            view = self.doc.add_buffer_view(data)
+            mime = "image/png" if data[:4] == b"\x89PNG" else "image/jpeg"
+            gltf.images.append(pygltflib.Image(bufferView=view, mimeType=mime))
+            gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1))
+            info = pygltflib.OcclusionTextureInfo(index=len(gltf.textures) - 1, texCoord=uv_names.index(varname))
+            material.occlusionTexture = marked(info) if ours else info
+        gltf.materials.append(material)
         self.materials[path] = len(gltf.materials) - 1
         return self.materials[path]
 
@@ -455,6 +497,30 @@ def preview_material(stage, path: str | None) -> pygltflib.Material:
         pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
             baseColorFactor=colour + [min(max(float(opacity), 0.0), 1.0)],
             metallicFactor=min(max(metallic, 0.0), 1.0), roughnessFactor=min(max(roughness, 0.0), 1.0)))
+
+
+def occlusion_map(stage, path: str | None):
+    """(image bytes, st primvar name, aobake's own) of the UsdUVTexture a material's UsdPreviewSurface reads
+    its occlusion from, or None: none, not a PNG or JPEG image, or no primvar reader on its st."""
+    from pxr import Ar, UsdShade
+
+    surface = preview_surface(UsdShade.Material(stage.GetPrimAtPath(path))) if path else None
+    occlusion = surface.GetInput("occlusion") if surface is not None else None
+    if not occlusion or not occlusion.HasConnectedSource():
+        return None
+    texture = UsdShade.Shader(occlusion.GetConnectedSource()[0].GetPrim())
+    file = texture.GetInput("file").Get() if texture.GetInput("file") else None
+    st = texture.GetInput("st")
+    if texture.GetIdAttr().Get() != "UsdUVTexture" or file is None or not file.resolvedPath or \
+            not st or not st.HasConnectedSource():
+        return None
+    reader = UsdShade.Shader(st.GetConnectedSource()[0].GetPrim())
+    varname = reader.GetInput("varname").Get() if reader.GetInput("varname") else None
+    asset = Ar.GetResolver().OpenAsset(Ar.ResolvedPath(file.resolvedPath))
+    data = bytes(asset.GetBuffer()) if asset else b""
+    if not varname or not (data[:4] == b"\x89PNG" or data[:3] == b"\xff\xd8\xff"):
+        return None
+    return data, str(varname), texture.GetPrim().GetName() == "aobake_occlusion"
 
 
 def preview_surface(material):

@@ -432,17 +432,23 @@ def preview(input, output, compare, size, views, up, map_name, as_json):
 @main.command()
 @click.argument("input", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
-def info(input, as_json):
-    """Show what the baker sees in INPUT: nodes, primitives, triangles, bbox, UV sets, watertight, problems.
+@click.option("--usd-variant", "usd_variants", multiple=True, metavar="SET=NAME",
+              help="USD input: compose it with this variant selection (as 'aobake bake' does).")
+def info(input, as_json, usd_variants):
+    """Show what the baker sees in INPUT: nodes, primitives, triangles, bbox, UV sets, watertight, problems;
+    for USD, the composed meshes, the variants selected and the stage's units.
 
     \b
-    Example:
+    Examples:
       aobake info scene.glb
+      aobake info tractor.usda --usd-variant wheels=wheelRed
     """
+    from aobake.core.checks import usd_variants_value
     from aobake.tools.info import describe
 
     try:
-        data = describe(input)
+        variants = dict(item.split("=", 1) for item in usd_variants_value(usd_variants))
+        data = describe(input, variants)
     except AobakeError as exc:
         fail(exc)
     click.echo(json.dumps(data, indent=2) if as_json else "\n".join(info_lines(data)))

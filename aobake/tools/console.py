@@ -59,6 +59,23 @@ def vertex_fit_line(counts: dict) -> str:
         (", point samples on the rest" if fitted < parts else "")
 
 
+def usd_lines(usd: dict) -> list[str]:
+    """``aobake info``'s lines on a composed USD stage."""
+    lines = [f"  USD:         upAxis {usd['up_axis']}, metersPerUnit {usd['meters_per_unit']:g} (loaded in metres, "
+             f"+Y up); {usd['prims']} prims composed, default prim {usd['default_prim'] or '(none)'}"]
+    if usd["variants"]:
+        lines.append("  variants:    " + "; ".join(f"{v['prim']} {v['set']}={v['selection'] or '(none)'}"
+                                                    for v in usd["variants"]))
+    lines.append(f"  meshes:      {len(usd['meshes'])}")
+    for m in usd["meshes"]:
+        extra = ([f"{m['subdivision']} subdivision: baked at its cage"] if m["subdivision"] != "none" else []) + \
+                (["skinned: bind pose"] if m["skinned"] else []) + \
+                ([f"instanced by {m['instanced']}"] if m["instanced"] else [])
+        lines.append(f"    {m['path']}: {m['points']:,} points, st sets {', '.join(m['uv_sets']) or '(none)'}, "
+                     f"materials {', '.join(m['materials'])}" + (f"; {'; '.join(extra)}" if extra else ""))
+    return lines
+
+
 def info_lines(data: dict) -> list[str]:
     """``aobake info``'s text for ``info.describe``'s dict."""
     from aobake.sampling.uv import CHECK_RESOLUTION
@@ -66,7 +83,9 @@ def info_lines(data: dict) -> list[str]:
     lines = [f"{data['file']} ({data['format']})"]
     if data.get("fbx_settings"):
         lines.append(f"  FBX:         {data['fbx_settings']} (as the file says; loaded in metres, +Y up)")
-    if data["nodes"] is not None:
+    if data.get("usd"):
+        lines.extend(usd_lines(data["usd"]))
+    elif data["nodes"] is not None:
         lines.append(f"  nodes:       {data['nodes']}")
     lines.append(f"  parts:       {len(data['parts'])}")
     for p in data["parts"]:

@@ -12,11 +12,12 @@ from aobake.core.settings import DEFAULTS
 from aobake.sampling.uv import CHECK_RESOLUTION, plan_uvs
 
 
-def describe(path: str | Path) -> dict:
-    """A summary of ``path`` as aobake loads it (raises LoadError like a bake would)."""
+def describe(path: str | Path, variants: dict[str, str] | None = None) -> dict:
+    """A summary of ``path`` as aobake loads it (raises LoadError like a bake would); ``variants``: a USD
+    stage's variant selections."""
     import trimesh
 
-    scene = load_scene(path)
+    scene = load_scene(path, variants)
     lo, hi = scene.bounds
     v, f = scene.vertices, scene.faces
     area = np.linalg.norm(scene.face_cross(), axis=1) / 2
@@ -51,6 +52,7 @@ def describe(path: str | Path) -> dict:
         "file": str(scene.source),
         "format": scene.format,
         "fbx_settings": fbx,
+        "usd": scene.usd.describe() if scene.usd is not None else None,
         "nodes": nodes,
         "parts": [{"name": p.name, "vertices": p.vertex_count, "triangles": p.face_count,
                    "uv_sets": p.texcoords, "double_sided": p.double_sided, "mirrored": p.flipped}
