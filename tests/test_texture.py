@@ -492,6 +492,20 @@ def test_generated_charts_are_as_far_apart_as_reported(name, size):
     assert max(xs.max(), ys.max()) >= (1 - FILL_SLACK) * size - padding - 2  # the charts reach across
 
 
+def test_a_generated_layout_stays_inside_its_image(assets_dir):
+    """xatlas's repack of UV meshes may place charts beyond the width and height it reports (the car kit's
+    tractor: up to 1.047 of the side at 512^2, 1.47 at 128^2); the side is the charts' real extent, so
+    every UV lies in the unit square and no chart falls off the image."""
+    from aobake.sampling.atlas import generate_layout
+
+    pytest.importorskip("pxr", reason="usd-core is not installed (pip install -e '.[test]')")
+    scene = load_scene(asset("usd/USD_Mini_Car_Kit/assets/vehicles/tractor/asset/tractorFullAsset.usda"))
+    for size in (128, 512):
+        made = generate_layout(scene, list(range(len(scene.parts))), size, 2)
+        uv = np.concatenate([layout.uv for layout in made.layouts.values()])
+        assert uv.min() >= 0 and uv.max() <= 1, (size, uv.max())
+
+
 def test_an_empty_atlas_is_not_repacked():
     """xatlas drops every face it finds degenerate; an atlas with nothing in it fills nothing (the fuzz run
     found a mutated STL whose faces all collapsed: a division by its zero width)."""

@@ -279,6 +279,7 @@ class _Reader:
     meshes: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     materials: dict = field(default_factory=dict)  # material path (or None) -> glTF material index
+    textures: dict = field(default_factory=dict)  # resolved image path -> glTF texture index
 
     def instancer(self, prim) -> None:
         """Every instance of every prototype mesh of a PointInstancer, as a mesh of its own."""
@@ -311,7 +312,7 @@ class _Reader:
                 rel = np.asarray(UsdGeom.Xformable(child).ComputeLocalToWorldTransform(time)) @ \
                     np.linalg.inv(root_world)
                 for i in np.flatnonzero((np.asarray(ids) == k) & mask):
-                    world = rel @ np.asarray(xforms[i]) @ here
+                    world = rel @ np.asarray(xforms[int(i)]) @ here
                     self.mesh(child, world.T, instancer=str(prim.GetPath()), label=f"instance {i}")
 
     def mesh(self, prim, world: np.ndarray, instancer: str | None = None, label: str | None = None) -> None:
@@ -454,12 +455,14 @@ class _Reader:
         material = preview_material(stage, path)
         found = occlusion_map(stage, path)
         if found is not None and found[1] in uv_names:
-            data, varname, ours = found
-            view = self.doc.add_buffer_view(data)
-            mime = "image/png" if data[:4] == b"\x89PNG" else "image/jpeg"
-            gltf.images.append(pygltflib.Image(bufferView=view, mimeType=mime))
-            gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1))
-            info = pygltflib.OcclusionTextureInfo(index=len(gltf.textures) - 1, texCoord=uv_names.index(varname))
+            data, varname, ours, where = found
+            if where not in self.textures:  # one image read by several materials (an atlas) stays one
+                view = self.doc.add_buffer_view(data)
+                mime = "image/png" if data[:4] == b"\x89PNG" else "image/jpeg"
+                gltf.images.append(pygltflib.Image(bufferView=view, mimeType=mime))
+                gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1))
+                self.textures[where] = len(gltf.textures) - 1
+            info = pygltflib.OcclusionTextureInfo(index=self.textures[where], texCoord=uv_names.index(varname))
             material.occlusionTexture = marked(info) if ours else info
         gltf.materials.append(material)
         self.materials[path] = len(gltf.materials) - 1
@@ -500,7 +503,7 @@ def preview_material(stage, path: str | None) -> pygltflib.Material:
 
 
 def occlusion_map(stage, path: str | None):
-    """(image bytes, st primvar name, aobake's own) of the UsdUVTexture a material's UsdPreviewSurface reads
+    """(image bytes, st primvar name, aobake's own, resolved path) of the UsdUVTexture a material's UsdPreviewSurface reads
     its occlusion from, or None: none, not a PNG or JPEG image, or no primvar reader on its st."""
     from pxr import Ar, UsdShade
 
@@ -520,7 +523,7 @@ def occlusion_map(stage, path: str | None):
     data = bytes(asset.GetBuffer()) if asset else b""
     if not varname or not (data[:4] == b"\x89PNG" or data[:3] == b"\xff\xd8\xff"):
         return None
-    return data, str(varname), texture.GetPrim().GetName() == "aobake_occlusion"
+    return data, str(varname), texture.GetPrim().GetName() == "aobake_occlusion", str(file.resolvedPath)
 
 
 def preview_surface(material):

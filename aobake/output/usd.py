@@ -91,10 +91,12 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
             _relative_assets(flat, tmp, output.parent)
             flat.Export(str(work))
             changes.append(f"the composed stage flattened into {output.name} (--usd-flatten)")
-        else:
-            layer.subLayerPaths[0] = os.path.relpath(source.path.resolve(), output.parent.resolve()) \
-                if suffix != ".usdz" else str(source.path.resolve())
-            layer.Save()
+        else:  # the input named relative to the output, in a copy no open stage recomposes
+            final = Sdf.Layer.CreateAnonymous(work.suffix)
+            final.TransferContent(layer)
+            if suffix != ".usdz":
+                final.subLayerPaths[0] = os.path.relpath(source.path.resolve(), output.parent.resolve())
+            final.Export(str(work))
             changes.append(f"{output.name} sublayers {source.path.name} (unchanged) and adds the AO")
         if suffix == ".usdz":
             files = {output: _package(work)}

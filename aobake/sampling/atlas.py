@@ -121,12 +121,12 @@ def fill(atlas, grid: int, padding: int):
             if new is None:
                 return None, 0
             out.append((vmap_a, faces_a, new))
-        return out, int(size.max())
+        return out, extent(out, size)
 
     first = [(vmap, faces, uv.astype(np.float64)) for (vmap, faces), uv in zip(topology, texels)]
     if max(atlas.width, atlas.height) == 0:  # xatlas charted nothing (every face degenerate at its scale)
         return [(vmap, faces, np.zeros_like(uv)) for vmap, faces, uv in first], 0  # (its UVs are 0 / 0)
-    tried = [(1.0, max(atlas.width, atlas.height), first)]
+    tried = [(1.0, extent(first, (atlas.width, atlas.height)), first)]
     if grid * (1 - FILL_SLACK) <= tried[0][1] <= grid:
         return first, tried[0][1]  # xatlas's own pack already fills the square
     aim = grid * (1 - FILL_SLACK / 2)
@@ -145,6 +145,13 @@ def fill(atlas, grid: int, padding: int):
     fitting = [t for t in tried if t[1] <= grid]
     best = max(fitting, key=lambda t: t[1]) if fitting else min(tried, key=lambda t: t[1])
     return best[2], best[1]
+
+
+def extent(packed, size) -> int:
+    """A pack's side in texels: xatlas's width and height, or farther where a chart lies beyond them (a
+    repack of UV meshes can leave charts up to 5% past the size it reports: the kit's tractor)."""
+    far = max((float(np.max(uv)) for _, _, uv in packed if len(uv)), default=0.0)
+    return int(max(np.max(size), np.ceil(far - 1e-6)))
 
 
 HALF_GRID_FACES = 32768  # at most this many faces in an atlas: packed on a grid half as fine (generate_layout)
