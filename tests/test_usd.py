@@ -6,7 +6,6 @@ stages."""
 from __future__ import annotations
 
 import hashlib
-import shutil
 import zipfile
 from pathlib import Path
 
@@ -445,7 +444,7 @@ def test_a_usd_output_needs_a_usd_input(tmp_path):
 
 
 def test_without_usd_core_the_error_says_what_to_install(tmp_path, monkeypatch):
-    import aobake.io.usd as usd
+    import aobake.io.usd.stage as usd
 
     path = _mesh_layer(tmp_path / "box.usda")
     monkeypatch.setattr(usd, "pxr_modules", lambda: None)

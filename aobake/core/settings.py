@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from aobake.core import registry
-from aobake.core.checks import (NORMAL_FORMATS, THICKNESS_METHODS, check_maps, check_ranges, floor_value, maps_value,
-                                usd_variants_value)
+from aobake.core.checks import NORMAL_FORMATS, THICKNESS_METHODS, check_maps, check_ranges, floor_value
+from aobake.core.checks import maps_value, usd_variants_value
 from aobake.core.checks import choice as _choice
 from aobake.core.errors import SettingsError
 
@@ -170,11 +170,8 @@ class BakeSettings:
     thickness_method: "field" (read from the distance field into the inside), "rays" (ray traced:
                      the reference) or "auto" (the field where the estimator reads one, calcAO and
                      the cones, and the occluders are one closed solid; rays elsewhere).
-    usd_variants:    USD input: variant selections ``"set=selection"``, each made on every prim
-                     that has that variant set (in the stage's session layer: the files are not
-                     touched); the file's own selections otherwise.
-    usd_flatten:     USD output: the whole composed stage flattened into the output layer, instead
-                     of a layer that sublayers the input.
+    usd_variants:    USD input: ``"set=selection"``s, made on every prim with that set (session layer).
+    usd_flatten:     USD output: the composed stage flattened, not a layer sublayering the input.
     usd_display_color: USD vertex bakes: also multiply the AO into ``primvars:displayColor``.
     """
 
@@ -357,8 +354,7 @@ INPUT_SUFFIXES = (".gltf", ".glb", ".fbx", ".usd", ".usda", ".usdc", ".usdz", ".
 
 
 def variant_choices(settings: BakeSettings) -> dict[str, str]:
-    """``usd_variants`` as {set: selection}."""
-    return dict(item.split("=", 1) for item in settings.usd_variants)
+    return dict(item.split("=", 1) for item in settings.usd_variants)  # usd_variants as {set: selection}
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import tempfile
 from pathlib import Path
 
@@ -36,15 +35,12 @@ import numpy as np
 from aobake.core.errors import OutputError
 from aobake.core.settings import BakeSettings
 from aobake.io.files import Written, commit_files
-from aobake.io.image import encode_exr, encode_png
 from aobake.io.scene import Scene
-from aobake.io.usd import USD_SUFFIXES, UsdMesh, open_stage, preview_surface
-from aobake.output.extramaps import map_name
-from aobake.output.texture import image_names
+from aobake.io.usd import UsdMesh, open_stage
+from aobake.output.usd_texture import mesh_parts, texture_files, usd_array
 
 STAGE_METADATA = ("defaultPrim", "upAxis", "metersPerUnit", "kilogramsPerUnit", "startTimeCode", "endTimeCode",
                   "framesPerSecond", "timeCodesPerSecond")
-UV_NAME = "aobake_st"
 
 
 def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=None, bent=None, thickness=None,
@@ -79,8 +75,7 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
         if plan is None:
             _vertex(stage, scene, ao, bent, thickness, settings, changes, warnings)
         else:
-            files = _texture(stage, scene, plan, images, maps or {}, output, tmp, settings, distance, changes,
-                             warnings)
+            files = texture_files(stage, scene, plan, images, maps or {}, output, tmp, settings, changes, warnings)
         skipped = [m.path for m in source.meshes if m.instancer]
         if skipped:
             warnings.append(f"{len(skipped)} point-instanced mesh instance(s) (e.g. {skipped[0]}) occlude but "
@@ -134,14 +129,6 @@ def _uninstance(stage, source, changes) -> None:
                        f"carries its own AO (e.g. {roots[0]})")
 
 
-def _mesh_parts(scene: Scene) -> dict[int, list]:
-    """{glTF mesh (= UsdMesh) index: its parts, by primitive}."""
-    out: dict[int, list] = {}
-    for part in scene.parts:
-        out.setdefault(part.mesh, []).append(part)
-    return out
-
-
 def corner_layout(mesh: UsdMesh, parts) -> np.ndarray:
     """(corners,) each corner's row in the concatenation of the mesh's parts' vertices (0 where no triangle
     holds the corner: a hole, a face of fewer than 3 corners)."""
@@ -159,7 +146,7 @@ def _vertex(stage, scene, ao, bent, thickness, settings, changes, warnings) -> N
 
     source = scene.usd
     counts = {"vertex": 0, "faceVarying": 0}
-    for m, parts in _mesh_parts(scene).items():
+    for m, parts in mesh_parts(scene).items():
         mesh = source.meshes[m]
         if mesh.instancer:
             continue
@@ -180,9 +167,9 @@ def _vertex(stage, scene, ao, bent, thickness, settings, changes, warnings) -> N
                 sums = np.stack([np.bincount(point, flat[:, c], mesh.points) for c in range(width)], axis=1)
                 hits = np.bincount(point, minlength=mesh.points)[:, None]
                 per = np.where(hits > 0, sums / np.maximum(hits, 1), fill)
-                primvar.Set(_array(kind, per if values.ndim == 2 else per[:, 0]))
+                primvar.Set(usd_array(kind, per if values.ndim == 2 else per[:, 0]))
             else:
-                primvar.Set(_array(kind, values))
+                primvar.Set(usd_array(kind, values))
                 primvar.SetIndices(Vt.IntArray.FromNumpy(corner.astype(np.int32)))
             primvar.GetAttr().SetCustomDataByKey("aobake", "baked by aobake")
             return primvar
@@ -227,167 +214,7 @@ def _display_color(prim, mesh: UsdMesh, corner_ao: np.ndarray, settings) -> None
             colour = values[: mesh.corners]
     shown = api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, "faceVarying")
     shown.BlockIndices()
-    shown.Set(_array(Sdf.ValueTypeNames.Color3fArray, colour * corner_ao[:, None]))
-
-
-def _array(kind, values: np.ndarray):
-    from pxr import Sdf, Vt
-
-    values = np.ascontiguousarray(values, np.float32)
-    if kind == Sdf.ValueTypeNames.FloatArray:
-        return Vt.FloatArray.FromNumpy(values)
-    if kind == Sdf.ValueTypeNames.TexCoord2fArray:
-        return Vt.Vec2fArray.FromNumpy(values)
-    return Vt.Vec3fArray.FromNumpy(values)
-
-
-# -- texture bakes -------------------------------------------------------------
-
-def _texture(stage, scene, plan, images, maps, output, tmp, settings, distance, changes, warnings) -> dict:
-    """The images (written into ``tmp`` too, for packaging) and the wiring; returns {final path: bytes}."""
-    from pxr import Sdf, UsdGeom, Vt
-
-    source = scene.usd
-    files: dict[Path, bytes] = {}
-    names = image_names(output, plan)
-    parts_of = _mesh_parts(scene)
-    ext = ".exr" if settings.image_format == "exr" else ".png"
-    uv_written: set[int] = set()
-    for g, (group, image, name) in enumerate(zip(plan.groups, images, names)):
-        data = encode_exr(image.values) if ext == ".exr" else encode_png(image.values, settings.bit_depth)
-        _put(files, tmp, output, name + ext, data)
-        extra = {}
-        for key, images_of in maps.items():
-            file = map_name(name, output.stem, key) + ext
-            values = images_of[g].values
-            _put(files, tmp, output, file, encode_exr(values) if ext == ".exr" else
-                 encode_png(values, settings.bit_depth))
-            extra["bentNormal" if key == "bent-normal" else "thickness"] = "./" + file
-        wired: dict[str, str] = {}
-        for i in group.parts:
-            part = scene.parts[i]
-            mesh = source.meshes[part.mesh]
-            if mesh.instancer:
-                continue
-            record = mesh.primitives[part.primitive]
-            if group.texcoord is not None:
-                uv_name = mesh.uv_names[group.texcoord]
-            else:
-                uv_name = UV_NAME
-                if part.mesh not in uv_written:
-                    uv_written.add(part.mesh)
-                    _write_layout(stage, mesh, parts_of[part.mesh], plan, scene, warnings)
-            target = record.material
-            if target is None:
-                target = _own_material(stage, source, mesh, record)
-                changes.append(f"{record.subset or mesh.path}: no material; bound a UsdPreviewSurface of its own, "
-                               f"{target}, to show the AO")
-            if target in wired:
-                if wired[target] != uv_name:
-                    warnings.append(f"{target}: its meshes carry the bake on different st sets ({wired[target]}, "
-                                    f"{uv_name}); the material reads {wired[target]}")
-                continue
-            wired[target] = uv_name
-            _wire(stage, target, "./" + name + ext, uv_name, group.texcoord is None, extra, warnings)
-        how = "a generated layout (primvars:aobake_st)" if group.texcoord is None else "its own st set"
-        changes.append(f"{group.name}: {group.width}x{group.height} AO image {name}{ext} on {how}, wired into "
-                       f"the occlusion input of {len(wired)} material(s)")
-        if extra:
-            changes.append(f"{group.name}: {', '.join(f'{k} {v[2:]}' for k, v in extra.items())} beside it, named "
-                           f"in the material's customData (UsdPreviewSurface has no input for them)")
-    return files
-
-
-def _put(files: dict, tmp: Path, output: Path, name: str, data: bytes) -> None:
-    (tmp / name).write_bytes(data)
-    if output.suffix.lower() != ".usdz":
-        files[output.parent / name] = data
-
-
-def _write_layout(stage, mesh: UsdMesh, parts, plan, scene, warnings) -> None:
-    """A generated layout as ``primvars:aobake_st``, faceVarying, indexed by corner (v up, as USD's st)."""
-    from pxr import Sdf, UsdGeom, Vt
-
-    uvs, index = [], np.zeros(mesh.corners, np.int64)
-    seen = np.zeros(mesh.corners, bool)
-    split = 0
-    offset = 0
-    for part in parts:
-        layout = plan.layouts[scene.parts.index(part)]
-        record = mesh.primitives[part.primitive]
-        if layout is None:
-            continue
-        rows = layout.faces + offset  # (T, 3) rows of the layout's UVs, triangle by triangle, in glTF order
-        corners = record.triangles
-        again = seen[corners] & (index[corners] != rows)
-        if again.any():  # a polygon whose triangles xatlas put in two charts: its corners keep the first UV
-            same = np.isclose(np.concatenate(uvs + [layout.uv])[index[corners][again]],
-                              np.concatenate(uvs + [layout.uv])[rows[again]]).all(axis=1)
-            split += int((~same).sum())
-        fresh = ~seen[corners]
-        index[corners[fresh]] = rows[fresh]
-        seen[corners] = True
-        uvs.append(layout.uv)
-        offset += len(layout.uv)
-    if split:
-        warnings.append(f"{mesh.path}: {split} polygon corner(s) lie on two charts of the generated layout; they "
-                        f"keep the first (triangulate the mesh, or give it UVs, for a clean map there)")
-    uv = np.concatenate(uvs)
-    primvar = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath(mesh.path)).CreatePrimvar(
-        UV_NAME, Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
-    primvar.Set(_array(Sdf.ValueTypeNames.TexCoord2fArray, np.column_stack([uv[:, 0], 1.0 - uv[:, 1]])))
-    primvar.SetIndices(Vt.IntArray.FromNumpy(index.astype(np.int32)))
-
-
-def _own_material(stage, source, mesh: UsdMesh, record) -> str:
-    """A plain white UsdPreviewSurface material for a mesh (or subset) without one, bound in the layer."""
-    from pxr import Sdf, UsdShade
-
-    root = source.default_prim or "/aobake"
-    base = f"{root}/aobake_materials"
-    path = Sdf.Path(f"{base}/ao_{re.sub(r'[^A-Za-z0-9_]', '_', (record.subset or mesh.path).strip('/'))}")
-    material = UsdShade.Material.Define(stage, path)
-    shader = UsdShade.Shader.Define(stage, path.AppendChild("surface"))
-    shader.CreateIdAttr("UsdPreviewSurface")
-    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set((1.0, 1.0, 1.0))
-    shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(1.0)
-    material.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
-    where = stage.GetPrimAtPath(record.subset or mesh.path)
-    UsdShade.MaterialBindingAPI.Apply(where).Bind(material)
-    return str(path)
-
-
-def _wire(stage, path: str, file: str, uv_name: str, clamp: bool, extra: dict, warnings) -> None:
-    """``file`` read on ``uv_name`` into the occlusion input of the UsdPreviewSurface of material ``path``."""
-    from pxr import Sdf, UsdShade
-
-    material = UsdShade.Material(stage.GetPrimAtPath(path))
-    surface = preview_surface(material)
-    for key, value in extra.items():
-        material.GetPrim().SetCustomDataByKey(f"aobake:{key}", value)
-    if surface is None:
-        warnings.append(f"{path}: no UsdPreviewSurface reads its surface output: the AO image {file[2:]} is written "
-                        f"but not wired")
-        return
-    base = Sdf.Path(path)
-    reader = UsdShade.Shader.Define(stage, base.AppendChild("aobake_st"))
-    reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set(uv_name)
-    reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
-    texture = UsdShade.Shader.Define(stage, base.AppendChild("aobake_occlusion"))
-    texture.CreateIdAttr("UsdUVTexture")
-    texture.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(file))
-    texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("raw")
-    wrap = "clamp" if clamp else "repeat"
-    texture.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set(wrap)
-    texture.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set(wrap)
-    texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
-    texture.CreateOutput("r", Sdf.ValueTypeNames.Float)
-    occlusion = surface.GetInput("occlusion")
-    if occlusion and (occlusion.HasConnectedSource() or occlusion.Get() not in (None, 1.0)):
-        warnings.append(f"{path}: its occlusion input was {'connected' if occlusion.HasConnectedSource() else 'set'};"
-                        f" the baked AO replaces it in the layer")
-    surface.CreateInput("occlusion", Sdf.ValueTypeNames.Float).ConnectToSource(texture.ConnectableAPI(), "r")
+    shown.Set(usd_array(Sdf.ValueTypeNames.Color3fArray, colour * corner_ao[:, None]))
 
 
 # -- flattening and packaging ------------------------------------------------------
