@@ -106,11 +106,16 @@ def test_every_vehicle_of_the_kit_loads(assets_dir):
         assert len(scene.usd.meshes) >= 5 and len(scene.faces) > 500, full
 
 
-def test_a_variant_selection_changes_what_is_baked_and_touches_no_file(assets_dir):
+def test_a_variant_selection_changes_what_is_baked_and_touches_no_file(tmp_path, assets_dir):
     before = kit_hashes()
     scene = load_scene(tractor(), {"wheels": "wheelRed"})
     assert [m.path for m in scene.usd.meshes][2:] == [f"/tractor/wheel{i}/wheelRedAsset/geo/wheelRed"
                                                       for i in range(1, 5)]
+    out = tmp_path / "red.usda"  # the layer pins the selection it was baked with
+    result = CliRunner().invoke(main, ["bake", str(tractor()), str(out), "--usd-variant", "wheels=wheelRed", "-q"])
+    assert result.exit_code == 0, result.output
+    stage = Usd.Stage.Open(str(out))
+    assert UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/tractor/wheel2/wheelRedAsset/geo/wheelRed")).HasPrimvar("ao")
     with pytest.raises(LoadError, match="no variant 'wheelGold'"):
         load_scene(tractor(), {"wheels": "wheelGold"})
     with pytest.raises(LoadError, match="no prim has a variant set named 'colour'"):
@@ -161,6 +166,9 @@ def test_instanceable_prims_and_point_instancers_are_expanded(tmp_path):
         inst.AddTranslateOp().Set(Gf.Vec3d(x, 0, 0))
         inst.GetPrim().GetReferences().AddReference("./proto.usda")
         inst.GetPrim().SetInstanceable(True)
+    loaded = UsdGeom.Xform.Define(stage, "/world/loaded")  # a payload, loaded as every payload is
+    loaded.AddTranslateOp().Set(Gf.Vec3d(0, 0, 3))
+    loaded.GetPrim().GetPayloads().AddPayload("./proto.usda")
     points = UsdGeom.PointInstancer.Define(stage, "/world/scatter")
     box(stage, "/world/scatter/Prototypes/pebble", (0, 0, 0), (0.2, 0.2, 0.2))
     points.CreatePrototypesRel().SetTargets(["/world/scatter/Prototypes/pebble"])
@@ -169,12 +177,12 @@ def test_instanceable_prims_and_point_instancers_are_expanded(tmp_path):
     stage.GetRootLayer().Save()
     scene = load_scene(tmp_path / "scene.usda")
     meshes = scene.usd.meshes
-    assert [m.path for m in meshes[:2]] == ["/world/inst0/geo", "/world/inst1/geo"]
-    assert [m.instance_root for m in meshes[:2]] == ["/world/inst0", "/world/inst1"]
-    assert [m.instancer for m in meshes[2:]] == ["/world/scatter"] * 3  # the prototype itself is not drawn
+    assert [m.path for m in meshes[:3]] == ["/world/inst0/geo", "/world/inst1/geo", "/world/loaded/geo"]
+    assert [m.instance_root for m in meshes[:3]] == ["/world/inst0", "/world/inst1", None]
+    assert [m.instancer for m in meshes[3:]] == ["/world/scatter"] * 3  # the prototype itself is not drawn
     lows = sorted(tuple(np.round(scene.vertices[p.vertex_offset: p.vertex_offset + p.vertex_count].min(axis=0), 6))
                   for p in scene.parts)
-    assert lows == [(0, 0, 0), (0, 2, 0), (1, 2, 0), (1.5, 0, 0), (2, 2, 0)]
+    assert lows == [(0, 0, 0), (0, 0, 3), (0, 2, 0), (1, 2, 0), (1.5, 0, 0), (2, 2, 0)]
     out = tmp_path / "scene_ao.usda"
     report = bake(tmp_path / "scene.usda", out, SMALL)
     assert any("point-instanced" in w for w in report.warnings)
