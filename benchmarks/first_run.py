@@ -29,9 +29,9 @@ BAKES = [("bottle-1024", "WaterBottle/PF_WaterBottle_MR.gltf", ["--texture", "10
          ("bunny-vertex", "stanford-bunny.obj", [])]
 
 
-def timed(cmd, env=None) -> float:
+def timed(cmd, env=None, cwd=None) -> float:
     started = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    subprocess.run(cmd, check=True, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     return time.perf_counter() - started
 
 
@@ -59,12 +59,15 @@ def main() -> None:
         label = "compiled ahead" if warm else "AOBAKE_NO_WARM=1"
         with tempfile.TemporaryDirectory(prefix="aobake-first-") as tmp:
             python, seconds = install(Path(tmp), warm)
+            where = subprocess.run([python, "-c", "import aobake; print(aobake.__file__)"], cwd=tmp, check=True,
+                                   capture_output=True, text=True).stdout.strip()
+            assert where.startswith(tmp), f"the bakes would import {where}, not the fresh install"
             rows = {}
             for key, name, extra in BAKES:
                 cmd = [str(python), "-m", "aobake", "bake", str(ASSETS / name), str(Path(tmp) / "out.glb"), *extra,
                        "-q"]
-                first = timed(cmd)
-                later = sorted(timed(cmd) for _ in range(args.runs))[args.runs // 2]
+                first = timed(cmd, cwd=tmp)  # (from the checkout's folder, python -m would import its aobake)
+                later = sorted(timed(cmd, cwd=tmp) for _ in range(args.runs))[args.runs // 2]
                 rows[key] = {"first_s": round(first, 2), "warm_s": round(later, 2), "ratio": round(first / later, 2)}
                 print(f"{label:>18} | {key:<13} | first {first:6.2f} s | warm {later:6.2f} s | "
                       f"{first / later:5.2f}x", flush=True)
