@@ -1,7 +1,7 @@
 """The CUDA backend against the CPU path, stage by stage, on the issue's workloads (one command on a GPU
 machine):
 
-    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--cpu-signs] [--no-cpu raytrace]
+    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--profile-dir DIR] [--cpu-signs] [--no-cpu raytrace]
 
 For each workload, a bake through ``compute_ao`` with ``device="cpu"`` and with ``device="cuda"`` on the same
 machine: the stages' seconds (load, uv, samples, sdf, ao), the SDF stage split into the band's closest
@@ -96,7 +96,7 @@ def decimated(scene, faces: int = 5000) -> Path:
     return out
 
 
-def run(scene, changes: dict, runs: int, high=None, profile=False, cpu=True):
+def run(scene, changes: dict, runs: int, high=None, profile=False, cpu=True, dump=None):
     rows = {}
     for device in ("cpu", "cuda") if cpu else ("cuda",):
         best = None
@@ -113,6 +113,8 @@ def run(scene, changes: dict, runs: int, high=None, profile=False, cpu=True):
     if profile:
         profiler = cProfile.Profile()
         profiler.runcall(compute_ao, scene, DEFAULTS.replace(device="cuda", **changes), high=high)
+        if dump is not None:
+            profiler.dump_stats(str(dump))
         text = io.StringIO()
         pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(28)
         print("\n".join(line for line in text.getvalue().splitlines() if line.strip())[-6000:], flush=True)
@@ -131,6 +133,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--only", default="", help="comma-separated words: the workloads whose label has one")
     parser.add_argument("--profile", action="store_true", help="print each CUDA run's cProfile too")
+    parser.add_argument("--profile-dir", type=Path, help="and write each one there, as WORKLOAD.prof (pstats)")
     parser.add_argument("--no-cpu", default="", help="comma-separated words: the workloads run on the GPU alone")
     parser.add_argument("--cpu-signs", action="store_true", help="the CUDA runs' winding numbers by libigl, on the CPU")
     args = parser.parse_args()
@@ -167,7 +170,9 @@ def main() -> None:
             try:  # (one workload failing leaves the others' figures)
                 scene = scene() if callable(scene) else scene
                 cpu_too = not (args.no_cpu and any(word in label for word in args.no_cpu.split(",")))
-                rows = run(scene, changes, args.runs, high, args.profile, cpu_too)
+                dump = args.profile_dir / (label.replace(" ", "_").replace("^", "").replace(">", "") + ".prof") \
+                    if args.profile_dir else None
+                rows = run(scene, changes, args.runs, high, args.profile or dump is not None, cpu_too, dump)
             except Exception:
                 print(f"{label}: failed", flush=True)
                 traceback.print_exc()

@@ -8,13 +8,14 @@ writes, under ``--out`` (both folders belong in ``.git/info/exclude``):
   tqdm), as manylinux x86-64 wheels for ``--python``, downloaded with pip; fcpw's and libigl's trimmed of
   what never loads (fcpw ships its shared libraries twice, libigl its static libraries, headers and docs):
   42 MiB instead of 61, so wheels, assets and the tree travel together in 64 MiB;
-- ``.gpu/assets/``: the truck, stanford-bunny.obj (gpu.py subdivides it to the 1.1M bunny) and
+- ``.gpu/assets/``: the truck, stanford-bunny.obj (gpu.py subdivides it to the 1.1M bunny), spot (the
+  GPU tests' maps) and
   ``igea_uv.glb``: igea.ply with the layout ``aobake bake igea.ply out.glb --texture 8192`` makes (xatlas,
   about 3 minutes here), its AO image dropped (only the layout is needed);
 - ``.gpu/run.sh``: what to run there, from the repository's root: it installs the wheels into
   /tmp/site, then runs ``gpu.py`` (into $OUT/gpu.txt, or ./gpu.txt) and ``tests/test_cuda.py`` (tests.txt),
-  each under a time limit in seconds (``T3``, ``T1``; 0 skips; ``ONLY``, ``NOCPU``: gpu.py's ``--only`` and
-  ``--no-cpu``).
+  each under a time limit in seconds (``T3``, ``T1``; 0 skips; ``ONLY``, ``NOCPU``, ``PROFILE``: gpu.py's ``--only``,
+  ``--no-cpu`` and ``--profile-dir``).
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-WHEELS = ["trimesh", "xatlas", "openimageio", "pygltflib", "libigl", "embreex", "fcpw",
+WHEELS = ["trimesh", "xatlas", "openimageio", "pygltflib", "libigl", "embreex", "fcpw", "fast_simplification",
           "dataclasses-json", "marshmallow<4", "deprecated"]  # pygltflib's needs: dataclasses-json, deprecated
+# (fast_simplification: gpu.py's high-to-low pair decimates the 1.1M bunny)
+ASSETS = ["CesiumMilkTruck.glb", "stanford-bunny.obj", "spot/spot_triangulated.obj"]  # copied as they are
+# (spot: tests/test_cuda.py's maps)
 PLATFORMS = ["manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"]
 NEVER_LOADED = {  # wheel name: path prefixes inside it that nothing imports or links at run time
     "fcpw": ("fcpw/libslang.so", "fcpw/libslang-glslang.so", "fcpw/libgfx.so"),  # fcpw.libs/ has them (RPATH)
@@ -44,7 +48,8 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
   && export PYTHONPATH=/tmp/site || exit
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ "${T3:-300}" != 0 ]; then
-  timeout "${T3:-300}" python3 benchmarks/gpu.py --assets .gpu/assets --only "${ONLY:-}" --no-cpu "${NOCPU:-}" 2>&1 \\
+  timeout "${T3:-300}" python3 benchmarks/gpu.py --assets .gpu/assets --only "${ONLY:-}" --no-cpu "${NOCPU:-}" \\
+    ${PROFILE:+--profile-dir "$PROFILE"} 2>&1 \\
     | tee -a "$OUT/gpu.txt"
 fi
 if [ "${T1:-120}" != 0 ]; then
@@ -111,13 +116,14 @@ def main() -> None:
     parser.add_argument("--python", default="3.12", help="the GPU machine's Python version")
     parser.add_argument("--out", type=Path, default=ROOT)
     args = parser.parse_args()
-    missing = [name for name in ("CesiumMilkTruck.glb", "stanford-bunny.obj", "igea.ply") if not (args.assets / name).exists()]
+    missing = [name for name in (*ASSETS, "igea.ply") if not (args.assets / name).exists()]
     if missing:
         parser.error(f"{args.assets}: no {', '.join(missing)} (--assets names the shared assets folder)")
     download(args.out / ".whl", args.python)
     assets = args.out / ".gpu" / "assets"
     assets.mkdir(parents=True, exist_ok=True)
-    for name in ("CesiumMilkTruck.glb", "stanford-bunny.obj"):
+    for name in ASSETS:
+        (assets / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(args.assets / name, assets / name)
     if not (assets / "igea_uv.glb").exists():
         with tempfile.TemporaryDirectory() as tmp:
