@@ -112,7 +112,10 @@ def test_gpu_winding_numbers_match_libigl(name):
                                            ("CesiumMilkTruck.glb", {"method": "cones"}),
                                            ("CesiumMilkTruck.glb", {"method": "grid", "probes": 5})])
 def test_gpu_bakes_equal_the_cpu_path(name, changes):
+    """Without the hidden samples' rays (``--hidden-rays 0``: their test is below), the GPU's bake is the
+    CPU's within float32 rounding of the band distances."""
     scene = load_scene(asset(name))
+    changes = dict(changes, hidden_rays=0)
     cpu = compute_ao(scene, DEFAULTS.replace(device="cpu", **changes))
     gpu_bake = compute_ao(scene, DEFAULTS.replace(device="cuda", **changes))
     assert gpu_bake.report.counts["device"] == "cuda" and cpu.report.counts["device"] == "cpu"
@@ -123,6 +126,52 @@ def test_gpu_bakes_equal_the_cpu_path(name, changes):
     else:
         assert np.abs(cpu.vertex_ao - gpu_bake.vertex_ao).max() < 2e-3  # band distances: float32 both ways
         assert np.abs(cpu.vertex_ao - gpu_bake.vertex_ao).mean() < 1e-5
+
+
+@gpu
+@pytest.mark.parametrize("changes", [{}, {"texture": 256}])
+def test_gpu_hidden_samples_agree_with_embree(changes):
+    """The samples a field can't see, screened, found and ray traced on the GPU (``GpuRays``) against the
+    CPU's (``EmbreeRays``), on the truck (parts sunk into others, chart rims): the same screen (the grid's
+    arithmetic), nearly the same samples hidden (a ray along the normal that grazes an edge or starts in a
+    face may meet another first face: float32 Moller-Trumbore against Embree's test), and at the samples
+    both find, the same rays (one hash of the position): their shares differ only where a ray grazes a
+    face, as the rays start within a hair of the part they are hidden in."""
+    import dataclasses
+
+    from aobake.backends.cpu import CpuBackend
+    from aobake.backends.cuda import GpuRays
+    from aobake.estimators.raytrace import lift_directions
+    from aobake.estimators.stage import POINT_STEP, EmbreeRays
+    from aobake.geometry.taps import tap_heights
+    from aobake.pipeline import resolve_radius
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("CesiumMilkTruck.glb"))
+    settings = DEFAULTS.replace(device="cpu", **changes)
+    radius = resolve_radius(settings, scene)
+    samples = vertex_samples(scene)
+    if settings.texture:
+        samples = texel_samples(scene, plan_uvs(scene, settings), samples.normals, settings.supersample).samples
+    occlusion = CpuBackend().build_field(scene, samples, radius, settings)
+    if occlusion.normals is not None:
+        samples = dataclasses.replace(samples, normals=occlusion.normals)
+    first = float(tap_heights(radius, settings.taps)[0])
+    cpu, gpu_rays = EmbreeRays(occlusion), GpuRays(occlusion.vertices, occlusion.occluders)
+    screened = cpu.screen(occlusion.field, samples, first)
+    assert (gpu_rays.screen(occlusion.field, samples, first) == screened).all()
+    found = {name: t.hidden(samples.points, samples.normals, screened, radius, first)
+             for name, t in (("cpu", cpu), ("gpu", gpu_rays))}
+    both = np.intersect1d(found["cpu"], found["gpu"])
+    assert len(both) > 100 and len(both) > 0.9 * max(len(found["cpu"]), len(found["gpu"]))
+    lift = lift_directions(samples)[both]
+    rays = 16 if settings.texture else 64
+    ao = [t.traced(samples.points[both], samples.normals[both], radius, rays, lift, POINT_STEP * radius, True)
+          for t in (cpu, gpu_rays)]
+    assert np.abs(ao[0].ao - ao[1].ao).mean() < 0.03 and abs(ao[0].ao.mean() - ao[1].ao.mean()) < 0.02
+    assert np.mean(np.einsum("ni,ni->n", ao[0].bent, ao[1].bent) > 0.9) > 0.9
 
 
 @gpu

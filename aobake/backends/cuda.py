@@ -11,13 +11,14 @@ fused multiply-adds).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 
 from aobake.core import registry
 from aobake.core.errors import ResourceError
-from aobake.estimators.base import AoResult
+from aobake.estimators.base import AoResult, unit_or
 from aobake.estimators.raytrace import lift_directions
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
@@ -79,7 +80,8 @@ class CudaBackend:
 
     @card_sized
     def build_field(self, scene, samples, radius: float, settings):
-        return build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
+        occlusion = build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
+        return dataclasses.replace(occlusion, tracer=GpuRays(occlusion.vertices, occlusion.occluders))
 
     def estimator(self, name: str):
         from aobake.backends import cuda_kernels
@@ -88,6 +90,74 @@ class CudaBackend:
             return GpuRayTraced()
         kernels = {"calcao": {"march": cuda_kernels.march}, "cones": {"trace": cuda_kernels.trace}}
         return CardSized(registry.load(registry.ESTIMATORS, name)(**kernels.get(name, {})))
+
+
+class GpuRays:
+    """The samples a field can't see, found and ray traced on the GPU (``Occlusion.tracer``; the CPU's is
+    ``estimators.stage.EmbreeRays``): the screen's first read through the grid (``cuda_kernels.screen``), one
+    ray along each candidate's normal to the first face it meets, and ``rays`` rays at each hidden sample,
+    drawn from the hash of its position that the CPU's are drawn from (``point_uniforms``), so the two agree
+    within float32 rounding and both sides of a UV seam get the same rays.  The occluders' linear BVH is
+    built on first use (a bake whose samples are all seen builds none)."""
+
+    def __init__(self, vertices, faces):
+        self.vertices, self.faces = vertices, faces
+        self._bvh = None
+
+    def bvh(self):
+        """(the centre, the ``GpuClosest`` of the occluders about it)."""
+        from aobake.backends.cuda_kernels import GpuClosest
+
+        if self._bvh is None:
+            center = row_bounds(self.vertices).mean(axis=0)
+            self._bvh = (center, GpuClosest(self.vertices - center, self.faces))
+        return self._bvh
+
+    @card_sized
+    def screen(self, field, samples, first: float) -> np.ndarray:
+        from aobake.backends import cuda_kernels
+        from aobake.estimators.stage import SCREEN, _candidates
+        from aobake.fields.grid import SdfGrid
+
+        grid = getattr(field, "main", field)  # (a GridPair: its main grid here, its extra cells on the CPU)
+        rows = np.flatnonzero(samples.active)
+        if not isinstance(grid, SdfGrid) or not len(rows):
+            return _candidates(field, samples, first)
+        lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
+        code = cuda_kernels.screen(samples.points, samples.normals, rows, first, SCREEN * first, grid.center,
+                                   grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells, lookup,
+                                   grid.corners, grid.values)
+        out = np.zeros(len(samples.active), bool)
+        out[rows] = code != 0
+        if grid is not field and (code == 2).any():  # read where the main grid holds no cell: the extra grid's
+            missed = rows[code == 2]
+            taps = samples.points[missed] + first * samples.normals[missed]
+            out[missed] = ~(field.read(taps) >= SCREEN * first)
+        return out
+
+    @card_sized
+    def hidden(self, points, normals, candidates, radius: float, first: float) -> np.ndarray:
+        rows = np.flatnonzero(candidates)
+        if not len(rows) or not len(self.faces):
+            return rows
+        center, bvh = self.bvh()  # (the candidates alone travel to the card)
+        return rows[bvh.hidden(points[rows] - center, normals[rows], np.arange(len(rows)), OFFSET * radius, first)]
+
+    @card_sized
+    def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:
+        ao = np.ones(len(points))
+        bents = np.array(normals, np.float64) if bent else None
+        if len(self.faces) and len(points):
+            center, bvh = self.bvh()
+            cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
+            answer = bvh.visible(points - center, normals, np.arange(len(points)), radius, rays, OFFSET,
+                                 lifts=lift, near=NEAR, cells=cells, bent=bent)
+            if bent:
+                ao, sums = answer
+                bents = unit_or(sums, bents)
+            else:
+                ao = answer
+        return AoResult(ao=ao, evaluations=int(len(points) * rays), stopped=0, bent=bents)
 
 
 class CardSized:

@@ -8,6 +8,9 @@ benchmark runs on a machine that has neither numba nor the geometry libraries.
 - ``GpuWinding``: the winding numbers that sign the field, through the same BVH (a first-order fast
   winding number), the GPU's counterpart of libigl's tree, whose build on the CPU was most of the 1.1M
   bunny's sdf stage (``backends.cuda.CudaBackend.winding``).
+- ``GpuClosest.hidden`` and ``GpuClosest.visible``: the AO stage's hidden samples (one ray along the normal
+  each, the first face it meets) and their rays (``backends.cuda.GpuRays``); ``screen``: the grid's first
+  read that picks which samples may be hidden.
 - ``march``: calcAO through a ``SdfGrid`` (``estimators.calcao._march``), and ``trace``: the cones through it
   (``estimators.cones._trace``), in float64, compiled without fused multiply-adds, so every tap's
   arithmetic is the CPU kernels' bit for bit and lands in the cell built for it.
@@ -88,10 +91,13 @@ class GpuClosest:
         return out
 
     def visible(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, radius: float, rays: int,
-                offset: float, seed: int = 0, lifts: np.ndarray | None = None, near: float = 0.0) -> np.ndarray:
+                offset: float, seed: int = 0, lifts: np.ndarray | None = None, near: float = 0.0,
+                cells: np.ndarray | None = None, bent: bool = False):
         """(len(rows),) the share of ``rays`` cosine-weighted rays from ``points[rows]`` (centred as the
         vertices, lifted ``offset`` radii along ``lifts``, default the normals) that meet no triangle between
-        ``near`` radii and ``radius``."""
+        ``near`` radii and ``radius``.  ``cells``: (len(rows), 3) int64, each sample's rays drawn from a hash
+        of its cell and ``seed`` (``estimators.raytrace.point_uniforms``' numbers, bit for bit) instead of its
+        row; ``bent``: (the shares, (len(rows), 3) the sums of the escaping directions)."""
         import cupy as cp
 
         side = int(round(np.sqrt(rays)))
@@ -99,14 +105,37 @@ class GpuClosest:
         p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
         lift = n if lifts is None else cp.asarray(np.ascontiguousarray(lifts, np.float64))
         out = np.empty(len(rows))
+        sums = np.empty((len(rows), 3)) if bent else None
+        none = cp.zeros(3, cp.int64), cp.zeros(3, cp.float64)  # (what the kernel is passed where it reads none)
         chunk = max(1, CHUNK * 16 // max(rays, 1))
         for start in range(0, len(rows), chunk):
             r = cp.asarray(np.asarray(rows[start:start + chunk], np.int64))
             o = cp.empty(len(r))
+            c = none[0] if cells is None else cp.asarray(np.ascontiguousarray(cells[start:start + chunk], np.int64))
+            b = cp.empty((len(r), 3)) if bent else none[1]
             _launch("visible", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
                     lift, r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
-                    np.float32(near), np.uint32(seed), o)
+                    np.float32(near), np.uint32(seed), c, np.int32(cells is not None), np.int32(bent), b, o)
             out[start:start + len(r)] = cp.asnumpy(o)
+            if bent:
+                sums[start:start + len(r)] = cp.asnumpy(b)
+        return (out, sums) if bent else out
+
+    def hidden(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, offset: float,
+               first: float) -> np.ndarray:
+        """(len(rows),) bool: the ray from ``points[rows]`` (centred as the vertices) lifted ``offset`` along
+        its normal, and along it, meets a back face first, or any face nearer than ``first``
+        (``analysis.hidden.hidden_samples``)."""
+        import cupy as cp
+
+        p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
+        out = np.empty(len(rows), bool)
+        for start in range(0, len(rows), CHUNK):
+            r = cp.asarray(np.asarray(rows[start:start + CHUNK], np.int64))
+            o = cp.empty(len(r), cp.uint8)
+            _launch("hidden", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
+                    r, np.int32(len(r)), np.float32(offset), np.float32(first), o)
+            out[start:start + len(r)] = cp.asnumpy(o).astype(bool)
         return out
 
 
@@ -186,6 +215,24 @@ def march(points, normals, heights, live, center, origin, cell, shape, cells, lo
         occ[rows] = cp.asnumpy(o)
         done[start:start + m] = cp.asnumpy(c)
         missed[start:start + m] = cp.asnumpy(x).astype(bool)
+
+
+def screen(points, normals, rows, first: float, bar: float, center, origin, cell, shape, cells, lookup, corners,
+           values) -> np.ndarray:
+    """(len(rows),) uint8 at the first read ``points + first normals`` of ``rows`` through a ``SdfGrid``: 1
+    where it reads less than ``bar``, 2 where it holds no cell there, else 0 (``estimators.stage._candidates``'
+    screen, the same arithmetic as ``march``'s first tap)."""
+    import cupy as cp
+
+    grid = _grid_arrays(center, origin, cell, shape, cells, lookup, corners, values)
+    p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
+    out = np.empty(len(rows), np.uint8)
+    for start in range(0, len(rows), CHUNK):
+        r = cp.asarray(np.asarray(rows[start:start + CHUNK], np.int64))
+        o = cp.empty(len(r), cp.uint8)
+        _launch("screen", len(r), p, n, r, np.int32(len(r)), np.float64(first), np.float64(bar), *grid, o)
+        out[start:start + len(r)] = cp.asnumpy(o)
+    return out
 
 
 def trace(points, dirs, t, scale, center, origin, cell, shape, cells, lookup, corners, values, visible,

@@ -253,35 +253,105 @@ __device__ inline bool box_hit(const float* b, float ox, float oy, float oz, flo
     return hi >= fmaxf(lo, 0.0f) && lo <= tmax;
 }
 
-// Moller-Trumbore: does the ray o + t d, tmin < t < tmax, cross triangle v (either side)?
-__device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, float dx, float dy, float dz,
-                               float tmin, float tmax) {
+// 1 / d, with a zero component taken as a tiny one of its sign: a ray along an axis whose origin lies on a
+// box's face (a vertex sample, on its corner) then crosses that slab instead of reading 0 * inf = NaN there.
+__device__ inline float safe_inv(float d) {
+    return 1.0f / (fabsf(d) > 1e-20f ? d : copysignf(1e-20f, d));
+}
+
+// Moller-Trumbore: where along the ray o + t d it crosses triangle v (either side); -1 where it misses.
+__device__ inline float tri_t(const float* v, float ox, float oy, float oz, float dx, float dy, float dz) {
     float e1x = v[3] - v[0], e1y = v[4] - v[1], e1z = v[5] - v[2];
     float e2x = v[6] - v[0], e2y = v[7] - v[1], e2z = v[8] - v[2];
     float px = dy * e2z - dz * e2y, py = dz * e2x - dx * e2z, pz = dx * e2y - dy * e2x;
     float det = e1x * px + e1y * py + e1z * pz;
-    if (fabsf(det) < 1e-20f) return false;
+    if (fabsf(det) < 1e-20f) return -1.0f;
     float inv = 1.0f / det;
     float sx = ox - v[0], sy = oy - v[1], sz = oz - v[2];
     float u = (sx * px + sy * py + sz * pz) * inv;
-    if (u < 0.0f || u > 1.0f) return false;
+    if (u < 0.0f || u > 1.0f) return -1.0f;
     float qx = sy * e1z - sz * e1y, qy = sz * e1x - sx * e1z, qz = sx * e1y - sy * e1x;
     float w = (dx * qx + dy * qy + dz * qz) * inv;
-    if (w < 0.0f || u + w > 1.0f) return false;
-    float t = (e2x * qx + e2y * qy + e2z * qz) * inv;
+    if (w < 0.0f || u + w > 1.0f) return -1.0f;
+    return (e2x * qx + e2y * qy + e2z * qz) * inv;
+}
+
+// Does the ray o + t d, tmin < t < tmax (tmin >= 0), cross triangle v (either side)?
+__device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, float dx, float dy, float dz,
+                               float tmin, float tmax) {
+    float t = tri_t(v, ox, oy, oz, dx, dy, dz);
     return t > tmin && t < tmax;
+}
+
+// splitmix64's finaliser (estimators.raytrace._mix), for the rays drawn from a hash of a sample's cell.
+__device__ inline unsigned long long mix64(unsigned long long z) {
+    z = z + 0x9E3779B97F4A7C15ULL;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+// The hidden samples (analysis.hidden.hidden_samples): the first face the ray from p + offset n along n
+// meets, either side, at any distance; hidden (1) where that face looks along the ray (a back face: p lies
+// inside a solid) or lies nearer than ``first``.
+__global__ void hidden(const float* tri, const long long* order, int n, const int* left, const int* right,
+                       const float* box, const double* points, const double* normals, const long long* rows,
+                       int m, float offset, float first, unsigned char* out) {
+    int q = blockIdx.x * blockDim.x + threadIdx.x;
+    if (q >= m) return;
+    long long i = rows[q];
+    float dx = (float)normals[3 * i], dy = (float)normals[3 * i + 1], dz = (float)normals[3 * i + 2];
+    float ox = (float)(points[3 * i] + normals[3 * i] * offset);
+    float oy = (float)(points[3 * i + 1] + normals[3 * i + 1] * offset);
+    float oz = (float)(points[3 * i + 2] + normals[3 * i + 2] * offset);
+    float ix = safe_inv(dx), iy = safe_inv(dy), iz = safe_inv(dz);
+    float best = 3.0e38f;
+    long long face = -1;
+    int stack[STACK];
+    int top = 0;
+    stack[top++] = 0;
+    while (top > 0) {
+        int node = stack[--top];
+        if (n == 1 || node >= n - 1) {
+            long long f = order[n == 1 ? 0 : node - (n - 1)];
+            float t = tri_t(tri + 9 * f, ox, oy, oz, dx, dy, dz);
+            if (t >= 0.0f && t < best) { best = t; face = f; }  // (from 0 on, as Embree's tnear)
+            continue;
+        }
+        if (!box_hit(box + 6 * node, ox, oy, oz, ix, iy, iz, best)) continue;
+        if (top < STACK - 1) { stack[top++] = left[node]; stack[top++] = right[node]; }
+    }
+    unsigned char found = 0;
+    if (face >= 0) {
+        const float* v = tri + 9 * face;
+        double e1x = v[3] - v[0], e1y = v[4] - v[1], e1z = v[5] - v[2];
+        double e2x = v[6] - v[0], e2y = v[7] - v[1], e2z = v[8] - v[2];
+        double facing = (e1y * e2z - e1z * e2y) * normals[3 * i] + (e1z * e2x - e1x * e2z) * normals[3 * i + 1]
+                        + (e1x * e2y - e1y * e2x) * normals[3 * i + 2];
+        found = (facing > 0.0 || best < first) ? 1 : 0;
+    }
+    out[q] = found;
 }
 
 // The share of ``rays`` cosine-weighted rays (stratified on a side x side grid when rays is a square,
 // jittered by a counter hash of (seed, sample, ray): deterministic) that leave p within ``radius``.
+// ``by_cell``: the jitter is instead estimators.raytrace.point_uniforms' (splitmix64 of ``cells[q]``, the
+// sample's cell on a fine grid, and ``seed``), bit for bit, so the same point gets the same rays as on the
+// CPU; ``want_bent``: ``bent[q]`` the sum of the escaping directions too.
 __global__ void visible(const float* tri, const long long* order, int n, const int* left, const int* right,
                         const float* box, const double* points, const double* normals, const double* lifts,
                         const long long* rows, int m,
                         int rays, int side, float radius, float offset, float near, unsigned int seed,
-                        double* out) {
+                        const long long* cells, int by_cell, int want_bent, double* bent, double* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
     long long i = rows[q];
+    unsigned long long h = (unsigned long long)seed;
+    if (by_cell) {
+        for (int a = 0; a < 3; a++)
+            h = mix64(h ^ ((unsigned long long)cells[3 * q + a] & 0x7FFFFFFFFFFFFFFFULL) ^ ((unsigned long long)a << 61));
+    }
+    double sx = 0.0, sy = 0.0, sz = 0.0;
     double nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
     double hx = fabs(nx) < 0.9 ? 1.0 : 0.0, hy = fabs(nx) < 0.9 ? 0.0 : 1.0, hz = 0.0;
     double tx = ny * hz - nz * hy, ty = nz * hx - nx * hz, tz = nx * hy - ny * hx;
@@ -295,15 +365,21 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
     int open = 0;
     int stack[STACK];
     for (int j = 0; j < rays; j++) {
-        unsigned int a = mix((unsigned int)i * 0x9e3779b9U ^ mix((unsigned int)j + seed * 0x85ebca6bU));
-        unsigned int b = mix(a ^ 0x27d4eb2dU);
-        double r1 = (a >> 8) * (1.0 / 16777216.0), r2 = (b >> 8) * (1.0 / 16777216.0);
+        double r1, r2;
+        if (by_cell) {
+            r1 = (mix64(h ^ (unsigned long long)(2 * j + 1)) >> 11) * (1.0 / 9007199254740992.0);
+            r2 = (mix64(h ^ (unsigned long long)(2 * j + 2)) >> 11) * (1.0 / 9007199254740992.0);
+        } else {
+            unsigned int a = mix((unsigned int)i * 0x9e3779b9U ^ mix((unsigned int)j + seed * 0x85ebca6bU));
+            unsigned int b = mix(a ^ 0x27d4eb2dU);
+            r1 = (a >> 8) * (1.0 / 16777216.0); r2 = (b >> 8) * (1.0 / 16777216.0);
+        }
         double u1 = side ? (j / side + r1) / side : r1, u2 = side ? (j % side + r2) / side : r2;
         double r = sqrt(u1), phi = 6.283185307179586 * u2, z = sqrt(fmax(1.0 - u1, 0.0));
         float dx = (float)(r * cos(phi) * tx + r * sin(phi) * bx + z * nx);
         float dy = (float)(r * cos(phi) * ty + r * sin(phi) * by + z * ny);
         float dz = (float)(r * cos(phi) * tz + r * sin(phi) * bz + z * nz);
-        float ix = 1.0f / dx, iy = 1.0f / dy, iz = 1.0f / dz;
+        float ix = safe_inv(dx), iy = safe_inv(dy), iz = safe_inv(dz);
         bool hit = false;
         if (n == 1) {
             hit = tri_hit(tri + 9 * order[0], ox, oy, oz, dx, dy, dz, near * radius, radius);
@@ -321,7 +397,9 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
             }
         }
         open += hit ? 0 : 1;
+        if (want_bent && !hit) { sx += dx; sy += dy; sz += dz; }
     }
+    if (want_bent) { bent[3 * q] = sx; bent[3 * q + 1] = sy; bent[3 * q + 2] = sz; }
     out[q] = (double)open / rays;
 }
 
@@ -377,6 +455,22 @@ __global__ void march(const double* points, const double* normals, const double*
     occ[q] = total;
     done[q] = count;
     missed[q] = miss;
+}
+
+// The screen of the hidden samples' candidates (estimators.stage._candidates), at the first read
+// p + first n (march's first tap): 1 where the grid reads less than ``bar`` there, 2 where it holds no cell.
+__global__ void screen(const double* points, const double* normals, const long long* rows, int m, double first,
+                       double bar, const double* grid, const long long* shape, const long long* cells, int ncells,
+                       const int* lookup, int nlookup, const long long* corners, const double* values,
+                       unsigned char* out) {
+    int q = blockIdx.x * blockDim.x + threadIdx.x;
+    if (q >= m) return;
+    long long i = rows[q];
+    double x = ((points[3 * i] + first * normals[3 * i] - grid[0]) - grid[3]) / grid[6];
+    double y = ((points[3 * i + 1] + first * normals[3 * i + 1] - grid[1]) - grid[4]) / grid[6];
+    double z = ((points[3 * i + 2] + first * normals[3 * i + 2] - grid[2]) - grid[5]) / grid[6];
+    double d = trilinear_at(x, y, z, shape, cells, ncells, lookup, nlookup, corners, values);
+    out[q] = isnan(d) ? 2 : (d >= bar ? 0 : 1);
 }
 
 __global__ void trace(const double* points, const double* dirs, int m, int ncones, const double* t, int nt,

@@ -71,8 +71,9 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     if not rays or getattr(estimator, "sees_hidden", False) or occlusion.vertices is None:
         return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step
-    rows = hidden_samples(occlusion.rays, occlusion.vertices, occlusion.occluders, samples.points, samples.normals,
-                          _candidates(occlusion.field, samples, first), radius, first)
+    tracer = occlusion.tracer or EmbreeRays(occlusion)
+    rows = tracer.hidden(samples.points, samples.normals, tracer.screen(occlusion.field, samples, first), radius,
+                         first)
     if not len(rows):
         return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     active = samples.active.copy()
@@ -80,9 +81,8 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     seen = dataclasses.replace(samples, active=active)
     result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
     bent = wants(settings, "bent-normal")
-    hidden = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
-                         radius, rays, built=occlusion.rays, lift=lift_directions(samples)[rows],
-                         by_point=POINT_STEP * radius, bent=bent)
+    hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples)[rows],
+                           POINT_STEP * radius, bent)
     traced = hidden.ao
     if bent:
         bents = result.bent.copy()
@@ -94,6 +94,31 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     ao[rows] = traced
     return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
                                hidden=result.hidden + len(rows)), rows
+
+
+class EmbreeRays:
+    """What finds and traces the hidden samples on the CPU (Embree, ``occlusion.rays``): ``_candidates``'
+    screen, ``analysis.hidden``'s rays and the ray tracer's AO at them; the default where the backend's
+    ``Occlusion`` brings no ``tracer`` of its own (the CUDA backend's runs the same on the GPU)."""
+
+    def __init__(self, occlusion):
+        self.occlusion = occlusion
+
+    def screen(self, field, samples, first: float) -> np.ndarray:
+        """(N,) bool: the active samples that may be hidden (``_candidates``)."""
+        return _candidates(field, samples, first)
+
+    def hidden(self, points, normals, candidates, radius: float, first: float) -> np.ndarray:
+        """(H,) int64: the candidates hidden from the field (``analysis.hidden.hidden_samples``)."""
+        o = self.occlusion
+        return hidden_samples(o.rays, o.vertices, o.occluders, points, normals, candidates, radius, first)
+
+    def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:
+        """Ray-traced AO (and bent normals) at ``points``, each sample's rays drawn from a hash of its cell on a
+        grid of ``step`` (``raytrace_ao``'s ``by_point``)."""
+        o = self.occlusion
+        return raytrace_ao(o.vertices, o.occluders, points, normals, radius, rays, built=o.rays, lift=lift,
+                           by_point=step, bent=bent)
 
 
 def ao_alone(settings):

@@ -28,6 +28,8 @@ class Occlusion:
     normals:   (N, 3) the probe normals calcAO follows (None: the samples' own).
     inverted:  inside-out solids (closed, empty, wound backwards): their samples probe outward.
     flipped:   samples whose normal pointed into a solid and was turned.
+    tracer:    what finds and ray traces the samples the field can't see (``estimators.stage``): None, the
+               CPU's (Embree); a backend's own (the CUDA backend's, on the GPU).
     """
 
     occluders: np.ndarray
@@ -42,6 +44,7 @@ class Occlusion:
     inverted: tuple[int, ...] = ()
     flipped: int = 0
     thin_taps: int = 0  # the bake's taps estimated to read the wrong side of a thin wall (thin x all taps)
+    tracer: object = None
 
     @cached_property
     def rays(self):
