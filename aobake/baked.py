@@ -75,6 +75,7 @@ class Computed:
     device: str = "cpu"  # the backend that built the field and ran the estimator
     surface: SurfaceSamples | None = None  # a vertex bake's surface samples and the parts fitted
     maps: dict = dataclass_field(default_factory=dict)  # a texture bake's images beside AO ({name: images})
+    on_cpu: tuple = ()  # what of the bake ``device`` left to the CPU (``Backend.on_cpu``)
 
     @property
     def vertex_ao(self) -> np.ndarray | None:
@@ -116,6 +117,8 @@ class Computed:
 
     def report(self, written: Written, clock: Clock) -> BakeReport:
         extra, notes = {"device": self.device, **fit_counts(self.scene, self.surface, self.settings)}, []
+        if self.on_cpu:
+            extra["on_cpu"] = list(self.on_cpu)
         if self.high is not None:
             extra |= {"high_triangles": int(len(self.high.scene.faces)), "bake_groups": len(self.groups.names),
                      **self.projection.counts()}

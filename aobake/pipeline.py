@@ -128,8 +128,9 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     if surface is not None and len(surface.face):
         with clock("fit"):
             result = _fitted(scene, surface, samples, result, probes.active)
+    least_squares = surface is not None and bool(surface.fitted.any())
     return Computed(scene, settings, radius, plan, vertices, samples, texels, occlusions, result, images,
-                     high, groups, projection, runner.name, surface, maps)
+                     high, groups, projection, runner.name, surface, maps, runner.on_cpu(settings, least_squares))
 
 
 def _fitted(scene: Scene, surface, samples, result, active):

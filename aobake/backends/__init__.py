@@ -25,6 +25,10 @@ class Backend(Protocol):
     def estimator(self, name: str):
         """The ``Estimator`` registered as ``name`` (registry.ESTIMATORS)."""
 
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        """What of a bake with ``settings`` (``least_squares``: a vertex bake fitted over its surface) this
+        backend leaves to the CPU's code, in words, for the report (none for the CPU backend itself)."""
+
 
 def backend(name: str) -> Backend:
     """The backend ``name`` (a ``--device``: "auto" is CUDA where it can run, else the CPU), ready to run

@@ -17,3 +17,6 @@ class CpuBackend:
 
     def estimator(self, name: str):
         return registry.load(registry.ESTIMATORS, name)()
+
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        return ()

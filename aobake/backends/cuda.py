@@ -18,7 +18,7 @@ import numpy as np
 
 from aobake.core import registry
 from aobake.core.errors import ResourceError
-from aobake.estimators.base import AoResult, unit_or
+from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.estimators.raytrace import lift_directions
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
@@ -82,6 +82,16 @@ class CudaBackend:
     def build_field(self, scene, samples, radius: float, settings):
         occlusion = build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
         return dataclasses.replace(occlusion, tracer=GpuRays(occlusion.vertices, occlusion.occluders))
+
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        """The features of a bake with ``settings`` whose work stays on the CPU (the module's list; what every
+        bake does on the CPU, the grid's cells and the texture stages, goes unsaid)."""
+        estimator = registry.METHODS[settings.method].estimator
+        return tuple(name for name, there in (
+            ("the least-squares vertex fit", least_squares),
+            ("the bent normals", wants(settings, "bent-normal") and estimator in ("calcao", "raytrace")),
+            ("the thickness", wants(settings, "thickness")),
+            ("the cones' fit to rays", estimator == "cones" and bool(settings.fit_rays))) if there)
 
     def estimator(self, name: str):
         from aobake.backends import cuda_kernels

@@ -22,6 +22,9 @@ def print_bake(result, output, total: float, verbose: bool) -> None:
     c = result.counts
     if verbose:
         click.echo(f"  device: {c.get('device', 'cpu')} (--device {result.settings.get('device', 'auto')})", err=True)
+    if c.get("on_cpu"):  # (one line, verbose or not: a GPU bake says what it left to the CPU)
+        click.echo(f"  on the CPU with --device {c['device']}: {', '.join(c['on_cpu'])}", err=True)
+    if verbose:
         for stage, seconds in result.timings.items():
             click.echo(f"  {stage:<8} {seconds:8.3f} s", err=True)
         if "grid_nodes_computed" in c:
