@@ -123,7 +123,7 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
             results.append((evaluate(estimator, occlusions[-1], mine, radius, settings), mine.active))
     with clock("ao"):
         result = combined(results)
-        images = ao_images(texels, result.ao, plan, settings.texture_padding) if plan else ()
+        images = ao_images(texels, result.ao, plan, settings.texture_padding, runner.seam_solve) if plan else ()
         maps = map_images(texels, result, plan, settings) if plan else {}
     if surface is not None and len(surface.face):
         with clock("fit"):

@@ -2,7 +2,8 @@
 host's C++ compiler under a small header (the CUDA built-ins a sequential run needs), and a stand-in for
 the few CuPy calls of ``aobake.backends.cuda_kernels`` (numpy arrays in host memory).  So the GPU tests run
 where there is no GPU (CI): the kernels' arithmetic, their BVHs and the Python glue are checked against the
-CPU path; what only a GPU shows (races between threads, memory limits, NVRTC itself) is not.
+CPU path; what only a GPU shows (races between threads, memory limits, NVRTC itself) is not, nor is the
+seams' stitch, which the GPU solves with cupyx (scipy's solve stands in).
 
 A bottom-up pass (``refit``, ``moments``) stays valid run in sequence: the first child to arrive at a node
 leaves, the second, later in the sequence, finds the first's result written.  The built-ins
@@ -93,3 +94,6 @@ def install(monkeypatch, library: ctypes.CDLL) -> None:
         if count:
             getattr(library, "run_" + name)(ctypes.c_longlong(count), *[_argument(a) for a in args])
     monkeypatch.setattr(cuda_kernels, "_launch", launch)
+    from aobake.backends.cuda import CudaBackend
+
+    monkeypatch.setattr(CudaBackend, "seam_solve", None)  # (cupyx's sparse solver is no kernel of ours: scipy's)

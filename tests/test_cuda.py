@@ -188,6 +188,41 @@ def test_gpu_rays_agree_with_embree_within_noise():
 
 
 @gpu
+def test_the_gpu_solves_the_seams_stitch_as_scipy(gpu_or_emulated):
+    """The seams' least squares (``sampling.seams.least_squares``) solved by cupyx on the GPU: the CPU's
+    answer within the conjugate gradients' stop, on the stitch of the truck's 512^2 map."""
+    if gpu_or_emulated == "emulated":
+        pytest.skip("cupyx's sparse solver needs a GPU (the emulation stands in for CuPy's arrays alone)")
+    import scipy.sparse
+
+    from aobake.backends.cuda import gpu_seam_solve
+    from aobake.io.image import bilinear_taps
+    from aobake.sampling.seams import least_squares
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("CesiumMilkTruck.glb"))
+    settings = DEFAULTS.replace(texture=512)
+    plan = plan_uvs(scene, settings)
+    texels = texel_samples(scene, plan, vertex_samples(scene).normals, settings.supersample)
+    uv = texels.seams.uv[texels.seams.image == 0]
+    assert len(uv) > 1000
+    rows, cols, weights = [], [], []
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        texel, weight = bilinear_taps(uv[:, side], 512, 512, False)
+        rows.append(np.repeat(np.arange(len(uv)), 4))
+        cols.append(texel.ravel())
+        weights.append(sign * weight.ravel())
+    used, local = np.unique(np.concatenate(cols), return_inverse=True)
+    c = scipy.sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), local)), shape=(len(uv), len(used)))
+    x0 = np.random.default_rng(4).random(len(used))
+    cpu, on_gpu = least_squares(c, x0), gpu_seam_solve(c, x0)
+    assert np.abs(cpu - x0).max() > 0.05  # (the stitch moves texels)
+    assert np.abs(cpu - on_gpu).max() < 0.01 and np.abs(cpu - on_gpu).mean() < 1e-3
+
+
+@gpu
 def test_a_card_too_small_is_a_clear_error(gpu_or_emulated):
     if gpu_or_emulated == "emulated":
         pytest.skip("a card's memory limit needs a GPU (the emulated kernels run in host memory)")

@@ -15,6 +15,7 @@ from aobake.core.errors import SettingsError
 
 class Backend(Protocol):
     name: str
+    seam_solve: object  # what solves the seams' stitch (``sampling.seams.stitched``'s ``solve``; None: scipy)
 
     def unavailable(self) -> str | None:
         """Why this backend can't run here (a missing driver or package), or None."""

@@ -8,6 +8,7 @@ from aobake.fields.build import build_field
 
 class CpuBackend:
     name = "cpu"
+    seam_solve = None  # the stitch's own (scipy)
 
     def unavailable(self) -> str | None:
         return None

@@ -68,8 +68,29 @@ def gpu_winding(vertices, faces):
     return GpuWinding(vertices, faces)
 
 
+def gpu_seam_solve(c, x0: np.ndarray) -> np.ndarray:
+    """``sampling.seams.least_squares`` on the GPU (cupyx's sparse matrices and conjugate gradients, the same
+    system, preconditioner and stop)."""
+    import inspect
+
+    import cupy as cp
+    import cupyx.scipy.sparse as sparse
+    import cupyx.scipy.sparse.linalg as linalg
+
+    from aobake.sampling.seams import CG_STEPS, CG_TOLERANCE, MU
+
+    a = sparse.csr_matrix(c)
+    system = (a.T @ a + MU * MU * sparse.identity(c.shape[1], format="csr")).tocsr()
+    jacobi = sparse.diags(1.0 / system.diagonal())
+    start = cp.asarray(x0)
+    stop = "rtol" if "rtol" in inspect.signature(linalg.cg).parameters else "tol"  # (CuPy's name for it)
+    x, _ = linalg.cg(system, MU * MU * start, x0=start, maxiter=CG_STEPS, M=jacobi, **{stop: CG_TOLERANCE})
+    return cp.asnumpy(x)
+
+
 class CudaBackend:
     name = "cuda"
+    seam_solve = staticmethod(card_sized(gpu_seam_solve))  # the seams' stitch: its solve on the GPU
     # What builds the field's winding numbers: ``GpuWinding`` (its tree is built on the GPU, where libigl's
     # build on the CPU was most of the 1.1M bunny's sdf stage); None: libigl's, on the CPU
     # (benchmarks/gpu.py --cpu-signs measures the difference).

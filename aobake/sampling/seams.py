@@ -113,6 +113,19 @@ def find_seams(scene, plan, normals: np.ndarray, at=None, tolerance: float = 1e-
     return Seams(np.concatenate(images), np.concatenate(uvs), np.concatenate(smooth))
 
 
+def least_squares(c, x0: np.ndarray) -> np.ndarray:
+    """argmin |c x|^2 + MU^2 |x - x0|^2 (``c``: a scipy CSR matrix), from x0.
+
+    Jacobi-preconditioned conjugate gradients on the normal equations from the baked values (the system is
+    symmetric positive definite, its condition number under (8 + MU^2) / MU^2): bunny.ply's 2048^2 seams
+    (80k points, 165k texels, 2.2M non-zeros) 0.85 s by sparse LU, 0.28 s so (0.47 s to a residual of 1e-4,
+    for no gain)."""
+    system = (c.T @ c + MU * MU * scipy.sparse.identity(c.shape[1])).tocsr()
+    jacobi = scipy.sparse.diags(1.0 / system.diagonal())
+    x, _ = scipy.sparse.linalg.cg(system, MU * MU * x0, x0=x0, rtol=CG_TOLERANCE, maxiter=CG_STEPS, M=jacobi)
+    return x
+
+
 def _shared_edges(p: np.ndarray, step: float) -> np.ndarray:
     """(E, 5) rows (face, edge, other face, its edge, reversed) of edges two faces share in space: corner
     positions ``p`` (F, 3, 3) quantised to ``step``; edge k runs from corner k to corner k + 1."""
@@ -140,9 +153,10 @@ def _greater(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
+def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool, solve=None) -> np.ndarray:
     """``values`` (H, W) with the texels under the reads of seam points ``uv`` (S, 2, 2) moved so that both
-    sides of every point read alike (the module's least squares); float32, clipped to [0, 1]."""
+    sides of every point read alike (the module's least squares); float32, clipped to [0, 1].  ``solve``:
+    what solves it, ``least_squares``' arguments (another backend's, the GPU's, in its place)."""
     if not len(uv):
         return values
     height, width = values.shape
@@ -156,12 +170,7 @@ def stitched(values: np.ndarray, uv: np.ndarray, repeat: bool) -> np.ndarray:
     used, local = np.unique(cols, return_inverse=True)
     c = scipy.sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), local)), shape=(len(uv), len(used)))
     x0 = values.reshape(-1)[used].astype(np.float64)
-    system = (c.T @ c + MU * MU * scipy.sparse.identity(len(used))).tocsr()
-    # Jacobi-preconditioned conjugate gradients from the baked values (the system is symmetric positive
-    # definite, its condition number under (8 + MU^2) / MU^2): bunny.ply's 2048^2 seams (80k points, 165k
-    # texels, 2.2M non-zeros) 0.85 s by sparse LU, 0.28 s so (0.47 s to a residual of 1e-4, for no gain)
-    jacobi = scipy.sparse.diags(1.0 / system.diagonal())
-    x, _ = scipy.sparse.linalg.cg(system, MU * MU * x0, x0=x0, rtol=CG_TOLERANCE, maxiter=CG_STEPS, M=jacobi)
+    x = (solve or least_squares)(c, x0)
     out = values.copy()
     out.reshape(-1)[used] = np.clip(x, 0.0, 1.0)
     return out

@@ -231,10 +231,11 @@ def _surface_at(rows, hit_tri, hit_sample, hit_weight, tri, n, row, width, first
         active[r] = normal[r, 0] * normal[r, 0] + normal[r, 1] * normal[r, 1] + normal[r, 2] * normal[r, 2] > 0.25
 
 
-def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) -> tuple[AoImage, ...]:
+def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int,
+              solve=None) -> tuple[AoImage, ...]:
     """The AO images: texel means of ``ao`` (one value per sample; or (N, C): images (H, W, C), the
     covered texels' nearest found once for all channels), dilated by ``padding`` texels, stitched along smooth
-    seams (``sampling.seams``)."""
+    seams (``sampling.seams``; ``solve``: what solves the stitch, ``stitched``'s)."""
     ao = np.asarray(ao, np.float64)
     out = []
     for g, group in enumerate(plan.groups):
@@ -251,7 +252,8 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
             else:
                 image = _means(total, weight)
             if texels.seams is not None:
-                image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
+                image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None,
+                                 solve)
             images.append(image)
         out.append(AoImage(images[0] if ao.ndim == 1 else np.stack(images, axis=-1), covered))
     return tuple(out)
