@@ -296,6 +296,9 @@ def test_rays_from_a_convex_hard_edge_vertex_are_free():
                      at_vertices=True)
     lift = lift_directions(turned)  # the mean of turned normals leans with them: still off the surface
     assert ((lift * -normals).sum(axis=1) > 0).all()
+    for case in (samples, split, turned):  # a few rows' lifts, from the samples at their positions alone
+        rows = np.array([0, 5, 6, 23])
+        assert (lift_directions(case, rows) == lift_directions(case)[rows]).all()
 
 
 @pytest.mark.parametrize("name", ["ADIS16480.STL", "mode5.gltf", "CesiumMilkTruck.glb"])

@@ -25,7 +25,7 @@ from aobake.core.hashing import splitmix64
 from aobake.core.jit import njit, prange, use_kernel
 from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, in_threads
-from aobake.sampling.vertices import groups_of_equal_rows
+from aobake.sampling.vertices import groups_of_equal_rows, rows_like
 
 CHUNK_RAYS = 1 << 23  # rays per Embree call: bounds temporary memory (~400 MB)
 
@@ -43,7 +43,7 @@ class RayTraced:
                            bent=wants(settings, "bent-normal"))
 
 
-def lift_directions(samples) -> np.ndarray:
+def lift_directions(samples, rows: np.ndarray | None = None) -> np.ndarray:
     """Along what each sample's rays start off the surface (``OFFSET`` radii): a vertex sample's the mean of
     the probe normals of the samples at its exact position across parts, else (where that mean leans away
     from its own normal, or vanishes) within its part, else its own normal; other samples' their normals.
@@ -55,16 +55,23 @@ def lift_directions(samples) -> np.ndarray:
     as it is at the edge itself, and at a concave one the rays into the other face meet it.  The faces may
     lie in different parts (the truck's body is several primitives, one per material: 4% of its rays
     from such seams still hit at t = 0: its 1024-ray reference 0.601 -> 0.626); where parts
-    meet back to back (two boxes stacked) the mean across them may vanish, and the part's own is used."""
+    meet back to back (two boxes stacked) the mean across them may vanish, and the part's own is used.
+
+    ``rows``: the lifts of those samples alone, (len(rows), 3), from the samples at their positions alone
+    (``rows_like``: the 1.1M bunny's hidden vertices' lifts 0.46 s -> a few ms)."""
     normals = samples.normals
     if not samples.at_vertices or not len(normals):
-        return normals
+        return normals if rows is None else normals[rows]
+    points, part = samples.points, samples.part
+    if rows is not None:
+        near = np.flatnonzero(rows_like(points, points[rows]))
+        points, normals, part = points[near], normals[near], None if part is None else part[near]
     lift = normals.copy()
-    part = np.zeros(len(normals)) if samples.part is None else samples.part.astype(np.float64)
-    for key in (np.column_stack([part, samples.points]), samples.points):  # within its part, then across parts
+    part = np.zeros(len(normals)) if part is None else part.astype(np.float64)
+    for key in (np.column_stack([part, points]), points):  # within its part, then across parts
         mean, good = _mean_normals(normals, groups_of_equal_rows(key))
         lift[good] = mean[good]
-    return lift
+    return lift if rows is None else lift[np.searchsorted(near, rows)]
 
 
 def _mean_normals(normals, group):

@@ -81,7 +81,7 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     seen = dataclasses.replace(samples, active=active)
     result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
     bent = wants(settings, "bent-normal")
-    hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples)[rows],
+    hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples, rows),
                            POINT_STEP * radius, bent)
     traced = hidden.ao
     if bent:

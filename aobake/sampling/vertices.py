@@ -115,6 +115,12 @@ def groups_of_equal_rows(rows: np.ndarray) -> np.ndarray:
     return group
 
 
+def rows_like(rows: np.ndarray, some: np.ndarray) -> np.ndarray:
+    """(len(rows),) bool: a superset of the rows equal to a row of ``some`` (equal as ``groups_of_equal_rows``
+    takes them): those whose hash one of ``some`` shares."""
+    return np.isin(_row_hashes(np.asarray(rows)), _row_hashes(np.asarray(some)))
+
+
 def _row_hashes(rows: np.ndarray) -> np.ndarray:
     """A 64-bit hash of each row's values (floats with -0.0 made 0.0), splitmix64 column by column."""
     if rows.dtype.kind == "f":
