@@ -83,6 +83,7 @@ def install(monkeypatch, library: ctypes.CDLL) -> None:
     for name in ("uint8", "uint64", "int32", "int64", "float32", "float64", "empty", "zeros", "ones", "full", "argsort"):
         setattr(cupy, name, getattr(np, name))
     cupy.asarray = lambda a, dtype=None: np.ascontiguousarray(np.asarray(a, dtype=dtype))
+    cupy.array = lambda a, dtype=None: np.array(a, dtype=dtype)  # (a copy, as on the card)
     cupy.asnumpy = np.asarray
     cupy.__version__ = "emulated on the CPU"
     cupy.cuda = types.SimpleNamespace(

@@ -188,6 +188,21 @@ def test_gpu_rays_agree_with_embree_within_noise():
 
 
 @gpu
+def test_the_samples_arrays_cross_to_the_card_once():
+    """``resident``: the same float64 array gives the same device copy while it lives; its copy goes with it;
+    another dtype is copied each time."""
+    from aobake.backends import cuda_kernels
+
+    points = np.random.default_rng(5).random((1000, 3))
+    first = cuda_kernels.resident(points)
+    assert cuda_kernels.resident(points) is first and id(points) in cuda_kernels._RESIDENT
+    assert cuda_kernels.resident(points.astype(np.float32)) is not first
+    key = id(points)
+    del points, first
+    assert key not in cuda_kernels._RESIDENT
+
+
+@gpu
 def test_the_gpu_solves_the_seams_stitch_as_scipy(gpu_or_emulated):
     """The seams' least squares (``sampling.seams.least_squares``) solved by cupyx on the GPU: the CPU's
     answer within the conjugate gradients' stop, on the stitch of the truck's 512^2 map."""

@@ -171,8 +171,8 @@ class GpuRays:
         rows = np.flatnonzero(candidates)
         if not len(rows) or not len(self.faces):
             return rows
-        center, bvh = self.bvh()  # (the candidates alone travel to the card)
-        return rows[bvh.hidden(points[rows] - center, normals[rows], np.arange(len(rows)), OFFSET * radius, first)]
+        center, bvh = self.bvh()  # (the points and normals the screen left on the card)
+        return rows[bvh.hidden(points, normals, rows, OFFSET * radius, first, center)]
 
     @card_sized
     def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:

@@ -30,6 +30,8 @@ BLOCK = 128
 SOURCE = (Path(__file__).with_name("kernels.cu")).read_text()  # compiled by NVRTC on first use
 
 _MODULE = None
+_RESIDENT: dict = {}  # id(host array) -> (a weak reference to it, its device copy): ``resident``'s
+RESIDENT = 4  # host arrays kept on the card at once (the samples' points and normals, a back pass's too)
 
 
 def _kernel(name: str):
@@ -40,6 +42,28 @@ def _kernel(name: str):
     if _MODULE is None:
         _MODULE = cupy.RawModule(code=SOURCE, options=("--fmad=false", "-std=c++14"))
     return _MODULE.get_function(name)
+
+
+def resident(array: np.ndarray):
+    """A float64 ``array`` on the card, uploaded once while it lives (weakly referenced: its copy goes with
+    it; the ``RESIDENT`` latest): the AO stage's kernels read the samples' points and normals three times
+    (the screen, calcAO, the hidden samples' rays), and igea's 32M texels took 0.36 s a crossing.  Another
+    array (a temporary, another dtype) is uploaded each time.  What is kept must not change on the host
+    (the samples' arrays never do: a stage that turns normals copies them)."""
+    import weakref
+
+    import cupy as cp
+
+    if not (isinstance(array, np.ndarray) and array.dtype == np.float64 and array.flags.c_contiguous):
+        return cp.asarray(np.ascontiguousarray(array, np.float64))
+    key = id(array)
+    kept = _RESIDENT.get(key)
+    if kept is not None and kept[0]() is array:
+        return kept[1]
+    while len(_RESIDENT) >= RESIDENT:
+        _RESIDENT.pop(next(iter(_RESIDENT)))
+    _RESIDENT[key] = (weakref.ref(array, lambda _, key=key, kept=_RESIDENT: kept.pop(key, None)), cp.array(array))
+    return _RESIDENT[key][1]
 
 
 def _launch(name: str, count: int, *args) -> None:
@@ -121,20 +145,20 @@ class GpuClosest:
                 sums[start:start + len(r)] = cp.asnumpy(b)
         return (out, sums) if bent else out
 
-    def hidden(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, offset: float,
-               first: float) -> np.ndarray:
-        """(len(rows),) bool: the ray from ``points[rows]`` (centred as the vertices) lifted ``offset`` along
-        its normal, and along it, meets a back face first, or any face nearer than ``first``
-        (``analysis.hidden.hidden_samples``)."""
+    def hidden(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, offset: float, first: float,
+               center=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """(len(rows),) bool: the ray from ``points[rows]`` (``center`` where the vertices were centred about)
+        lifted ``offset`` along its normal, and along it, meets a back face first, or any face nearer than
+        ``first`` (``analysis.hidden.hidden_samples``)."""
         import cupy as cp
 
-        p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
+        p, n, c = resident(points), resident(normals), cp.asarray(np.asarray(center, np.float64))
         out = np.empty(len(rows), bool)
         for start in range(0, len(rows), CHUNK):
             r = cp.asarray(np.asarray(rows[start:start + CHUNK], np.int64))
             o = cp.empty(len(r), cp.uint8)
             _launch("hidden", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
-                    r, np.int32(len(r)), np.float32(offset), np.float32(first), o)
+                    c, r, np.int32(len(r)), np.float32(offset), np.float32(first), o)
             out[start:start + len(r)] = cp.asnumpy(o).astype(bool)
         return out
 
@@ -205,7 +229,7 @@ def march(points, normals, heights, live, center, origin, cell, shape, cells, lo
     import cupy as cp
 
     grid = _grid_arrays(center, origin, cell, shape, cells, lookup, corners, values)
-    p, n, h = cp.asarray(points), cp.asarray(normals), cp.asarray(np.asarray(heights, np.float64))
+    p, n, h = resident(points), resident(normals), cp.asarray(np.asarray(heights, np.float64))
     for start in range(0, len(live), CHUNK):
         rows = live[start:start + CHUNK]
         m = len(rows)
@@ -225,7 +249,7 @@ def screen(points, normals, rows, first: float, bar: float, center, origin, cell
     import cupy as cp
 
     grid = _grid_arrays(center, origin, cell, shape, cells, lookup, corners, values)
-    p, n = cp.asarray(np.ascontiguousarray(points, np.float64)), cp.asarray(np.ascontiguousarray(normals, np.float64))
+    p, n = resident(points), resident(normals)
     out = np.empty(len(rows), np.uint8)
     for start in range(0, len(rows), CHUNK):
         r = cp.asarray(np.asarray(rows[start:start + CHUNK], np.int64))

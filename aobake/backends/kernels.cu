@@ -295,15 +295,15 @@ __device__ inline unsigned long long mix64(unsigned long long z) {
 // meets, either side, at any distance; hidden (1) where that face looks along the ray (a back face: p lies
 // inside a solid) or lies nearer than ``first``.
 __global__ void hidden(const float* tri, const long long* order, int n, const int* left, const int* right,
-                       const float* box, const double* points, const double* normals, const long long* rows,
-                       int m, float offset, float first, unsigned char* out) {
+                       const float* box, const double* points, const double* normals, const double* center,
+                       const long long* rows, int m, float offset, float first, unsigned char* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
     long long i = rows[q];
     float dx = (float)normals[3 * i], dy = (float)normals[3 * i + 1], dz = (float)normals[3 * i + 2];
-    float ox = (float)(points[3 * i] + normals[3 * i] * offset);
-    float oy = (float)(points[3 * i + 1] + normals[3 * i + 1] * offset);
-    float oz = (float)(points[3 * i + 2] + normals[3 * i + 2] * offset);
+    float ox = (float)(points[3 * i] + normals[3 * i] * offset - center[0]);  // (the CPU's order: p + n o - c)
+    float oy = (float)(points[3 * i + 1] + normals[3 * i + 1] * offset - center[1]);
+    float oz = (float)(points[3 * i + 2] + normals[3 * i + 2] * offset - center[2]);
     float ix = safe_inv(dx), iy = safe_inv(dy), iz = safe_inv(dz);
     float best = 3.0e38f;
     long long face = -1;
