@@ -146,11 +146,12 @@ def main() -> None:
     props = cupy.cuda.runtime.getDeviceProperties(0)
     print(f"GPU: {props['name'].decode()}, CPU: {platform.processor() or platform.machine()} x {os.cpu_count()}, "
           f"CuPy {cupy.__version__}", flush=True)
+    truck = load_scene(args.assets / "CesiumMilkTruck.glb")
     start = time.perf_counter()
     compute_ao(ROOT / "samples" / "blocks.glb", DEFAULTS.replace(device="cuda", texture=64))
     compute_ao(ROOT / "samples" / "blocks.glb", DEFAULTS.replace(device="cuda", method="cones"))
+    compute_ao(truck, DEFAULTS.replace(device="cuda", texture=256))  # (hidden samples, seams: cupyx's solver)
     print(f"warm-up (kernel compilation, first CUDA context): {time.perf_counter() - start:.1f} s", flush=True)
-    truck = load_scene(args.assets / "CesiumMilkTruck.glb")
     bunny = bunny_1m(args.assets)
     work = [("truck 4096^2 calcAO", truck, {"texture": 4096}),
             ("bunny 1.1M per vertex", bunny, {}),
