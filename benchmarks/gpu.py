@@ -1,7 +1,8 @@
 """The CUDA backend against the CPU path, stage by stage, on the issue's workloads (one command on a GPU
 machine):
 
-    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile] [--profile-dir DIR] [--cpu-signs] [--no-cpu raytrace]
+    python benchmarks/gpu.py [--assets ../shared/assets] [--runs 2] [--only bunny,igea] [--profile]
+        [--profile-dir DIR] [--cpu-signs] [--no-cpu raytrace]
 
 For each workload, a bake through ``compute_ao`` with ``device="cpu"`` and with ``device="cuda"`` on the same
 machine: the stages' seconds (load, uv, samples, sdf, ao), the SDF stage split into the band's closest

@@ -14,8 +14,8 @@ writes, under ``--out`` (both folders belong in ``.git/info/exclude``):
   about 3 minutes here), its AO image dropped (only the layout is needed);
 - ``.gpu/run.sh``: what to run there, from the repository's root: it installs the wheels into
   /tmp/site, then runs ``gpu.py`` (into $OUT/gpu.txt, or ./gpu.txt) and ``tests/test_cuda.py`` (tests.txt),
-  each under a time limit in seconds (``T3``, ``T1``; 0 skips; ``ONLY``, ``NOCPU``, ``RUNS``, ``PROFILE``: gpu.py's ``--only``,
-  ``--no-cpu``, ``--runs`` and ``--profile-dir``).
+  each under a time limit in seconds (``T3``, ``T1``; 0 skips; ``ONLY``, ``NOCPU``, ``RUNS``, ``PROFILE``:
+  gpu.py's ``--only``, ``--no-cpu``, ``--runs`` and ``--profile-dir``).
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
   && export PYTHONPATH=/tmp/site || exit
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 if [ "${T3:-300}" != 0 ]; then
-  timeout "${T3:-300}" python3 benchmarks/gpu.py --assets .gpu/assets --only "${ONLY:-}" --no-cpu "${NOCPU:-}" --runs "${RUNS:-1}" \\
-    ${PROFILE:+--profile-dir "$PROFILE"} 2>&1 \\
+  timeout "${T3:-300}" python3 benchmarks/gpu.py --assets .gpu/assets --only "${ONLY:-}" --no-cpu "${NOCPU:-}" \\
+    --runs "${RUNS:-1}" ${PROFILE:+--profile-dir "$PROFILE"} 2>&1 \\
     | tee -a "$OUT/gpu.txt"
 fi
 if [ "${T1:-120}" != 0 ]; then
