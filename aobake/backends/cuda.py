@@ -1,12 +1,18 @@
 """The CUDA backend (``--device cuda``; the extra ``aobake[cuda]``, CuPy): the band's closest points,
-calcAO and the cones through the grid, and ``raytrace``'s rays, on an NVIDIA GPU (``cuda_kernels``).
+calcAO and the cones through the grid, ``raytrace``'s rays, the samples a field can't see (their screen,
+their normal rays, their AO rays: ``GpuRays``) and the seams' stitch (``gpu_seam_solve``), on an NVIDIA GPU
+(``cuda_kernels``).
 
 What runs where (the rest is the CPU backend's, shared code, so every rule of a bake holds alike): the
-grid's cells and node keys, the cones' hidden-sample rays (Embree) and the texture stages stay on the CPU;
+grid's cells and node keys and the texture stages (rasterising, texel means, dilation, the stitch's system)
+stay on the CPU, and so do the features ``CudaBackend.on_cpu`` names (the least-squares vertex fit, bent
+normals with calcAO and the ray tracer, thickness, the cones' fit to rays), which a bake says on one line;
 the winding-number signs run on the GPU (``GpuWinding``; libigl's on the CPU with ``CudaBackend.winding``
-None).  Results equal the CPU path's within float32 rounding of
-the band distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no
-fused multiply-adds).
+None).  Without the hidden samples, results equal the CPU path's within float32 rounding of the band
+distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no fused
+multiply-adds).  The hidden samples' rays are the CPU's rays (the same hash of the position), but their
+triangle test is float32 Moller-Trumbore, not Embree's: a ray that grazes an edge may be counted otherwise
+(docs/performance.md, "Issue 44").
 """
 
 from __future__ import annotations
