@@ -175,6 +175,30 @@ def test_gpu_hidden_samples_agree_with_embree(changes):
 
 
 @gpu
+def test_the_gpu_screen_reads_the_grids_as_the_cpu():
+    """The hidden samples' screen (the grid's first read) on the GPU: the CPU's candidates exactly, through
+    an ``SdfGrid`` and through a ``GridPair`` (the taps its main grid lacks read from the extra one)."""
+    from aobake.backends.cuda import GpuRays
+    from aobake.estimators.stage import _candidates
+    from aobake.fields.exact import ExactSdf
+    from aobake.fields.grid import GridPair, sample_grid
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("spot/spot_triangulated.obj"))
+    samples = vertex_samples(scene)
+    radius = 0.1 * scene.diagonal
+    exact = ExactSdf(scene.vertices, scene.faces)
+    half = np.arange(len(samples.points)) % 2 == 0
+    main = sample_grid(exact, samples.points[half], samples.normals[half], radius)
+    pair = GridPair(main, sample_grid(exact, samples.points[~half], samples.normals[~half], radius))
+    rays = GpuRays(scene.vertices, scene.faces)
+    for field, first in ((sample_grid(exact, samples.points, samples.normals, radius), radius / 13),
+                         (pair, radius / 13), (pair, radius / 3)):
+        want = _candidates(field, samples, first)
+        assert 0 < want.sum() < len(want) and (rays.screen(field, samples, first) == want).all()
+
+
+@gpu
 def test_gpu_rays_agree_with_embree_within_noise():
     scene = load_scene(asset("CesiumMilkTruck.glb"))
     settings = DEFAULTS.replace(method="raytrace", rays=256)
