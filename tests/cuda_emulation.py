@@ -66,7 +66,8 @@ def _argument(value):
     if isinstance(value, np.ndarray):
         assert value.flags.c_contiguous, "a kernel was passed an array that is not contiguous"
         return ctypes.c_void_p(value.ctypes.data)
-    kinds = {np.int32: ctypes.c_int, np.uint32: ctypes.c_uint, np.float32: ctypes.c_float, np.float64: ctypes.c_double}
+    kinds = {np.int32: ctypes.c_int, np.uint32: ctypes.c_uint, np.int64: ctypes.c_longlong, np.float32: ctypes.c_float,
+             np.float64: ctypes.c_double}
     return kinds[type(value)](value.item())
 
 

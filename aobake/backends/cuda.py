@@ -157,17 +157,15 @@ class GpuRays:
         from aobake.fields.grid import SdfGrid
 
         grid = getattr(field, "main", field)  # (a GridPair: its main grid here, its extra cells on the CPU)
-        rows = np.flatnonzero(samples.active)
-        if not isinstance(grid, SdfGrid) or not len(rows):
+        if not isinstance(grid, SdfGrid) or not samples.active.any():
             return _candidates(field, samples, first)
         lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
-        code = cuda_kernels.screen(samples.points, samples.normals, rows, first, SCREEN * first, grid.center,
-                                   grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells, lookup,
-                                   grid.corners, grid.values)
-        out = np.zeros(len(samples.active), bool)
-        out[rows] = code != 0
+        code = cuda_kernels.screen(samples.points, samples.normals, samples.active, first, SCREEN * first,
+                                   grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells,
+                                   lookup, grid.corners, grid.values)
+        out = code != 0
         if grid is not field and (code == 2).any():  # read where the main grid holds no cell: the extra grid's
-            missed = rows[code == 2]
+            missed = np.flatnonzero(code == 2)
             taps = samples.points[missed] + first * samples.normals[missed]
             out[missed] = ~(field.read(taps) >= SCREEN * first)
         return out

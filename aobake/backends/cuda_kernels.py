@@ -233,7 +233,7 @@ def march(points, normals, heights, live, center, origin, cell, shape, cells, lo
     for start in range(0, len(live), CHUNK):
         rows = live[start:start + CHUNK]
         m = len(rows)
-        o, c, x = cp.empty(m), cp.empty(m, cp.int64), cp.empty(m, cp.uint8)
+        o, c, x = cp.empty(m), cp.empty(m, cp.uint8), cp.empty(m, cp.uint8)  # (counts <= 64 taps: a byte back)
         _launch("march", m, p, n, h, np.int32(len(heights)), cp.asarray(rows), np.int32(m), *grid, np.float64(lift),
                 np.float64(s), np.float64(falloff), np.float64(strength), o, c, x)
         occ[rows] = cp.asnumpy(o)
@@ -241,21 +241,23 @@ def march(points, normals, heights, live, center, origin, cell, shape, cells, lo
         missed[start:start + m] = cp.asnumpy(x).astype(bool)
 
 
-def screen(points, normals, rows, first: float, bar: float, center, origin, cell, shape, cells, lookup, corners,
+def screen(points, normals, active, first: float, bar: float, center, origin, cell, shape, cells, lookup, corners,
            values) -> np.ndarray:
-    """(len(rows),) uint8 at the first read ``points + first normals`` of ``rows`` through a ``SdfGrid``: 1
-    where it reads less than ``bar``, 2 where it holds no cell there, else 0 (``estimators.stage._candidates``'
-    screen, the same arithmetic as ``march``'s first tap)."""
+    """(N,) uint8 at the first read ``points + first normals`` through a ``SdfGrid``, for the ``active``
+    samples: 1 where it reads less than ``bar``, 2 where it holds no cell there, else 0 (and 0 where not
+    active: ``estimators.stage._candidates``' screen, the same arithmetic as ``march``'s first tap).  The mask
+    crosses to the card, not the rows."""
     import cupy as cp
 
     grid = _grid_arrays(center, origin, cell, shape, cells, lookup, corners, values)
     p, n = resident(points), resident(normals)
-    out = np.empty(len(rows), np.uint8)
-    for start in range(0, len(rows), CHUNK):
-        r = cp.asarray(np.asarray(rows[start:start + CHUNK], np.int64))
-        o = cp.empty(len(r), cp.uint8)
-        _launch("screen", len(r), p, n, r, np.int32(len(r)), np.float64(first), np.float64(bar), *grid, o)
-        out[start:start + len(r)] = cp.asnumpy(o)
+    on = cp.asarray(np.ascontiguousarray(np.asarray(active, bool)).view(np.uint8))
+    out = np.empty(len(active), np.uint8)
+    for start in range(0, len(active), CHUNK):
+        m = min(CHUNK, len(active) - start)
+        o = cp.empty(m, cp.uint8)
+        _launch("screen", m, p, n, on, np.int64(start), np.int32(m), np.float64(first), np.float64(bar), *grid, o)
+        out[start:start + m] = cp.asnumpy(o)
     return out
 
 

@@ -433,7 +433,7 @@ __global__ void march(const double* points, const double* normals, const double*
                       const long long* live, int m, const double* grid, const long long* shape,
                       const long long* cells, int ncells, const int* lookup, int nlookup, const long long* corners,
                       const double* values, double lift, double s, double falloff, double strength,
-                      double* occ, long long* done, unsigned char* missed) {
+                      double* occ, unsigned char* done, unsigned char* missed) {  // (done: taps <= 64)
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
     long long i = live[q];
@@ -453,19 +453,20 @@ __global__ void march(const double* points, const double* normals, const double*
         if (!(strength * total < 1.0)) break;
     }
     occ[q] = total;
-    done[q] = count;
+    done[q] = (unsigned char)count;
     missed[q] = miss;
 }
 
 // The screen of the hidden samples' candidates (estimators.stage._candidates), at the first read
 // p + first n (march's first tap): 1 where the grid reads less than ``bar`` there, 2 where it holds no cell.
-__global__ void screen(const double* points, const double* normals, const long long* rows, int m, double first,
-                       double bar, const double* grid, const long long* shape, const long long* cells, int ncells,
-                       const int* lookup, int nlookup, const long long* corners, const double* values,
-                       unsigned char* out) {
+__global__ void screen(const double* points, const double* normals, const unsigned char* active, long long base,
+                       int m, double first, double bar, const double* grid, const long long* shape,
+                       const long long* cells, int ncells, const int* lookup, int nlookup, const long long* corners,
+                       const double* values, unsigned char* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
-    long long i = rows[q];
+    long long i = base + q;  // (samples base.. of a chunk; the inactive ones are no candidates)
+    if (!active[i]) { out[q] = 0; return; }
     double x = ((points[3 * i] + first * normals[3 * i] - grid[0]) - grid[3]) / grid[6];
     double y = ((points[3 * i + 1] + first * normals[3 * i + 1] - grid[1]) - grid[4]) / grid[6];
     double z = ((points[3 * i + 2] + first * normals[3 * i + 2] - grid[2]) - grid[5]) / grid[6];
