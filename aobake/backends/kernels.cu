@@ -349,7 +349,8 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
     unsigned long long h = (unsigned long long)seed;
     if (by_cell) {
         for (int a = 0; a < 3; a++)
-            h = mix64(h ^ ((unsigned long long)cells[3 * q + a] & 0x7FFFFFFFFFFFFFFFULL) ^ ((unsigned long long)a << 61));
+            h = mix64(h ^ ((unsigned long long)cells[3 * q + a] & 0x7FFFFFFFFFFFFFFFULL)
+                      ^ ((unsigned long long)a << 61));
     }
     double sx = 0.0, sy = 0.0, sz = 0.0;
     double nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
