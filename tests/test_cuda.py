@@ -57,6 +57,21 @@ def test_device_cuda_without_a_gpu_fails_cleanly_and_auto_falls_back(tmp_path):
 
 
 @gpu
+def test_a_gpu_bake_names_what_it_leaves_to_the_cpu(tmp_path):
+    """``--device cuda`` says on one line which of the bake's features ran on the CPU (``CudaBackend.on_cpu``),
+    verbose or not; a bake with none says nothing."""
+    blocks = str(ROOT / "samples" / "blocks.glb")
+    result = CliRunner().invoke(main, ["bake", blocks, str(tmp_path / "a.glb"), "--device", "cuda",
+                                       "--maps", "ao,thickness", "--vertex-fit", "least-squares"])
+    assert result.exit_code == 0, result.output
+    line = [text for text in result.output.splitlines() if text.strip().startswith("on the CPU")]
+    assert line == ["  on the CPU with --device cuda: the least-squares vertex fit, the thickness"]
+    result = CliRunner().invoke(main, ["bake", blocks, str(tmp_path / "b.glb"), "--device", "cuda", "-v",
+                                       "--vertex-fit", "point"])
+    assert result.exit_code == 0 and "device: cuda" in result.output and "on the CPU" not in result.output
+
+
+@gpu
 def test_gpu_closest_points_match_fcpw():
     from aobake.backends.cuda_kernels import GpuClosest
     from aobake.geometry.closest import ClosestPoints
