@@ -123,13 +123,14 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
             results.append((evaluate(estimator, occlusions[-1], mine, radius, settings), mine.active))
     with clock("ao"):
         result = combined(results)
-        images = ao_images(texels, result.ao, plan, settings.texture_padding) if plan else ()
+        images = ao_images(texels, result.ao, plan, settings.texture_padding, runner.seam_solve) if plan else ()
         maps = map_images(texels, result, plan, settings) if plan else {}
     if surface is not None and len(surface.face):
         with clock("fit"):
             result = _fitted(scene, surface, samples, result, probes.active)
+    least_squares = surface is not None and bool(surface.fitted.any())
     return Computed(scene, settings, radius, plan, vertices, samples, texels, occlusions, result, images,
-                     high, groups, projection, runner.name, surface, maps)
+                     high, groups, projection, runner.name, surface, maps, runner.on_cpu(settings, least_squares))
 
 
 def _fitted(scene: Scene, surface, samples, result, active):

@@ -2,7 +2,8 @@
 host's C++ compiler under a small header (the CUDA built-ins a sequential run needs), and a stand-in for
 the few CuPy calls of ``aobake.backends.cuda_kernels`` (numpy arrays in host memory).  So the GPU tests run
 where there is no GPU (CI): the kernels' arithmetic, their BVHs and the Python glue are checked against the
-CPU path; what only a GPU shows (races between threads, memory limits, NVRTC itself) is not.
+CPU path; what only a GPU shows (races between threads, memory limits, NVRTC itself) is not, nor is the
+seams' stitch, which the GPU solves with cupyx (scipy's solve stands in).
 
 A bottom-up pass (``refit``, ``moments``) stays valid run in sequence: the first child to arrive at a node
 leaves, the second, later in the sequence, finds the first's result written.  The built-ins
@@ -65,7 +66,8 @@ def _argument(value):
     if isinstance(value, np.ndarray):
         assert value.flags.c_contiguous, "a kernel was passed an array that is not contiguous"
         return ctypes.c_void_p(value.ctypes.data)
-    kinds = {np.int32: ctypes.c_int, np.uint32: ctypes.c_uint, np.float32: ctypes.c_float, np.float64: ctypes.c_double}
+    kinds = {np.int32: ctypes.c_int, np.uint32: ctypes.c_uint, np.int64: ctypes.c_longlong, np.float32: ctypes.c_float,
+             np.float64: ctypes.c_double}
     return kinds[type(value)](value.item())
 
 
@@ -82,6 +84,7 @@ def install(monkeypatch, library: ctypes.CDLL) -> None:
     for name in ("uint8", "uint64", "int32", "int64", "float32", "float64", "empty", "zeros", "ones", "full", "argsort"):
         setattr(cupy, name, getattr(np, name))
     cupy.asarray = lambda a, dtype=None: np.ascontiguousarray(np.asarray(a, dtype=dtype))
+    cupy.array = lambda a, dtype=None: np.array(a, dtype=dtype)  # (a copy, as on the card)
     cupy.asnumpy = np.asarray
     cupy.__version__ = "emulated on the CPU"
     cupy.cuda = types.SimpleNamespace(
@@ -93,3 +96,6 @@ def install(monkeypatch, library: ctypes.CDLL) -> None:
         if count:
             getattr(library, "run_" + name)(ctypes.c_longlong(count), *[_argument(a) for a in args])
     monkeypatch.setattr(cuda_kernels, "_launch", launch)
+    from aobake.backends.cuda import CudaBackend
+
+    monkeypatch.setattr(CudaBackend, "seam_solve", None)  # (cupyx's sparse solver is no kernel of ours: scipy's)

@@ -57,6 +57,21 @@ def test_device_cuda_without_a_gpu_fails_cleanly_and_auto_falls_back(tmp_path):
 
 
 @gpu
+def test_a_gpu_bake_names_what_it_leaves_to_the_cpu(tmp_path):
+    """``--device cuda`` says on one line which of the bake's features ran on the CPU (``CudaBackend.on_cpu``),
+    verbose or not; a bake with none says nothing."""
+    blocks = str(ROOT / "samples" / "blocks.glb")
+    result = CliRunner().invoke(main, ["bake", blocks, str(tmp_path / "a.glb"), "--device", "cuda",
+                                       "--maps", "ao,thickness", "--vertex-fit", "least-squares"])
+    assert result.exit_code == 0, result.output
+    line = [text for text in result.output.splitlines() if text.strip().startswith("on the CPU")]
+    assert line == ["  on the CPU with --device cuda: the least-squares vertex fit, the thickness"]
+    result = CliRunner().invoke(main, ["bake", blocks, str(tmp_path / "b.glb"), "--device", "cuda", "-v",
+                                       "--vertex-fit", "point"])
+    assert result.exit_code == 0 and "device: cuda" in result.output and "on the CPU" not in result.output
+
+
+@gpu
 def test_gpu_closest_points_match_fcpw():
     from aobake.backends.cuda_kernels import GpuClosest
     from aobake.geometry.closest import ClosestPoints
@@ -112,7 +127,10 @@ def test_gpu_winding_numbers_match_libigl(name):
                                            ("CesiumMilkTruck.glb", {"method": "cones"}),
                                            ("CesiumMilkTruck.glb", {"method": "grid", "probes": 5})])
 def test_gpu_bakes_equal_the_cpu_path(name, changes):
+    """Without the hidden samples' rays (``--hidden-rays 0``: their test is below), the GPU's bake is the
+    CPU's within float32 rounding of the band distances."""
     scene = load_scene(asset(name))
+    changes = dict(changes, hidden_rays=0)
     cpu = compute_ao(scene, DEFAULTS.replace(device="cpu", **changes))
     gpu_bake = compute_ao(scene, DEFAULTS.replace(device="cuda", **changes))
     assert gpu_bake.report.counts["device"] == "cuda" and cpu.report.counts["device"] == "cpu"
@@ -126,6 +144,76 @@ def test_gpu_bakes_equal_the_cpu_path(name, changes):
 
 
 @gpu
+@pytest.mark.parametrize("changes", [{}, {"texture": 256}])
+def test_gpu_hidden_samples_agree_with_embree(changes):
+    """The samples a field can't see, screened, found and ray traced on the GPU (``GpuRays``) against the
+    CPU's (``EmbreeRays``), on the truck (parts sunk into others, chart rims): the same screen (the grid's
+    arithmetic), nearly the same samples hidden (a ray along the normal that grazes an edge or starts in a
+    face may meet another first face: float32 Moller-Trumbore against Embree's test), and at the samples
+    both find, the same rays (one hash of the position): their shares differ only where a ray grazes a
+    face, as the rays start within a hair of the part they are hidden in."""
+    import dataclasses
+
+    from aobake.backends.cpu import CpuBackend
+    from aobake.backends.cuda import GpuRays
+    from aobake.estimators.raytrace import lift_directions
+    from aobake.estimators.stage import POINT_STEP, EmbreeRays
+    from aobake.geometry.taps import tap_heights
+    from aobake.pipeline import resolve_radius
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("CesiumMilkTruck.glb"))
+    settings = DEFAULTS.replace(device="cpu", **changes)
+    radius = resolve_radius(settings, scene)
+    samples = vertex_samples(scene)
+    if settings.texture:
+        samples = texel_samples(scene, plan_uvs(scene, settings), samples.normals, settings.supersample).samples
+    occlusion = CpuBackend().build_field(scene, samples, radius, settings)
+    if occlusion.normals is not None:
+        samples = dataclasses.replace(samples, normals=occlusion.normals)
+    first = float(tap_heights(radius, settings.taps)[0])
+    cpu, gpu_rays = EmbreeRays(occlusion), GpuRays(occlusion.vertices, occlusion.occluders)
+    screened = cpu.screen(occlusion.field, samples, first)
+    assert (gpu_rays.screen(occlusion.field, samples, first) == screened).all()
+    found = {name: t.hidden(samples.points, samples.normals, screened, radius, first)
+             for name, t in (("cpu", cpu), ("gpu", gpu_rays))}
+    both = np.intersect1d(found["cpu"], found["gpu"])
+    assert len(both) > 100 and len(both) > 0.9 * max(len(found["cpu"]), len(found["gpu"]))
+    lift = lift_directions(samples)[both]
+    rays = 16 if settings.texture else 64
+    ao = [t.traced(samples.points[both], samples.normals[both], radius, rays, lift, POINT_STEP * radius, True)
+          for t in (cpu, gpu_rays)]
+    assert np.abs(ao[0].ao - ao[1].ao).mean() < 0.03 and abs(ao[0].ao.mean() - ao[1].ao.mean()) < 0.02
+    assert np.mean(np.einsum("ni,ni->n", ao[0].bent, ao[1].bent) > 0.9) > 0.9
+
+
+@gpu
+def test_the_gpu_screen_reads_the_grids_as_the_cpu():
+    """The hidden samples' screen (the grid's first read) on the GPU: the CPU's candidates exactly, through
+    an ``SdfGrid`` and through a ``GridPair`` (the taps its main grid lacks read from the extra one)."""
+    from aobake.backends.cuda import GpuRays
+    from aobake.estimators.stage import _candidates
+    from aobake.fields.exact import ExactSdf
+    from aobake.fields.grid import GridPair, sample_grid
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("spot/spot_triangulated.obj"))
+    samples = vertex_samples(scene)
+    radius = 0.1 * scene.diagonal
+    exact = ExactSdf(scene.vertices, scene.faces)
+    half = np.arange(len(samples.points)) % 2 == 0
+    main = sample_grid(exact, samples.points[half], samples.normals[half], radius)
+    pair = GridPair(main, sample_grid(exact, samples.points[~half], samples.normals[~half], radius))
+    rays = GpuRays(scene.vertices, scene.faces)
+    for field, first in ((sample_grid(exact, samples.points, samples.normals, radius), radius / 13),
+                         (pair, radius / 13), (pair, radius / 3)):
+        want = _candidates(field, samples, first)
+        assert 0 < want.sum() < len(want) and (rays.screen(field, samples, first) == want).all()
+
+
+@gpu
 def test_gpu_rays_agree_with_embree_within_noise():
     scene = load_scene(asset("CesiumMilkTruck.glb"))
     settings = DEFAULTS.replace(method="raytrace", rays=256)
@@ -136,6 +224,56 @@ def test_gpu_rays_agree_with_embree_within_noise():
     assert abs(cpu.mean() - gpu_ao.mean()) < 0.005
     assert np.mean(np.abs(cpu - gpu_ao) < 4 * noise + 1e-9) > 0.99
     assert (compute_ao(scene, settings.replace(device="cuda")).vertex_ao == gpu_ao).all()  # deterministic
+
+
+@gpu
+def test_the_samples_arrays_cross_to_the_card_once():
+    """``resident``: the same float64 array gives the same device copy while it lives; its copy goes with it;
+    another dtype is copied each time."""
+    from aobake.backends import cuda_kernels
+
+    points = np.random.default_rng(5).random((1000, 3))
+    first = cuda_kernels.resident(points)
+    assert cuda_kernels.resident(points) is first and id(points) in cuda_kernels._RESIDENT
+    assert cuda_kernels.resident(points.astype(np.float32)) is not first
+    key = id(points)
+    del points, first
+    assert key not in cuda_kernels._RESIDENT
+
+
+@gpu
+def test_the_gpu_solves_the_seams_stitch_as_scipy(gpu_or_emulated):
+    """The seams' least squares (``sampling.seams.least_squares``) solved by cupyx on the GPU: the CPU's
+    answer within the conjugate gradients' stop, on the stitch of the truck's 512^2 map."""
+    if gpu_or_emulated == "emulated":
+        pytest.skip("cupyx's sparse solver needs a GPU (the emulation stands in for CuPy's arrays alone)")
+    import scipy.sparse
+
+    from aobake.backends.cuda import gpu_seam_solve
+    from aobake.io.image import bilinear_taps
+    from aobake.sampling.seams import least_squares
+    from aobake.sampling.texels import texel_samples
+    from aobake.sampling.uv import plan_uvs
+    from aobake.sampling.vertices import vertex_samples
+
+    scene = load_scene(asset("CesiumMilkTruck.glb"))
+    settings = DEFAULTS.replace(texture=512)
+    plan = plan_uvs(scene, settings)
+    texels = texel_samples(scene, plan, vertex_samples(scene).normals, settings.supersample)
+    uv = texels.seams.uv[texels.seams.image == 0]
+    assert len(uv) > 1000
+    rows, cols, weights = [], [], []
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        texel, weight = bilinear_taps(uv[:, side], 512, 512, False)
+        rows.append(np.repeat(np.arange(len(uv)), 4))
+        cols.append(texel.ravel())
+        weights.append(sign * weight.ravel())
+    used, local = np.unique(np.concatenate(cols), return_inverse=True)
+    c = scipy.sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), local)), shape=(len(uv), len(used)))
+    x0 = np.random.default_rng(4).random(len(used))
+    cpu, on_gpu = least_squares(c, x0), gpu_seam_solve(c, x0)
+    assert np.abs(cpu - x0).max() > 0.05  # (the stitch moves texels)
+    assert np.abs(cpu - on_gpu).max() < 0.01 and np.abs(cpu - on_gpu).mean() < 1e-3
 
 
 @gpu

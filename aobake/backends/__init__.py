@@ -15,6 +15,7 @@ from aobake.core.errors import SettingsError
 
 class Backend(Protocol):
     name: str
+    seam_solve: object  # what solves the seams' stitch (``sampling.seams.stitched``'s ``solve``; None: scipy)
 
     def unavailable(self) -> str | None:
         """Why this backend can't run here (a missing driver or package), or None."""
@@ -24,6 +25,10 @@ class Backend(Protocol):
 
     def estimator(self, name: str):
         """The ``Estimator`` registered as ``name`` (registry.ESTIMATORS)."""
+
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        """What of a bake with ``settings`` (``least_squares``: a vertex bake fitted over its surface) this
+        backend leaves to the CPU's code, in words, for the report (none for the CPU backend itself)."""
 
 
 def backend(name: str) -> Backend:

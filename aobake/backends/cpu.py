@@ -8,6 +8,7 @@ from aobake.fields.build import build_field
 
 class CpuBackend:
     name = "cpu"
+    seam_solve = None  # the stitch's own (scipy)
 
     def unavailable(self) -> str | None:
         return None
@@ -17,3 +18,6 @@ class CpuBackend:
 
     def estimator(self, name: str):
         return registry.load(registry.ESTIMATORS, name)()
+
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        return ()

@@ -1,23 +1,30 @@
 """The CUDA backend (``--device cuda``; the extra ``aobake[cuda]``, CuPy): the band's closest points,
-calcAO and the cones through the grid, and ``raytrace``'s rays, on an NVIDIA GPU (``cuda_kernels``).
+calcAO and the cones through the grid, ``raytrace``'s rays, the samples a field can't see (their screen,
+their normal rays, their AO rays: ``GpuRays``) and the seams' stitch (``gpu_seam_solve``), on an NVIDIA GPU
+(``cuda_kernels``).
 
 What runs where (the rest is the CPU backend's, shared code, so every rule of a bake holds alike): the
-grid's cells and node keys, the cones' hidden-sample rays (Embree) and the texture stages stay on the CPU;
+grid's cells and node keys and the texture stages (rasterising, texel means, dilation, the stitch's system)
+stay on the CPU, and so do the features ``CudaBackend.on_cpu`` names (the least-squares vertex fit, bent
+normals with calcAO and the ray tracer, thickness, the cones' fit to rays), which a bake says on one line;
 the winding-number signs run on the GPU (``GpuWinding``; libigl's on the CPU with ``CudaBackend.winding``
-None).  Results equal the CPU path's within float32 rounding of
-the band distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no
-fused multiply-adds).
+None).  Without the hidden samples, results equal the CPU path's within float32 rounding of the band
+distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no fused
+multiply-adds).  The hidden samples' rays are the CPU's rays (the same hash of the position), but their
+triangle test is float32 Moller-Trumbore, not Embree's: a ray that grazes an edge may be counted otherwise
+(docs/performance.md, "Issue 44").
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
 
 from aobake.core import registry
 from aobake.core.errors import ResourceError
-from aobake.estimators.base import AoResult
+from aobake.estimators.base import AoResult, unit_or, wants
 from aobake.estimators.raytrace import lift_directions
 from aobake.fields.build import build_field
 from aobake.geometry.bounds import row_bounds
@@ -67,8 +74,29 @@ def gpu_winding(vertices, faces):
     return GpuWinding(vertices, faces)
 
 
+def gpu_seam_solve(c, x0: np.ndarray) -> np.ndarray:
+    """``sampling.seams.least_squares`` on the GPU (cupyx's sparse matrices and conjugate gradients, the same
+    system, preconditioner and stop)."""
+    import inspect
+
+    import cupy as cp
+    import cupyx.scipy.sparse as sparse
+    import cupyx.scipy.sparse.linalg as linalg
+
+    from aobake.sampling.seams import CG_STEPS, CG_TOLERANCE, MU
+
+    a = sparse.csr_matrix(c)
+    system = (a.T @ a + MU * MU * sparse.identity(c.shape[1], format="csr")).tocsr()
+    jacobi = sparse.diags(1.0 / system.diagonal())
+    start = cp.asarray(x0)
+    stop = "rtol" if "rtol" in inspect.signature(linalg.cg).parameters else "tol"  # (CuPy's name for it)
+    x, _ = linalg.cg(system, MU * MU * start, x0=start, maxiter=CG_STEPS, M=jacobi, **{stop: CG_TOLERANCE})
+    return cp.asnumpy(x)
+
+
 class CudaBackend:
     name = "cuda"
+    seam_solve = staticmethod(card_sized(gpu_seam_solve))  # the seams' stitch: its solve on the GPU
     # What builds the field's winding numbers: ``GpuWinding`` (its tree is built on the GPU, where libigl's
     # build on the CPU was most of the 1.1M bunny's sdf stage); None: libigl's, on the CPU
     # (benchmarks/gpu.py --cpu-signs measures the difference).
@@ -79,7 +107,18 @@ class CudaBackend:
 
     @card_sized
     def build_field(self, scene, samples, radius: float, settings):
-        return build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
+        occlusion = build_field(scene, samples, radius, settings, closest=gpu_closest, winding=self.winding)
+        return dataclasses.replace(occlusion, tracer=GpuRays(occlusion.vertices, occlusion.occluders))
+
+    def on_cpu(self, settings, least_squares: bool) -> tuple[str, ...]:
+        """The features of a bake with ``settings`` whose work stays on the CPU (the module's list; what every
+        bake does on the CPU, the grid's cells and the texture stages, goes unsaid)."""
+        estimator = registry.METHODS[settings.method].estimator
+        return tuple(name for name, there in (
+            ("the least-squares vertex fit", least_squares),
+            ("the bent normals", wants(settings, "bent-normal") and estimator in ("calcao", "raytrace")),
+            ("the thickness", wants(settings, "thickness")),
+            ("the cones' fit to rays", estimator == "cones" and bool(settings.fit_rays))) if there)
 
     def estimator(self, name: str):
         from aobake.backends import cuda_kernels
@@ -88,6 +127,72 @@ class CudaBackend:
             return GpuRayTraced()
         kernels = {"calcao": {"march": cuda_kernels.march}, "cones": {"trace": cuda_kernels.trace}}
         return CardSized(registry.load(registry.ESTIMATORS, name)(**kernels.get(name, {})))
+
+
+class GpuRays:
+    """The samples a field can't see, found and ray traced on the GPU (``Occlusion.tracer``; the CPU's is
+    ``estimators.stage.EmbreeRays``): the screen's first read through the grid (``cuda_kernels.screen``), one
+    ray along each candidate's normal to the first face it meets, and ``rays`` rays at each hidden sample,
+    drawn from the hash of its position that the CPU's are drawn from (``point_uniforms``), so the two agree
+    within float32 rounding and both sides of a UV seam get the same rays.  The occluders' linear BVH is
+    built on first use (a bake whose samples are all seen builds none)."""
+
+    def __init__(self, vertices, faces):
+        self.vertices, self.faces = vertices, faces
+        self._bvh = None
+
+    def bvh(self):
+        """(the centre, the ``GpuClosest`` of the occluders about it)."""
+        from aobake.backends.cuda_kernels import GpuClosest
+
+        if self._bvh is None:
+            center = row_bounds(self.vertices).mean(axis=0)
+            self._bvh = (center, GpuClosest(self.vertices - center, self.faces))
+        return self._bvh
+
+    @card_sized
+    def screen(self, field, samples, first: float) -> np.ndarray:
+        from aobake.backends import cuda_kernels
+        from aobake.estimators.stage import SCREEN, _candidates
+        from aobake.fields.grid import SdfGrid
+
+        grid = getattr(field, "main", field)  # (a GridPair: its main grid here, its extra cells on the CPU)
+        if not isinstance(grid, SdfGrid) or not samples.active.any():
+            return _candidates(field, samples, first)
+        lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
+        code = cuda_kernels.screen(samples.points, samples.normals, samples.active, first, SCREEN * first,
+                                   grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells,
+                                   lookup, grid.corners, grid.values)
+        out = code != 0
+        if grid is not field and (code == 2).any():  # read where the main grid holds no cell: the extra grid's
+            missed = np.flatnonzero(code == 2)
+            taps = samples.points[missed] + first * samples.normals[missed]
+            out[missed] = ~(field.read(taps) >= SCREEN * first)
+        return out
+
+    @card_sized
+    def hidden(self, points, normals, candidates, radius: float, first: float) -> np.ndarray:
+        rows = np.flatnonzero(candidates)
+        if not len(rows) or not len(self.faces):
+            return rows
+        center, bvh = self.bvh()  # (the points and normals the screen left on the card)
+        return rows[bvh.hidden(points, normals, rows, OFFSET * radius, first, center)]
+
+    @card_sized
+    def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:
+        ao = np.ones(len(points))
+        bents = np.array(normals, np.float64) if bent else None
+        if len(self.faces) and len(points):
+            center, bvh = self.bvh()
+            cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
+            answer = bvh.visible(points - center, normals, np.arange(len(points)), radius, rays, OFFSET,
+                                 lifts=lift, near=NEAR, cells=cells, bent=bent)
+            if bent:
+                ao, sums = answer
+                bents = unit_or(sums, bents)
+            else:
+                ao = answer
+        return AoResult(ao=ao, evaluations=int(len(points) * rays), stopped=0, bent=bents)
 
 
 class CardSized:
