@@ -16,6 +16,7 @@ ASSETS = Path(os.environ.get("AOBAKE_ASSETS", ROOT.parent / "shared" / "assets")
 VALIDATOR = ROOT / "tools" / "validator"
 MIKKTSPACE = ROOT / "tools" / "mikktspace"
 VIEWER = ROOT / "tools" / "viewer"  # three.js in a headless Chromium (tests/test_web_viewer.py)
+GLTF_TRANSFORM = ROOT / "tools" / "gltf-transform"  # the glTF-Transform CLI: compressed inputs (test_compressed.py)
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 MESH_FILES = sorted(
@@ -47,6 +48,20 @@ def ensure_mikktspace() -> str | None:
 def ensure_viewer() -> str | None:
     """Install tools/viewer's pinned three.js, puppeteer-core and Chromium (``npm ci``), as the validator."""
     return _npm_ci(VIEWER, "puppeteer-core", "the web viewer check")
+
+
+def ensure_gltf_transform() -> str | None:
+    """Install tools/gltf-transform's pinned glTF-Transform CLI (``npm ci``), as the validator."""
+    return _npm_ci(GLTF_TRANSFORM, "@gltf-transform/cli", "the glTF-Transform CLI")
+
+
+def gltf_transform(*args) -> None:
+    """Run the pinned ``gltf-transform`` CLI (e.g. ``gltf_transform("draco", src, out)``); skips (fails in CI)
+    where node or the CLI is missing."""
+    node = node_for(ensure_gltf_transform(), "gltf-transform")
+    cli = GLTF_TRANSFORM / "node_modules" / "@gltf-transform" / "cli" / "bin" / "cli.js"
+    run = subprocess.run([node, str(cli), *map(str, args)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
 
 
 def _npm_ci(folder: Path, package: str, what: str) -> str | None:

@@ -6,6 +6,8 @@ bottom of the house, so ``settings`` can validate names against it without impor
 - ``FIELDS``: builders ``build(exact, points, normals, radius, settings) -> Field`` (``aobake.fields``).
 - ``ESTIMATORS``: classes whose instances are ``Estimator``s (``aobake.estimators``).
 - ``BACKENDS``: classes whose instances are ``Backend``s (``aobake.backends``).
+- ``CODECS``: modules (``decode(doc)``, ``encode(doc)``) of the glTF extensions that compress geometry, by
+  extension name (``aobake.io.compression``); ``COMPRESSION``: the ``--compress`` names of the same modules.
 - ``METHODS``: what ``--method`` names: an estimator, and the field it reads (None: it reads none).
 """
 
@@ -32,6 +34,14 @@ BACKENDS = {
 }
 
 
+CODECS = {
+    "KHR_draco_mesh_compression": "aobake.io.draco",  # Draco meshes, through DracoPy
+    "EXT_meshopt_compression": "aobake.io.meshopt",   # meshoptimizer's codec, through the meshopt binding
+    "KHR_meshopt_compression": "aobake.io.meshopt",
+}
+COMPRESSION = {"draco": "aobake.io.draco", "meshopt": "aobake.io.meshopt"}
+
+
 class Method(NamedTuple):
     estimator: str
     field: str | None
@@ -47,6 +57,7 @@ METHODS = {
 
 
 def load(table: dict[str, str], name: str):
-    """The object ``table[name]`` names, imported."""
+    """The object ``table[name]`` names, imported (a module where the entry names no attribute)."""
     module, _, attribute = table[name].partition(":")
-    return getattr(importlib.import_module(module), attribute)
+    loaded = importlib.import_module(module)
+    return getattr(loaded, attribute) if attribute else loaded

@@ -17,6 +17,7 @@ from urllib.parse import unquote
 import numpy as np
 import pygltflib
 
+from aobake.core import registry
 from aobake.core.errors import LoadError
 
 COMPONENT_DTYPES = {
@@ -31,12 +32,9 @@ TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9
 FLOAT, UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT = 5126, 5121, 5123, 5125
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 
-# Extensions whose geometry we can't decode: refuse instead of baking garbage.
-UNSUPPORTED_REQUIRED = {
-    "KHR_draco_mesh_compression": "Draco-compressed meshes",
-    "EXT_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_meshopt_compression": "meshopt-compressed buffers",
-}
+# Extensions that compress geometry are decoded on reading by their codec (``core.registry.CODECS``,
+# ``io.compression``); a meshopt fallback buffer holds no bytes of its own.
+MESHOPT = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 
 
 @dataclass
@@ -47,12 +45,14 @@ class Document:
     buffers:   bytes of every buffer, by index.
     path:      the file it came from; external URIs resolve against its folder.
     new_data:  bytes appended by the writer, stored as one new buffer on save.
+    compression: the geometry compression the file had, decoded on reading ("draco", "meshopt").
     """
 
     gltf: pygltflib.GLTF2
     buffers: list[bytes]
     path: Path
     new_data: bytearray = field(default_factory=bytearray)
+    compression: tuple[str, ...] = ()
 
     # -- reading -----------------------------------------------------------
     def accessor(self, index: int, raw: bool = False) -> np.ndarray:
@@ -128,14 +128,13 @@ def open_document(path: Path) -> Document:
         raise LoadError(f"{path}: not a valid {'GLB' if is_glb else 'glTF JSON'} file (no glTF document in it)")
     if gltf.asset is None or not str(getattr(gltf.asset, "version", "")).startswith("2"):
         raise LoadError(f"{path}: not a glTF 2.0 asset (asset.version is missing or not 2.x)")
-    for ext in gltf.extensionsRequired or []:
-        if ext in UNSUPPORTED_REQUIRED:
-            raise LoadError(f"{path}: uses {UNSUPPORTED_REQUIRED[ext]} ({ext}), which aobake can't decode; "
-                            f"decompress it first, e.g. `gltf-transform copy in.glb out.glb`")
     buffers: list[bytes] = []
     for i, buf in enumerate(gltf.buffers):
         uri = buf.uri
-        if uri is None:
+        fallback = uri is None and any((buf.extensions or {}).get(name, {}).get("fallback") for name in MESHOPT)
+        if fallback:
+            data = b""  # stands in for meshopt-compressed views: decoded below
+        elif uri is None:
             blob = gltf.binary_blob() if is_glb and i == 0 else None
             if blob is None:
                 raise LoadError(f"{path}: buffer {i} has no uri and no GLB binary chunk")
@@ -151,19 +150,25 @@ def open_document(path: Path) -> Document:
                 data = ext_path.read_bytes()
             except OSError as exc:
                 raise LoadError(f"{path}: buffer {i} file {uri!r} can't be read ({exc.strerror or exc})") from None
-        if buf.byteLength is not None and len(data) < buf.byteLength:
+        if buf.byteLength is not None and len(data) < buf.byteLength and not fallback:
             raise LoadError(f"{path}: buffer {i} holds {len(data)} bytes but declares byteLength {buf.byteLength} "
                             f"(truncated file?)")
         buffers.append(data)
     for i, view in enumerate(gltf.bufferViews):
         if not isinstance(view.buffer, int) or not 0 <= view.buffer < len(buffers):
             raise LoadError(f"{path}: bufferView {i} points at missing buffer {view.buffer!r}")
+        if any(name in (view.extensions or {}) for name in MESHOPT):
+            continue  # its compressed bytes are checked by the decoder
         length, offset = view.byteLength, view.byteOffset or 0
         if not isinstance(length, int) or not isinstance(offset, int) or length < 0 or offset < 0 or \
                 offset + length > len(buffers[view.buffer]):
             raise LoadError(f"{path}: bufferView {i} (offset {offset!r}, length {length!r}) lies outside buffer "
                             f"{view.buffer} ({len(buffers[view.buffer])} bytes)")
-    return Document(gltf=gltf, buffers=buffers, path=path)
+    doc = Document(gltf=gltf, buffers=buffers, path=path)
+    codecs = {registry.CODECS[ext]: ext for ext in gltf.extensionsUsed or [] if ext in registry.CODECS}
+    for module in sorted(codecs, reverse=True):  # meshopt's buffers first: Draco's bitstream may sit in one
+        registry.load(registry.CODECS, codecs[module]).decode(doc)
+    return doc
 
 
 def read_accessor(doc: Document, index: int, raw: bool = False) -> np.ndarray:

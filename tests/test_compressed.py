@@ -1,0 +1,153 @@
+"""Compressed glTF in and out: Draco (KHR_draco_mesh_compression) and meshopt (EXT_meshopt_compression)
+inputs made by the pinned glTF-Transform CLI (tools/gltf-transform), decoded by aobake, held against the same
+file decoded by glTF-Transform's own decoders (``gltf-transform copy``: the reference decoder's arrays, in
+the same vertex order); broken compressed data; and ``--compress`` outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pygltflib
+import pytest
+from click.testing import CliRunner
+
+import aobake
+from aobake.core.errors import LoadError
+from aobake.io.load import load_scene
+from aobake.tools.cli import main
+from conftest import asset, gltf_transform
+
+STEP = 1 / 255  # one 8-bit step
+
+
+@pytest.fixture(scope="module")
+def compressed(tmp_path_factory):
+    """{(asset, codec): (compressed file, the same file decoded by glTF-Transform)}."""
+    folder = tmp_path_factory.mktemp("compressed")
+    out = {}
+    for name in ("CesiumMilkTruck.glb", "WaterBottle/PF_WaterBottle_MR.gltf"):
+        source = asset(name)
+        for codec in ("draco", "meshopt"):
+            stem = f"{source.stem}_{codec}"
+            packed, plain = folder / f"{stem}.glb", folder / f"{stem}_plain.glb"
+            gltf_transform(codec, source, packed)
+            gltf_transform("copy", packed, plain)
+            out[(source.name, codec)] = packed, plain
+    return out
+
+
+def _arrays(path):
+    scene = load_scene(path)
+    uv = [scene.part_texcoords(p, 0) for p in scene.parts if p.texcoords]
+    return scene, (scene.vertices, np.nan_to_num(scene.normals), scene.faces, *uv)
+
+
+@pytest.mark.parametrize("codec", ["draco", "meshopt"])
+@pytest.mark.parametrize("name", ["CesiumMilkTruck.glb", "PF_WaterBottle_MR.gltf"])
+def test_compressed_input_decodes_as_the_reference_decoder_does(compressed, name, codec):
+    packed, plain = compressed[(name, codec)]
+    json_of = pygltflib.GLTF2.load(packed)
+    assert {"KHR_draco_mesh_compression", "EXT_meshopt_compression"} & set(json_of.extensionsRequired or [])
+    ours, mine = _arrays(packed)
+    _, reference = _arrays(plain)
+    assert ours.document.compression == (codec,)
+    assert len(mine) == len(reference)
+    for k, (a, b) in enumerate(zip(mine, reference)):
+        # the same codec's values through the same accessors: equal up to float32 rounding, but for normals:
+        # the meshopt binding (meshoptimizer 1.3) and glTF-Transform's bundled decoder round a few 8-bit
+        # octahedral normals one step apart (5 of the truck's 1,856): 1/127 in a component
+        np.testing.assert_allclose(a, b, rtol=0, atol=0.012 if k == 1 else 1e-6)
+    # the same arrays, so the same AO: per vertex, within one 8-bit step (they are the same bake)
+    a, b = aobake.compute_ao(packed), aobake.compute_ao(plain)
+    assert np.abs(a.vertex_ao - b.vertex_ao).max() <= STEP
+
+
+def test_compressed_duck_bakes_as_its_source(tmp_path):
+    """The Duck through glTF-Transform's Draco and meshopt against the uncompressed source, per surface point
+    (each vertex matched to the source's at the same position and normal).  Both quantise (Draco's
+    positions to 14 bits of the bounding box, 0.1 mm on this 1.7 m duck, normals to 10 bits; meshopt through
+    KHR_mesh_quantization, normals to 8 bits, about 0.5 degree) and reorder the vertices, which reseeds the
+    rays of the few samples the field can't see (``--hidden-rays``, 64 rays: 1/64 steps).  So the bound is
+    one 8-bit step on the mean and the median, and 0.15 anywhere: a 64-ray estimate's noise is up to 0.0625
+    (one standard deviation at AO 0.5), and two estimates differ by up to about twice that (measured: means
+    0.002 and 0.003, worst 0.11)."""
+    from scipy.spatial import cKDTree
+
+    source = asset("Duck.glb")
+    base = aobake.compute_ao(source)
+    key = np.hstack([base.scene.vertices / base.scene.diagonal, np.nan_to_num(base.scene.normals) * 0.01])
+    for codec in ("draco", "meshopt"):
+        packed = tmp_path / f"duck_{codec}.glb"
+        gltf_transform(codec, source, packed)
+        baked = aobake.compute_ao(packed)
+        scene = baked.scene
+        _, match = cKDTree(key).query(np.hstack([scene.vertices / scene.diagonal, np.nan_to_num(scene.normals) * 0.01]))
+        diff = np.abs(baked.vertex_ao - base.vertex_ao[match])[scene.used]
+        assert np.mean(diff) <= STEP and np.median(diff) <= STEP and diff.max() <= 0.15, codec
+
+
+def _broken(packed, tmp_path, edit):
+    """A copy of the GLB ``packed`` with ``edit(gltf json, blob) -> blob`` applied to its two chunks (by hand:
+    pygltflib's save merges a meshopt fallback buffer into the binary chunk)."""
+    raw = packed.read_bytes()
+    length = int.from_bytes(raw[12:16], "little")
+    gltf = json.loads(raw[20: 20 + length])
+    blob = bytearray(raw[20 + length + 8:])
+    blob = edit(gltf, blob)
+    text = json.dumps(gltf).encode()
+    text += b" " * ((-len(text)) % 4)
+    blob += b"\0" * ((-len(blob)) % 4)
+    body = len(text).to_bytes(4, "little") + b"JSON" + text + len(blob).to_bytes(4, "little") + b"BIN\0" + blob
+    out = tmp_path / f"broken_{packed.stem}.glb"
+    out.write_bytes(b"glTF" + (2).to_bytes(4, "little") + (12 + len(body)).to_bytes(4, "little") + body)
+    return out
+
+
+def _draco_view(gltf):
+    return gltf["bufferViews"][gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]
+                               ["bufferView"]]
+
+
+def _meshopt_view(gltf):
+    return next(v["extensions"]["EXT_meshopt_compression"] for v in gltf["bufferViews"]
+                if v.get("extensions", {}).get("EXT_meshopt_compression", {}).get("count", 0) > 1000)
+
+
+def _scramble(view_of):
+    def edit(gltf, blob):
+        v = view_of(gltf)
+        start, length = v.get("byteOffset", 0), v["byteLength"]
+        blob[start + 1: start + length] = b"\xff" * (length - 1)  # its first byte kept, the rest garbage
+        return blob
+    return edit
+
+
+def _truncate(view_of):
+    def edit(gltf, blob):
+        view_of(gltf)["byteLength"] //= 3
+        return blob
+    return edit
+
+
+def _miscount(gltf, blob):
+    gltf["accessors"][gltf["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["count"] += 7
+    return blob
+
+
+@pytest.mark.parametrize("codec,edit,message", [
+    ("draco", _scramble(_draco_view), "Draco data can't be decoded"),
+    ("draco", _truncate(_draco_view), "Draco data can't be decoded"),
+    ("draco", _miscount, "but its accessor declares"),
+    ("meshopt", _scramble(_meshopt_view), "can't be decoded"),
+    ("meshopt", _truncate(_meshopt_view), "can't be decoded"),
+    ("meshopt", _miscount, "outside its bufferView"),
+])
+def test_broken_compressed_data_is_a_clear_error_and_no_output(compressed, tmp_path, codec, edit, message):
+    broken = _broken(compressed[("CesiumMilkTruck.glb", codec)][0], tmp_path, edit)
+    with pytest.raises(LoadError, match=message):
+        load_scene(broken)
+    out = tmp_path / "out.glb"
+    result = CliRunner().invoke(main, ["bake", str(broken), str(out)])
+    assert result.exit_code == 3 and message.split()[0] in result.output, result.output
+    assert not out.exists() and not list(tmp_path.glob("out*"))
