@@ -14,9 +14,10 @@ from click.testing import CliRunner
 
 import aobake
 from aobake.core.errors import LoadError
+from aobake.io.gltf import open_document
 from aobake.io.load import load_scene
 from aobake.tools.cli import main
-from conftest import asset, gltf_transform
+from conftest import asset, errors_of, gltf_transform, validate
 
 STEP = 1 / 255  # one 8-bit step
 
@@ -151,3 +152,61 @@ def test_broken_compressed_data_is_a_clear_error_and_no_output(compressed, tmp_p
     result = CliRunner().invoke(main, ["bake", str(broken), str(out)])
     assert result.exit_code == 3 and message.split()[0] in result.output, result.output
     assert not out.exists() and not list(tmp_path.glob("out*"))
+
+
+def _read_ao(path):
+    """(compression, COLOR_0 of every primitive, decoded) of a vertex-baked output."""
+    doc = open_document(path)
+    return doc.compression, [doc.accessor(p.attributes.COLOR_0) for m in doc.gltf.meshes for p in m.primitives]
+
+
+@pytest.fixture(scope="module")
+def duck_inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("duck")
+    out = {"none": asset("Duck.glb")}
+    for codec in ("draco", "meshopt"):
+        out[codec] = folder / f"duck_{codec}.glb"
+        gltf_transform(codec, out["none"], out[codec])
+    return out
+
+
+@pytest.mark.parametrize("codec", ["draco", "meshopt"])
+def test_the_output_keeps_the_inputs_compression(duck_inputs, tmp_path, codec):
+    """A Draco input gives a Draco output and meshopt a meshopt one (``--compress auto``); ``--compress none``
+    writes plain glTF; both validator-clean, with the same AO read back (Draco's AO is a lossless attribute,
+    meshopt is lossless)."""
+    kept, plain = tmp_path / "kept.glb", tmp_path / "plain.glb"
+    aobake.bake(duck_inputs[codec], kept)
+    aobake.bake(duck_inputs[codec], plain, compress="none")
+    required = {"draco": "KHR_draco_mesh_compression", "meshopt": "EXT_meshopt_compression"}[codec]
+    assert required in pygltflib.GLTF2.load(kept).extensionsRequired
+    assert required not in (pygltflib.GLTF2.load(plain).extensionsRequired or [])
+    for report in validate(kept, plain):
+        assert errors_of(report) == set(), report["uri"]
+    (was, ours), (none, theirs) = _read_ao(kept), _read_ao(plain)
+    assert was == (codec,) and none == ()
+    for a, b in zip(ours, theirs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("codec", ["draco", "meshopt"])
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_compress_writes_what_it_names(tmp_path, codec, suffix):
+    """``--compress`` on an uncompressed input, vertex and texture bakes, GLB and .gltf (a meshopt fallback
+    buffer gets no file): validator-clean, the AO as the plain output's, and smaller."""
+    source = asset("Duck.glb")
+    for texture in (None, 64):
+        packed, plain = tmp_path / f"c{texture}{suffix}", tmp_path / f"p{texture}{suffix}"
+        result = CliRunner().invoke(main, ["bake", str(source), str(packed), "--compress", codec,
+                                           *(["--texture", str(texture)] if texture else [])])
+        assert result.exit_code == 0, result.output
+        aobake.bake(source, plain, texture=texture)
+        for report in validate(packed, plain):
+            assert errors_of(report) == set(), report["uri"]
+        assert open_document(packed).compression == (codec,)
+        size = {p: sum(f.stat().st_size for f in tmp_path.glob(p.stem + "*") if f.suffix in (".glb", ".gltf", ".bin"))
+                for p in (packed, plain)}
+        assert size[packed] < size[plain]
+        if texture is None:
+            for a, b in zip(_read_ao(packed)[1], _read_ao(plain)[1], strict=True):
+                np.testing.assert_array_equal(a, b)

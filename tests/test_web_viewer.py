@@ -99,3 +99,15 @@ def test_the_layout_beside_a_map_alone_shows_it(tmp_path):
     found = view(tmp_path / "blocks_ao_layout.glb")
     assert all(m["aoMap"] for m in found["info"])
     assert_ao_shows_where_it_is(found)
+
+
+@pytest.mark.parametrize("codec", ["draco", "meshopt"])
+def test_compressed_outputs_show_their_ao(tmp_path, codec):
+    """``--compress draco|meshopt``: three.js decodes the geometry with its DRACOLoader and MeshoptDecoder, and
+    the AO shows, as vertex colours and as an occlusion map."""
+    for texture, name in ((None, "v.glb"), (256, "t.glb")):
+        out = tmp_path / name
+        bake(SAMPLE, out, DEFAULTS.replace(texture=texture, compress=codec))
+        found = view(out)
+        assert found["info"] and all((m["aoMap"] if texture else m["color"]) for m in found["info"])
+        assert_ao_shows_where_it_is(found)

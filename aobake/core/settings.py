@@ -33,6 +33,8 @@ OCCLUDERS = ("high", "low", "both")  # high-to-low bakes: what casts occlusion
 PROJECTIONS = ("outside-in", "nearest")  # high-to-low bakes without a cage: which hit a sample's ray takes
 OCCLUSION = ("scene", "group")       # high-to-low bakes: occlusion from the whole high scene, or per bake group
 CHANNELS = ("r", "g", "b", "a")          # --channel of --pack-into             # or a height along the up axis
+COMPRESSIONS = ("auto", "none", "draco", "meshopt")  # --compress: a glTF output's geometry (auto: the input's)
+UDIM_PATTERNS = ("mari", "mudbox")  # --udim-pattern: name.1001.png, or name_u1_v1.png
 VERTEX_FITS = ("auto", "point", "least-squares")  # --vertex-fit: how vertex values stand for the surface's AO
 HIGH_TO_LOW = ("ray_front", "ray_back", "projection", "occluders", "occlusion", "low_suffix", "high_suffix")
 
@@ -127,10 +129,11 @@ class BakeSettings:
                      (an artist's AO, often baked from the high-poly): "multiply" (the
                      artist's map times the baked AO), "replace" it, "keep" it (the
                      material is not baked), or "error".
+    compress:        a glTF output's geometry: "auto" (the input's), "none", "draco" or "meshopt".
+    udim_pattern:    a UDIM bake's tile files: "mari" (name.1001.png) or "mudbox" (name_u1_v1.png).
     pack_orm:        write AO into R of the material's metallicRoughness image
                      (when it shares the UV set), keeping G and B.
-    include_unlit:   bake maps for KHR_materials_unlit materials too (they
-                     ignore occlusion, so they get none by default).
+    include_unlit:   bake maps for KHR_materials_unlit materials too (they ignore occlusion: none by default).
     blend_occludes:  alpha-blended (BLEND) primitives occlude too; by default
                      they receive AO but cast none (glass, decals).
     inverted:        a closed part wound inside-out (normals into it: a room,
@@ -152,12 +155,9 @@ class BakeSettings:
                      ray each way along the normal) or "outside-in" (the first hit of
                      one ray from ray_front out, inward for ray_front + ray_back, as
                      a cage's: Blender's, Substance's and Marmoset's rule).
-    occluders:       high-to-low bakes: what casts occlusion: "high" (the
-                     high-poly source), "low" or "both".
-    occlusion:       high-to-low bakes: "scene" (all of the occluders), or
-                     "group" (each bake group only its own: exploded assets).
-    low_suffix, high_suffix: high-to-low bakes: the name endings that pair
-                     parts into bake groups (``body_low`` with ``body_high``).
+    occluders:       high-to-low bakes: what casts occlusion: "high" (the high-poly source), "low" or "both".
+    occlusion:       high-to-low: "scene" (all occluders), or "group" (each group its own: exploded assets).
+    low_suffix, high_suffix: high-to-low: the name endings that pair bake groups (``body_low``, ``body_high``).
     floor:           "off", "auto" (a floor plane under the scene's lowest
                      point, along ``up``) or a height: the contact shadow of a
                      prop standing on the ground, for every bake.
@@ -200,6 +200,8 @@ class BakeSettings:
     supersample: int = 1
     padding: int | None = None
     existing_occlusion: str = "multiply"
+    compress: str = "auto"
+    udim_pattern: str = "mari"
     pack_orm: bool = False
     pack_into: str | None = None
     channel: str = "r"
@@ -230,7 +232,8 @@ class BakeSettings:
             object.__setattr__(self, "up", "+" + self.up)
         for name, choices in (("up", UP_AXES), ("method", METHODS), ("encoding", ENCODINGS),
                               ("existing_color", EXISTING_COLOR), ("existing_occlusion", EXISTING_OCCLUSION),
-                              ("vertex_fit", VERTEX_FITS)):
+                              ("vertex_fit", VERTEX_FITS), ("compress", COMPRESSIONS), ("occluders", OCCLUDERS),
+                              ("udim_pattern", UDIM_PATTERNS), ("projection", PROJECTIONS), ("occlusion", OCCLUSION)):
             _choice(name, getattr(self, name), choices)
         object.__setattr__(self, "usd_variants", usd_variants_value(self.usd_variants))
         for name in ("sky", "pack_orm", "include_unlit", "blend_occludes", "usd_flatten", "usd_display_color"):
@@ -251,9 +254,6 @@ class BakeSettings:
                                     "--texture SIZE")
             if self.pack_orm:
                 raise SettingsError("--pack-into and --pack-orm both pack the AO: pick one")
-        _choice("occluders", self.occluders, OCCLUDERS)
-        _choice("projection", self.projection, PROJECTIONS)
-        _choice("occlusion", self.occlusion, OCCLUSION)
         for name in ("low_suffix", "high_suffix"):
             if not isinstance(getattr(self, name), str):
                 raise SettingsError(f"setting {name!r} must be text, got {getattr(self, name)!r}")

@@ -29,7 +29,8 @@ def codec(module: str, what: str, error: type[AobakeError]):
 
 def repack(doc: Document, replaced: dict[int, bytes], dropped: set[int] = frozenset()) -> None:
     """Every bufferView's bytes (``replaced[i]`` where given, else its own) into one new buffer 0, 8-byte
-    aligned, in view order; views in ``dropped`` removed and the accessors' and images' view indices renumbered."""
+    aligned, in view order; views in ``dropped`` removed and the view indices of accessors, images and Draco
+    primitives renumbered (an extension of another kind that names a bufferView would need adding here)."""
     gltf = doc.gltf
     blob = bytearray()
     keep = [i for i in range(len(gltf.bufferViews)) if i not in dropped]
@@ -56,6 +57,11 @@ def repack(doc: Document, replaced: dict[int, bytes], dropped: set[int] = frozen
     for image in gltf.images:
         if image.bufferView is not None:
             image.bufferView = renumber[image.bufferView]
+    for mesh in gltf.meshes:  # a Draco primitive's bitstream
+        for prim in mesh.primitives:
+            draco = (prim.extensions or {}).get("KHR_draco_mesh_compression")
+            if draco is not None and draco.get("bufferView") in renumber:
+                draco["bufferView"] = renumber[draco["bufferView"]]
     extras = gltf.buffers[0].extras if gltf.buffers else None
     gltf.buffers = [pygltflib.Buffer(byteLength=len(blob), extras=extras)] if blob else []
     doc.buffers = [bytes(blob)] if blob else []

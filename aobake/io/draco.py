@@ -11,7 +11,7 @@ import pygltflib
 
 from aobake.core.errors import LoadError, OutputError
 from aobake.io.compression import add_extension, codec, as_component, drop_extension, repack
-from aobake.io.gltf import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, TYPE_SIZES, Document
+from aobake.io.gltf import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, TYPE_SIZES, Document
 
 NAME = "KHR_draco_mesh_compression"
 # What the encoder keeps (Draco's quantisation, glTF-Transform's defaults): positions to 14 bits of the
@@ -54,6 +54,9 @@ def decode(doc: Document) -> None:
                     raise LoadError(f"{where}: attribute {name} decodes to {values.shape[0]} x {values.shape[1]} "
                                     f"values but its accessor declares {acc.count} x {TYPE_SIZES[acc.type]}")
                 filled[index] = _place(gltf, blobs, as_component(values, acc), ARRAY_BUFFER)
+                if acc.min and acc.max:  # the bounds of the decoded (quantised) values, as a validator reads them
+                    stored = as_component(values, acc)
+                    acc.min, acc.max = stored.min(axis=0).tolist(), stored.max(axis=0).tolist()
             if prim.indices is not None and prim.indices not in filled:
                 acc = gltf.accessors[prim.indices]
                 faces = np.asarray(decoded.faces).ravel()
@@ -134,25 +137,42 @@ def encode(doc: Document) -> None:
 
 
 def _compressed(doc: Document, prim, names: dict[str, int], replaced: dict[int, bytes], DracoPy, mesh: int):
-    """The primitive's extension object (its bitstream a new bufferView), or None where Draco can't hold it."""
+    """The primitive's extension object (its bitstream a new bufferView), or None where Draco can't hold it.
+    POSITION, NORMAL and TEXCOORD_0 are quantised (``*_BITS``); every other attribute (the baked AO among
+    them) goes in as a lossless generic attribute, and the vertex order is kept, so the AO reads back as
+    written."""
     gltf = doc.gltf
     points = doc.accessor(names["POSITION"]).astype(np.float32)
     faces = doc.accessor(prim.indices).reshape(-1, 3).astype(np.uint32)
-    generic, ids = {}, {}
+    named = {"NORMAL": "normals", "TEXCOORD_0": "tex_coord"}
+    given, generic, ids = {}, {}, {}
     for name, index in names.items():
+        acc = gltf.accessors[index]
         if name == "POSITION":
             continue
-        acc = gltf.accessors[index]
+        if name in named and not acc.normalized and acc.componentType == FLOAT:
+            given[named[name]] = doc.accessor(index).astype(np.float64)
+            continue
         values = doc.accessor(index, raw=True)
-        if values.dtype.kind == "i" or values.dtype.itemsize > 4:
+        if values.dtype.kind == "i":
             return None  # signed integer attributes: DracoPy's generic attributes take float and unsigned only
-        generic[len(generic) + 1] = values if not acc.normalized else values
-        ids[name] = len(ids) + 1
+        generic[len(generic) + 1] = values
+        ids[name] = len(generic)
     try:
         blob = DracoPy.encode(points, faces, quantization_bits=POSITION_BITS, compression_level=7,
-                              preserve_order=True, generic_attributes=generic or None)
+                              preserve_order=True, generic_attributes=generic or None,
+                              normal_quantization_bits=NORMAL_BITS, tex_coord_quantization_bits=TEXCOORD_BITS,
+                              **given)
+        back = DracoPy.decode(blob)  # which unique id each named attribute got, and the counts kept
     except Exception as exc:
         raise OutputError(f"mesh {mesh}: Draco can't encode it ({type(exc).__name__}: {exc})") from None
+    if len(back.points) != len(points) or len(np.asarray(back.faces)) != len(faces):
+        return None
+    kinds = {1: "NORMAL", 3: "TEXCOORD_0", 0: "POSITION"}
+    for attribute in back.attributes:
+        name = kinds.get(attribute["attribute_type"])
+        if name and (name == "POSITION" or named.get(name) in given):
+            ids[name] = attribute["unique_id"]
     gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=0, byteLength=len(blob)))
     replaced[len(gltf.bufferViews) - 1] = blob
-    return {"bufferView": len(gltf.bufferViews) - 1, "attributes": {"POSITION": 0, **ids}}
+    return {"bufferView": len(gltf.bufferViews) - 1, "attributes": ids}

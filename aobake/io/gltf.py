@@ -131,7 +131,7 @@ def open_document(path: Path) -> Document:
     buffers: list[bytes] = []
     for i, buf in enumerate(gltf.buffers):
         uri = buf.uri
-        fallback = uri is None and any((buf.extensions or {}).get(name, {}).get("fallback") for name in MESHOPT)
+        fallback = uri is None and is_fallback(buf)
         if fallback:
             data = b""  # stands in for meshopt-compressed views: decoded below
         elif uri is None:
@@ -169,6 +169,11 @@ def open_document(path: Path) -> Document:
     for module in sorted(codecs, reverse=True):  # meshopt's buffers first: Draco's bitstream may sit in one
         registry.load(registry.CODECS, codecs[module]).decode(doc)
     return doc
+
+
+def is_fallback(buffer: pygltflib.Buffer) -> bool:
+    """A meshopt fallback buffer: it stands in for compressed views' plain bytes and holds none of its own."""
+    return any((buffer.extensions or {}).get(name, {}).get("fallback") for name in MESHOPT)
 
 
 def read_accessor(doc: Document, index: int, raw: bool = False) -> np.ndarray:

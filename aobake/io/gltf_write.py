@@ -3,6 +3,7 @@ a bare ``Scene`` (non-glTF input written as glTF)."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from pathlib import Path
 from urllib.parse import unquote
@@ -10,17 +11,20 @@ from urllib.parse import unquote
 import numpy as np
 import pygltflib
 
+from aobake.core import registry
 from aobake.core.errors import OutputError
-from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
+from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, MESHOPT, Document, is_fallback
 from aobake.io.scene import Scene
 
 GENERATOR_NOTE = "aobake"
 
 
-def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, bytes] | None = None):
+def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, bytes] | None = None,
+               compress: str = "auto"):
     """Serialise doc for ``output``; copy external resources it needs beside it.
 
     ``new_files``: files the writer made that the document names (images beside the output).
+    ``compress``: the geometry's compression ("auto": what the input had, ``Document.compression``).
     """
     gltf = doc.gltf
     files: dict[Path, bytes] = dict(new_files or {})
@@ -35,13 +39,37 @@ def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, 
             if view.buffer == -1:
                 view.buffer = len(gltf.buffers) - 1
         doc.new_data = bytearray()
+    codec = (doc.compression[-1] if doc.compression else "none") if compress == "auto" else compress
+    fallback = None
+    if codec != "none":
+        try:
+            trial = copy.deepcopy(doc)  # (the JSON; bytes are shared) a codec that fails leaves doc as it was
+            registry.load(registry.COMPRESSION, codec).encode(trial)
+            doc, gltf = trial, trial.gltf
+            warnings += compressed_note(doc, codec)
+        except OutputError as exc:  # the input's compression is kept where it can be: here it can't
+            if compress != "auto":
+                raise
+            warnings.append(f"written uncompressed: {exc}")
+        # a meshopt fallback buffer holds no bytes: it stays out of the GLB chunk and gets no file
+        fallback = next((i for i, b in enumerate(gltf.buffers) if is_fallback(b)), None)
+    if fallback is not None:
+        fallback = (gltf.buffers.pop(fallback), doc.buffers.pop(fallback))[0]
     if is_glb:
         _merge_buffers(doc)  # a GLB holds one binary chunk
+        if fallback is not None:
+            gltf.buffers.append(fallback)
+            for view in gltf.bufferViews:
+                if is_fallback_view(view):
+                    view.buffer = 1
         gltf.set_binary_blob(doc.buffers[0] if doc.buffers else b"")
     else:
         stem = output.stem
+        if fallback is not None:
+            gltf.buffers.append(fallback)
+            doc.buffers.append(b"")
         for i, buf in enumerate(gltf.buffers):
-            if buf.uri is None:
+            if buf.uri is None and not is_fallback(buf):
                 name = f"{stem}.bin" if i == 0 else f"{stem}.aobake.bin"
                 buf.uri = name
                 files[output.parent / name] = doc.buffers[i]
@@ -63,11 +91,37 @@ def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, 
                 if kind == "buffer":
                     raise OutputError(f"{source}: buffer file {uri!r} can't be read to copy it beside the output")
                 warnings.append(f"image {uri!r} is missing beside the input; its URI is kept as it was")
-    if is_glb:
+    if is_glb and fallback is not None:  # (pygltflib's GLB writer would pack the fallback buffer into the chunk)
+        files[output] = _glb(gltf.gltf_to_json().encode("utf-8"), doc.buffers[0])
+    elif is_glb:
         files[output] = b"".join(gltf.save_to_bytes())
     else:
         files[output] = gltf.gltf_to_json().encode("utf-8")
     return files, warnings
+
+
+def is_fallback_view(view: pygltflib.BufferView) -> bool:
+    return any(name in (view.extensions or {}) for name in MESHOPT)
+
+
+def compressed_note(doc: Document, codec: str) -> list[str]:
+    """One line where ``--compress`` left meshes plain (what the codec can't hold), else none."""
+    if codec != "draco":
+        return []
+    plain = [m for m, mesh in enumerate(doc.gltf.meshes) for p in mesh.primitives
+             if "KHR_draco_mesh_compression" not in (p.extensions or {})]
+    if not plain:
+        return []
+    return [f"--compress draco: {len(plain)} primitive(s) written uncompressed (Draco holds indexed triangles "
+            f"without morph targets; e.g. mesh {plain[0]})"]
+
+
+def _glb(text: bytes, blob: bytes) -> bytes:
+    """A GLB container: the JSON chunk (space-padded) and the binary chunk (zero-padded), 4-byte aligned."""
+    text += b" " * ((-len(text)) % 4)
+    blob += b"\0" * ((-len(blob)) % 4)
+    body = len(text).to_bytes(4, "little") + b"JSON" + text + len(blob).to_bytes(4, "little") + b"BIN\0" + blob
+    return b"glTF" + (2).to_bytes(4, "little") + (12 + len(body)).to_bytes(4, "little") + body
 
 
 def _merge_buffers(doc: Document) -> None:
@@ -82,6 +136,8 @@ def _merge_buffers(doc: Document) -> None:
         offsets.append(len(combined))
         combined.extend(data)
     for view in gltf.bufferViews:
+        if is_fallback_view(view):  # (the codec's bytes sit in buffer 0, which the codec left alone)
+            continue
         view.byteOffset = (view.byteOffset or 0) + offsets[view.buffer]
         view.buffer = 0
     extras = gltf.buffers[0].extras

@@ -12,16 +12,11 @@ import pygltflib
 
 from aobake.core.errors import LoadError, OutputError
 from aobake.io.compression import add_extension, codec, drop_extension, repack
-from aobake.io.gltf import ARRAY_BUFFER, COMPONENT_DTYPES, ELEMENT_ARRAY_BUFFER, TYPE_SIZES, Document
+from aobake.io.gltf import ARRAY_BUFFER, COMPONENT_DTYPES, ELEMENT_ARRAY_BUFFER, MESHOPT as NAMES, TYPE_SIZES, Document
+from aobake.io.gltf import is_fallback
 
-NAMES = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
 FILTERS = ("NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL", "COLOR")
-
-
-def is_fallback(buffer: pygltflib.Buffer) -> bool:
-    """A buffer that only stands in for compressed views' plain bytes (it has no data of its own)."""
-    return any((buffer.extensions or {}).get(name, {}).get("fallback") for name in NAMES)
 
 
 def decode(doc: Document) -> None:

@@ -152,7 +152,7 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
         changes.append(f"mesh {key[0]} primitive {key[1]}: vertices split at UV seams and every attribute "
                        f"rebuilt; new UVs in TEXCOORD_{k}")
     give_plain_materials(doc, changes)
-    files, extra_warnings = gltf_files(doc, scene.source, output, new_files)
+    files, extra_warnings = gltf_files(doc, scene.source, output, new_files, settings.compress)
     protected = [scene.source] + external_files(scene.document, scene.source)
     if settings.pack_into is not None:  # the packed copy, beside the glTF with the other images
         packed = packed_file(plan, images, output, settings, maps_only=False)

@@ -56,7 +56,7 @@ def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSetti
     else:
         doc, parts = document_from_scene(scene, normals)
     changes, warnings = encode_vertex_ao(doc, parts, ao, settings, bent, thickness)
-    files, extra_warnings = gltf_files(doc, scene.source, output)
+    files, extra_warnings = gltf_files(doc, scene.source, output, compress=settings.compress)
     protected = [scene.source] + external_files(scene.document, scene.source)
     return commit_files(files, tuple(changes), tuple(warnings) + tuple(extra_warnings), protected)
 

@@ -23,6 +23,7 @@ from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCO
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
                        CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, PROJECTIONS, RANGES, TWO_SIDED, UP_CHOICES,
                        UV_MODES, VERTEX_FITS, load_toml, resolve_settings)
+from aobake.core.settings import COMPRESSIONS, UDIM_PATTERNS
 from aobake.tools.console import fail, info_lines, peak_memory_mib, print_bake
 from aobake.tools.preview import VIEWS
 from aobake.io.files import check_folder, commit_files
@@ -122,6 +123,12 @@ def main():
 @click.option("--existing-occlusion", type=click.Choice(EXISTING_OCCLUSION), default=DEFAULTS.existing_occlusion,
               show_default=True, help="A material that already has an occlusion map: multiply it by the baked AO, "
                                       "replace it, keep it (that material is not baked), or stop with an error.")
+@click.option("--udim-pattern", type=click.Choice(UDIM_PATTERNS), default=DEFAULTS.udim_pattern, show_default=True,
+              help="A UDIM bake's tile files (UVs in tiles 1001, 1002, ...): mari (name.1001.png) or mudbox "
+                   "(name_u1_v1.png).")
+@click.option("--compress", type=click.Choice(COMPRESSIONS), default=DEFAULTS.compress, show_default=True,
+              help="A glTF output's geometry: auto (as the input's: a Draco input gives a Draco output), none, "
+                   "draco or meshopt.")
 @click.option("--pack-orm", is_flag=True, default=DEFAULTS.pack_orm,
               help="Write AO into R of the material's metallicRoughness image (same UV set), keeping G and B.")
 @click.option("--pack-into", type=click.Path(dir_okay=False), default=None, metavar="IMAGE",
@@ -454,7 +461,7 @@ def info(input, as_json, usd_variants):
     click.echo(json.dumps(data, indent=2) if as_json else "\n".join(info_lines(data)))
 
 TEXTURE_ONLY = ("uv", "image_format", "bit_depth", "supersample", "padding", "pack_orm", "pack_into", "channel",
-                "include_unlit", "existing_occlusion")
+                "include_unlit", "existing_occlusion", "udim_pattern")
 VERTEX_ONLY = ("encoding", "existing_color", "vertex_fit")
 
 

@@ -3,7 +3,7 @@
 //
 //     node tools/viewer/check.mjs MODEL.glb|MODEL.gltf OUT.json
 //
-// Records, per mesh, the occlusion map three.js wired (material.aoMap, its UV channel, the geometry's UV
+// Draco and meshopt geometry is decoded by three.js's DRACOLoader and MeshoptDecoder. Records, per mesh, the occlusion map three.js wired (material.aoMap, its UV channel, the geometry's UV
 // sets), the vertex colours (COLOR_0 -> geometry.color with material.vertexColors) and the thickness map
 // (KHR_materials_volume -> MeshPhysicalMaterial.thicknessMap, its channel, thickness); then renders the
 // model under hemisphere light three times: as loaded, with AO off (aoMap and vertex colours removed), and
@@ -28,8 +28,12 @@ const page_html = `<!doctype html><html><body style="margin:0">
 <script type="module">
 import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { DRACOLoader } from "three/addons/loaders/DRACOLoader.js";
+import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
 window.run = async (url) => {
-  const gltf = await new GLTFLoader().loadAsync(url);
+  // compressed outputs (--compress draco|meshopt) load through three.js's own decoders, as a web page does
+  const draco = new DRACOLoader().setDecoderPath("${ORIGIN}/three/examples/jsm/libs/draco/gltf/");
+  const gltf = await new GLTFLoader().setDRACOLoader(draco).setMeshoptDecoder(MeshoptDecoder).loadAsync(url);
   const renderer = new THREE.WebGLRenderer({ canvas: document.getElementById("c"), preserveDrawingBuffer: true });
   renderer.setSize(${SIZE}, ${SIZE}, false);
   const scene = new THREE.Scene();
@@ -83,7 +87,7 @@ window.ready = true;
 
 const types = { ".js": "text/javascript", ".mjs": "text/javascript", ".glb": "model/gltf-binary",
                 ".gltf": "model/gltf+json", ".bin": "application/octet-stream", ".png": "image/png",
-                ".jpg": "image/jpeg", ".html": "text/html" };
+                ".jpg": "image/jpeg", ".html": "text/html", ".wasm": "application/wasm" };
 const browser = await puppeteer.launch({ executablePath: await chromium.executablePath(), args: chromium.args,
                                          headless: true });
 try {
