@@ -64,7 +64,7 @@ def multiplied(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], settings
 
 def with_artist_maps(images: tuple[AoImage, ...], products: list) -> tuple[AoImage, ...]:
     """``images`` with each ``Multiplied`` product's values in place of the baked ones."""
-    return tuple(image if product is None else AoImage(product.values, image.covered)
+    return tuple(image if product is None else AoImage(product.values, image.covered, image.tiles)
                  for image, product in zip(images, products))
 
 

@@ -27,6 +27,7 @@ from aobake.io.gltf import Document
 from aobake.io.image import encode_exr, encode_png
 from aobake.io.load import node_world_matrices
 from aobake.io.marks import MARK
+from aobake.sampling.udim import tile_name
 
 SUFFIXES = {"bent-normal": "bent", "thickness": "thickness"}
 VOLUME = "KHR_materials_volume"
@@ -46,14 +47,16 @@ def encoded(values: np.ndarray, suffix: str, bits: int) -> bytes:
     return encode_exr(values) if suffix.lower() == ".exr" else encode_png(values, bits)
 
 
-def standalone_files(paths: list[Path], maps: dict, settings) -> dict[Path, bytes]:
+def standalone_files(paths: list[Path], maps: dict, settings, ao=None) -> dict[Path, bytes]:
     """{path: bytes} of each extra map beside its group's AO map ``paths[g]``: ``<stem>_bent``,
-    ``<stem>_thickness``, in the AO map's format."""
+    ``<stem>_thickness``, in the AO map's format; tiled as the AO images ``ao`` are (UDIM)."""
     files = {}
     for name, images in maps.items():
-        for path, image in zip(paths, images):
-            files[path.with_name(f"{path.stem}_{SUFFIXES[name]}{path.suffix}")] = \
-                encoded(image.values, path.suffix, settings.bit_depth)
+        for g, (path, image) in enumerate(zip(paths, images)):
+            stem = f"{path.stem}_{SUFFIXES[name]}"
+            for udim, values in (ao[g].tile_images(image.values) if ao else [(None, image.values)]):
+                tile = stem if udim is None else tile_name(stem, udim, settings.udim_pattern)
+                files[path.with_name(tile + path.suffix)] = encoded(values, path.suffix, settings.bit_depth)
     return files
 
 

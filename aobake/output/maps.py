@@ -9,6 +9,8 @@ own UVs, ready to import into an engine beside the model.
   (``--uv auto`` would generate a layout), the bake is refused unless ``--uv generate`` asks for it; then
   the map fits the new layout only, so that layout is written too, as ``<stem>_layout.glb`` (the model
   with the new UVs and the map wired in), and the report says so.
+- A UDIM image (``sampling.udim``) is one file per tile, ``<name>.1001.png`` (``--udim-pattern mudbox``:
+  ``<name>_u1_v1.png``), each at ``--texture`` size; its maps beside AO are tiled alike.
 - Every file of the output is committed together: a failure leaves none of them.
 """
 
@@ -27,6 +29,7 @@ from aobake.output.existing import multiplied, with_artist_maps
 from aobake.output.pack import check_pack, packed_file
 from aobake.output.texture import image_names, texture_files
 from aobake.sampling.texels import AoImage
+from aobake.sampling.udim import tile_name
 from aobake.sampling.uv import UvPlan
 
 MAP_SUFFIXES = (".png", ".exr")
@@ -42,14 +45,28 @@ def map_paths(output: Path, plan: UvPlan) -> list[Path]:
             for name in image_names(output, plan)]
 
 
+def tile_files(path: Path, image: AoImage, values: np.ndarray, settings: BakeSettings) -> dict[Path, bytes]:
+    """{file: bytes} of ``values`` laid out as ``image`` is: ``path``, or one file per UDIM tile."""
+    return {path if udim is None else path.with_name(tile_name(path.stem, udim, settings.udim_pattern) + path.suffix):
+            encoded(tile, path.suffix, settings.bit_depth) for udim, tile in image.tile_images(values)}
+
+
 def check_plan(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path) -> None:
     """Refuse, right after the UV stage (before the bake's cost), what the write stage could not do: maps alone
-    (an image ``output``) that fit no UVs of the model, and a ``--pack-into`` the plan can't fill."""
+    (an image ``output``) that fit no UVs of the model, a ``--pack-into`` the plan can't fill, and a material
+    over several UDIM tiles in a glTF (which has no UDIM)."""
     maps_only = Path(output).suffix.lower() in MAP_SUFFIXES
     if settings.pack_into is not None:
         check_pack(plan, settings, output, maps_only)
     if maps_only:
         check_layout(scene, plan, settings, output)
+    tiled = [g for g in plan.groups if len(g.tiles) > 1]
+    if tiled and Path(output).suffix.lower() in (".glb", ".gltf"):
+        group = tiled[0]
+        raise OutputError(f"{scene.source}: {group.name}'s UVs are UDIM tiles {', '.join(map(str, group.tiles))}, "
+                          f"and glTF has no UDIM (a material reads one image): bake its tiles as maps alone "
+                          f"({Path(output).stem}_ao.png writes {tile_name(Path(output).stem + '_ao', group.tiles[0], settings.udim_pattern)}.png, ...) "
+                          f"or into a USD layer (.usda, wired as <UDIM>), or --uv generate for one new layout")
 
 
 def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path) -> None:
@@ -78,6 +95,9 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
     generated = [g.name for g in plan.groups if g.texcoord is None]
     files: dict[Path, bytes] = {}
     protected = [scene.source] + external_files(scene.document, scene.source)
+    if settings.pack_into is not None and any(g.tiles for g in plan.groups):
+        raise OutputError(f"{output}: --pack-into packs AO into one image, and the bake's UVs are UDIM tiles: "
+                          f"bake the tiles as maps alone, or drop --pack-into")
     if settings.pack_into is not None:  # the packed copy is the output
         files = packed_file(plan, artist, output, settings, maps_only=True)
         changes = [f"{plan.groups[0].name}: AO written into {settings.channel.upper()} of a copy of "
@@ -85,12 +105,16 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
         said = tuple(line for p in products if p is not None for line in p.warnings)
         return commit_files(files, tuple(changes), said, protected + [Path(settings.pack_into)])
     paths = map_paths(output, plan)
-    for image, path in zip(artist, paths):
-        files[path] = encoded(image.values, output.suffix, settings.bit_depth)
-    changes = [f"{g.name}: {g.width}x{g.height} AO map {p.name} on " +
-               (f"TEXCOORD_{g.texcoord}" if g.texcoord is not None else "a generated layout")
-               for g, p in zip(plan.groups, files)]
-    extra = standalone_files(paths, maps or {}, settings)
+    changes = []
+    for g, (image, path) in enumerate(zip(artist, paths)):
+        tiles = tile_files(path, image, image.values, settings)
+        files.update(tiles)
+        group = plan.groups[g]
+        changes.append(f"{group.name}: {group.width // max(len(group.tiles), 1)}x{group.height} AO map " +
+                       (f"{path.name}" if not group.tiles else
+                        f"tiles {', '.join(p.name for p in tiles)}") + " on " +
+                       (f"TEXCOORD_{group.texcoord}" if group.texcoord is not None else "a generated layout"))
+    extra = standalone_files(paths, maps or {}, settings, artist)
     files.update(extra)
     changes += [f"{p.name} beside it" for p in extra]
     warnings: list[str] = []

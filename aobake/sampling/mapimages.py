@@ -53,5 +53,5 @@ def bent_images(texels: TexelSamples, bent: np.ndarray, plan: UvPlan, padding: i
         v = 2.0 * image.values.astype(np.float64) - 1.0
         length = np.linalg.norm(v, axis=-1, keepdims=True)
         v = np.where(length > 1e-6, v / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
-        out.append(AoImage((0.5 + 0.5 * v).astype(np.float32), image.covered))
+        out.append(AoImage((0.5 + 0.5 * v).astype(np.float32), image.covered, image.tiles))
     return tuple(out)

@@ -29,6 +29,7 @@ from aobake.io.scene import Scene
 from aobake.sampling.raster import CONSERVATIVE_REACH, hit_barycentrics, rasterize
 from aobake.sampling.layout import check_texture_memory
 from aobake.sampling.seams import Seams, find_seams, stitched
+from aobake.sampling.udim import tile_slices
 from aobake.sampling.vertices import Samples
 from aobake.sampling.uv import UvPlan
 
@@ -60,10 +61,20 @@ class TexelSamples:
 
 @dataclass(frozen=True)
 class AoImage:
-    """One baked AO image: values (H, W) float32 in [0, 1] after padding, and which texels were baked."""
+    """One baked AO image: values (H, W) float32 in [0, 1] after padding, and which texels were baked;
+    ``tiles``: a UDIM image's tiles, side by side in ``values`` (``tile_images`` splits them), else ()."""
 
     values: np.ndarray
     covered: np.ndarray
+    tiles: tuple[int, ...] = ()
+
+    def tile_images(self, values: np.ndarray | None = None) -> list[tuple[int | None, np.ndarray]]:
+        """[(UDIM tile, its (H, H) values)] of a tiled image, or [(None, the values)]; ``values``: another
+        image of the same layout (a map beside AO) split alike."""
+        values = self.values if values is None else values
+        if not self.tiles:
+            return [(None, values)]
+        return [(udim, values[:, cols]) for udim, cols in tile_slices(values.shape[1], self.tiles)]
 
 
 def texel_samples(scene: Scene, plan: UvPlan, vertex_normals: np.ndarray, supersample: int = 1,
@@ -244,16 +255,19 @@ def ao_images(texels: TexelSamples, ao: np.ndarray, plan: UvPlan, padding: int) 
             _texel_sums(texels.image, texels.texel, texels.weight, np.ascontiguousarray(values), g,
                         row_bands(group.height, group.width), total, weight)
             covered = weight > 0.5
-            if covered.any() and not covered.all():
-                nearest = nearest or nearest_covered(covered)
-                image = np.empty((group.height, group.width), np.float32)
-                _dilate(total, weight, *nearest, padding * padding, image)
-            else:
-                image = _means(total, weight)
+            image = np.empty((group.height, group.width), np.float32)
+            # a UDIM strip is padded tile by tile: no tile reads another's texels (``sampling.udim``)
+            for k, (_, cols) in enumerate(tile_slices(group.width, group.tiles or (None,))):
+                if covered[:, cols].any() and not covered[:, cols].all():
+                    nearest = nearest or {}
+                    nearest[k] = nearest.get(k) or nearest_covered(covered[:, cols])
+                    _dilate(total[:, cols], weight[:, cols], *nearest[k], padding * padding, image[:, cols])
+                else:
+                    image[:, cols] = _means(total[:, cols], weight[:, cols])
             if texels.seams is not None:
                 image = stitched(image, texels.seams.uv[texels.seams.image == g], group.texcoord is not None)
             images.append(image)
-        out.append(AoImage(images[0] if ao.ndim == 1 else np.stack(images, axis=-1), covered))
+        out.append(AoImage(images[0] if ao.ndim == 1 else np.stack(images, axis=-1), covered, group.tiles))
     return tuple(out)
 
 

@@ -43,6 +43,7 @@ from aobake.io.scene import Scene
 from aobake.sampling.atlas import generate_layout, holding
 from aobake.sampling.layout import PartLayout, TILE_SLACK, source_faces, source_key, wrap_into_tile
 from aobake.sampling.raster import coverage_counts
+from aobake.sampling.udim import is_udim, strip_uv, triangle_tiles
 from aobake.core.settings import BakeSettings
 
 OVERLAP_TOLERANCE = 0.02    # share of covered texels hit by two or more triangles
@@ -59,8 +60,10 @@ class MapGroup:
     parts:     indices into ``Scene.parts`` (every instance).
     texcoord:  the existing TEXCOORD set used, or None for the generated atlas.
     reasons:   per material, why this layout, in words.
-    width, height: texels.
+    width, height: texels (a UDIM image: its tiles side by side, ``height`` square each).
     pack_orm:  AO goes into R of the (one) material's metallicRoughness image.
+    tiles:     the UDIM tiles the image's UVs occupy, in the strip's order (``sampling.udim``); () for a
+               layout in the unit tile (or wrapped into it).
     """
 
     name: str
@@ -71,6 +74,7 @@ class MapGroup:
     width: int
     height: int
     pack_orm: bool = False
+    tiles: tuple[int, ...] = ()
 
     @property
     def material(self) -> int | None:
@@ -79,7 +83,8 @@ class MapGroup:
 
     def describe(self) -> dict:
         uv = f"TEXCOORD_{self.texcoord}" if self.texcoord is not None else "generated (xatlas)"
-        return {"image": self.name, "uv": uv, "size": [self.width, self.height], "pack_orm": self.pack_orm,
+        size = [self.width // max(len(self.tiles), 1), self.height]
+        return {"image": self.name, "uv": uv, "size": size, "pack_orm": self.pack_orm, "tiles": list(self.tiles),
                 "parts": len(self.parts), "materials": [
                     {"material": m, "reason": r} for m, r in zip(self.materials, self.reasons)]}
 
@@ -114,7 +119,7 @@ def plan_uvs(scene: Scene, settings: BakeSettings, generate: bool = True) -> UvP
                 notes.append(f"{label}: keeps its own occlusion map (--existing-occlusion keep): not baked")
                 continue
         width, height, orm_set, pack_note = _image_size(scene, material, size, settings)
-        k, reason, found = _choose_set(scene, members, settings, min(width, height))
+        k, reason, found, tiles = _choose_set(scene, members, settings, min(width, height))
         pack = orm_set is not None and k == orm_set
         if orm_set is not None and not pack:
             notes.append(f"{label}: --pack-orm needs the metallicRoughness texture's TEXCOORD_{orm_set}, but the "
@@ -127,7 +132,12 @@ def plan_uvs(scene: Scene, settings: BakeSettings, generate: bool = True) -> UvP
             atlas_parts.extend(members)
             atlas_reasons.append(reason)
             continue
-        groups.append(MapGroup(label, (material,), tuple(members), k, (reason,), width, height, pack))
+        if tiles and pack:
+            notes.append(f"{label}: --pack-orm: its UVs are UDIM tiles {', '.join(map(str, tiles))}, and the "
+                         f"metallicRoughness image one image: AO goes into its own tiles")
+            pack, width, height = False, size, size
+        groups.append(MapGroup(label, (material,), tuple(members), k, (reason,), width * max(len(tiles), 1), height,
+                               pack, tiles))
         for i in members:
             layouts[i] = found[source_key(scene.parts[i])]
     if atlas_parts:
@@ -146,33 +156,35 @@ def plan_uvs(scene: Scene, settings: BakeSettings, generate: bool = True) -> UvP
 
 
 def _choose_set(scene: Scene, members, settings: BakeSettings, size: int):
-    """(set index or None, reason, {source key: PartLayout}) for one material's primitives."""
+    """(set index or None, reason, {source key: PartLayout}, UDIM tiles) for one material's primitives."""
     mode = settings.uv
     sets = min(scene.parts[i].texcoords for i in members)
     if mode == "generate":
-        return None, "--uv generate", {}
+        return None, "--uv generate", {}, ()
     if mode == "auto":
         if sets == 0:
-            return None, "no UV set on every primitive: generated", {}
+            return None, "no UV set on every primitive: generated", {}, ()
         problems = []
         for k in range(sets):
-            found, problem = check_uv_set(scene, members, k, size)
+            found, problem, tiles = check_uv_set(scene, members, k, size)
             if problem is None:
-                return k, f"TEXCOORD_{k} can carry a bake", found
+                udim = f" (UDIM tiles {', '.join(map(str, tiles))})" if tiles else ""
+                return k, f"TEXCOORD_{k} can carry a bake{udim}", found, tiles
             problems.append(f"TEXCOORD_{k}: {problem}")
-        return None, "; ".join(problems) + ": generated", {}
+        return None, "; ".join(problems) + ": generated", {}, ()
     k = 0 if mode == "existing" else int(mode)
     if k >= sets:
         raise SettingsError(f"{scene.source}: --uv {mode}: not every primitive of "
                             f"{_material_label(scene, scene.parts[members[0]].material)} has TEXCOORD_{k}")
-    found, problem = check_uv_set(scene, members, k, size)
-    return k, f"--uv {mode}" + (f" (used as it is, although {problem})" if problem else ""), found
+    found, problem, tiles = check_uv_set(scene, members, k, size)
+    return k, f"--uv {mode}" + (f" (used as it is, although {problem})" if problem else ""), found, tiles
 
 
 def check_uv_set(scene: Scene, members, k: int, size: int):
-    """({source key: PartLayout}, problem or None): can TEXCOORD_k of these parts carry a bake?"""
+    """({source key: PartLayout}, problem or None, UDIM tiles or ()): can TEXCOORD_k of these parts carry a
+    bake?  A UDIM set (``sampling.udim``) is laid out as the strip of its tiles, and checked there."""
     found: dict = {}
-    tris, areas, uv_areas, crossing, broken = [], [], [], 0, 0
+    areas, uv_areas, crossing, broken, raw = [], [], 0, 0, {}
     for i in members:
         part = scene.parts[i]
         key = source_key(part)
@@ -188,27 +200,43 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
         crossing += wide
         tri_uv, tri_face = wrap_into_tile(tri)
         found[key] = PartLayout(uv, faces, np.arange(len(uv)), tri_uv, tri_face)
+        raw[key] = tri
         world = scene.vertices[part.vertex_offset + faces]
         areas.append(np.linalg.norm(np.cross(world[:, 1] - world[:, 0], world[:, 2] - world[:, 0]), axis=1))
         e0, e1 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         uv_areas.append(np.abs(e0[:, 0] * e1[:, 1] - e0[:, 1] * e1[:, 0]))
-        tris.append(tri_uv)
     if broken:
-        return found, f"{broken} triangle(s) have NaN or infinite UVs"
+        return found, f"{broken} triangle(s) have NaN or infinite UVs", ()
     if crossing:
-        return found, f"{crossing} triangle(s) span more than one UV tile (tiling UVs)"
+        return found, f"{crossing} triangle(s) span more than one UV tile (tiling UVs)", ()
+    tiles = _udim_layouts(found, raw)
     area, uv_area = np.concatenate(areas), np.concatenate(uv_areas)
     collapsed = area[uv_area * size * size < 1e-6].sum() / max(area.sum(), 1e-300)
     if collapsed > COLLAPSED_TOLERANCE:
-        return found, f"{100 * collapsed:.0f}% of the surface has zero UV area (collapsed or palette UVs)"
-    counts = coverage_counts(np.concatenate(tris) * size, size, size)
+        return found, f"{100 * collapsed:.0f}% of the surface has zero UV area (collapsed or palette UVs)", ()
+    width = size * max(len(tiles), 1)
+    counts = coverage_counts(np.concatenate([f.tri_uv for f in found.values()]) * (width, size), width, size)
     covered = int((counts > 0).sum())
     if covered == 0:
-        return found, "covers no texel"
+        return found, "covers no texel", ()
     overlap = (counts > 1).sum() / covered
     if overlap > OVERLAP_TOLERANCE:
-        return found, f"{100 * overlap:.0f}% of covered texels overlap (overlapping or mirrored shells)"
-    return found, None
+        return found, f"{100 * overlap:.0f}% of covered texels overlap (overlapping or mirrored shells)", ()
+    return found, None, tiles
+
+
+def _udim_layouts(found: dict, raw: dict) -> tuple[int, ...]:
+    """The UDIM tiles of the parts' raw triangle UVs ``raw`` ({key: (F, 3, 2)}), their layouts in ``found``
+    replaced by the strip's (``udim.strip_uv``); () where the set is not UDIM (``found`` unchanged)."""
+    per_part = {key: triangle_tiles(tri) for key, tri in raw.items()}
+    if any(t is None for t in per_part.values()) or not any(is_udim(t) for t in per_part.values()):
+        return ()
+    order = tuple(int(t) for t in np.unique(np.concatenate(list(per_part.values()))))
+    for key, tri in raw.items():
+        layout = found[key]
+        found[key] = PartLayout(layout.uv, layout.faces, layout.vertex_map, strip_uv(tri, per_part[key], order),
+                                np.arange(len(tri)))
+    return order
 
 
 def _material_groups(scene: Scene) -> dict:
