@@ -5,6 +5,8 @@ texel against the same bake on the untiled layout."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from click.testing import CliRunner
 import aobake
 from aobake.sampling.udim import strip_uv, tile_name, tile_slices, triangle_tiles
 from aobake.tools.cli import main
-from conftest import asset, errors_of, read_image, validate
+from conftest import ROOT, asset, blender, errors_of, read_image, validate
 from udim_assets import charts_over_tiles, materials_in_tiles
 
 STEP = 1 / 255
@@ -101,3 +103,47 @@ def test_materials_each_in_their_own_tile_bake_into_gltf(tmp_path):
     a, b = aobake.compute_ao(source, texture=128), aobake.compute_ao(tiled, texture=128)
     for x, y in zip(a.images, b.images, strict=True):
         assert np.abs(x.values - y.values).max() <= STEP
+
+
+def test_a_usd_layer_reads_the_tiles_through_udim(bottle, tmp_path):
+    """A USD stage of the tiled bottle: the layer writes one file per tile and wires ``name.<UDIM>.png`` into
+    the UsdPreviewSurface's occlusion (UsdUVTexture resolves the token tile by tile)."""
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdShade
+    from usd_scenes import gltf_to_usd
+
+    tiled, _ = bottle
+    stage_in = gltf_to_usd(tiled, tmp_path / "bottle.usda")
+    out = tmp_path / "baked.usda"
+    report = aobake.bake(stage_in, out, texture=64)
+    assert any("UDIM tiles 1001, 1002, 1011" in line for line in report.changes), report.changes
+    stage = Usd.Stage.Open(str(out))
+    files = set()
+    for prim in stage.Traverse():
+        if prim.GetTypeName() == "Shader" and UsdShade.Shader(prim).GetIdAttr().Get() == "UsdUVTexture" and \
+                prim.GetName() == "aobake_occlusion":
+            files.add(UsdShade.Shader(prim).GetInput("file").Get().path)
+    assert files == {"./baked_ao.<UDIM>.png"}
+    baked = aobake.compute_ao(stage_in, texture=64).images[0]
+    for udim, cols in tile_slices(baked.values.shape[1], baked.tiles):
+        pixels = read_image(tmp_path / f"baked_ao.{udim}.png")[..., 0]
+        np.testing.assert_allclose(pixels, np.rint(baked.values[:, cols] * 255) / 255, atol=1e-6)
+
+
+def test_the_blender_addon_loads_the_tiles_as_one_tiled_image(bottle, tmp_path):
+    """The add-on bakes a UDIM model as maps alone and gives its material one tiled image of every tile (and
+    the thickness map beside it, tiled alike), as Blender's own UDIM bakes are."""
+    tiled, _ = bottle
+    out = tmp_path / "addon.json"
+    run = subprocess.run([blender(), "-b", "--factory-startup", "--python-exit-code", "9", "--python",
+                          str(ROOT / "tests" / "blender" / "addon_udim.py"), "--", str(ROOT / "blender_addon"),
+                          f"{sys.executable} {ROOT / 'cli.py'}", str(tiled), str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and out.is_file(), run.stdout[-3000:] + run.stderr[-3000:]
+    found = json.loads(out.read_text())
+    assert found["texture"] and found["materials"]
+    for name, record in found["materials"].items():
+        for node in ("aobake AO", "aobake thickness"):
+            image = record[node]
+            assert image and image["source"] == "TILED" and "<UDIM>" in image["file"], (name, node, image)
+            assert image["tiles"] == [[1001, [64, 64]], [1002, [64, 64]], [1011, [64, 64]]], (name, node)

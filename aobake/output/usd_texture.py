@@ -1,7 +1,9 @@
 """A USD texture bake's images and wiring (``output.usd`` writes the layer around them): each AO image beside
 the layer (and in ``tmp``, for packaging), read by a ``UsdUVTexture`` through a ``UsdPrimvarReader_float2`` of
 the baked st set, connected to each bound UsdPreviewSurface's ``inputs:occlusion``; a generated layout as
-``primvars:aobake_st``; a material of its own for a mesh without one."""
+``primvars:aobake_st``; a material of its own for a mesh without one.  A UDIM image is one file per tile,
+``name.1001.png``, read through the ``name.<UDIM>.png`` path UsdUVTexture resolves tile by tile (USD knows
+only Mari's token: ``--udim-pattern mudbox`` is written as Mari's names, and said)."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from aobake.io.usd import UsdMesh
 from aobake.io.usd.materials import preview_surface
 from aobake.output.extramaps import map_name
 from aobake.output.texture import image_names
+from aobake.sampling.udim import tile_name
 
 UV_NAME = "aobake_st"
 
@@ -27,16 +30,16 @@ def texture_files(stage, scene, plan, images, maps, output, tmp, settings, chang
     parts_of = mesh_parts(scene)
     ext = ".exr" if settings.image_format == "exr" else ".png"
     uv_written: set[int] = set()
+    if settings.udim_pattern != "mari" and any(g.tiles for g in plan.groups):
+        warnings.append("--udim-pattern mudbox: USD resolves only Mari's <UDIM> token: the tiles are named "
+                        "name.1001.png")
     for g, (group, image, name) in enumerate(zip(plan.groups, images, names)):
-        data = encode_exr(image.values) if ext == ".exr" else encode_png(image.values, settings.bit_depth)
-        _put(files, tmp, output, name + ext, data)
+        _put_tiles(files, tmp, output, name, ext, image, image.values, settings)
         extra = {}
         for key, images_of in maps.items():
-            file = map_name(name, output.stem, key) + ext
-            values = images_of[g].values
-            _put(files, tmp, output, file, encode_exr(values) if ext == ".exr" else
-                 encode_png(values, settings.bit_depth))
-            extra["bentNormal" if key == "bent-normal" else "thickness"] = "./" + file
+            file = map_name(name, output.stem, key)
+            _put_tiles(files, tmp, output, file, ext, image, images_of[g].values, settings)
+            extra["bentNormal" if key == "bent-normal" else "thickness"] = "./" + _file(file, ext, image)
         wired: dict[str, str] = {}
         for i in group.parts:
             part = scene.parts[i]
@@ -62,14 +65,28 @@ def texture_files(stage, scene, plan, images, maps, output, tmp, settings, chang
                                     f"{uv_name}); the material reads {wired[target]}")
                 continue
             wired[target] = uv_name
-            _wire(stage, target, "./" + name + ext, uv_name, group.texcoord is None, extra, warnings)
+            _wire(stage, target, "./" + _file(name, ext, image), uv_name, group.texcoord is None, extra, warnings)
         how = "a generated layout (primvars:aobake_st)" if group.texcoord is None else "its own st set"
-        changes.append(f"{group.name}: {group.width}x{group.height} AO image {name}{ext} on {how}, wired into "
-                       f"the occlusion input of {len(wired)} material(s)")
+        tiles = f" (UDIM tiles {', '.join(map(str, group.tiles))})" if group.tiles else ""
+        changes.append(f"{group.name}: {group.width // max(len(group.tiles), 1)}x{group.height} AO image "
+                       f"{_file(name, ext, image)}{tiles} on {how}, wired into the occlusion input of {len(wired)} "
+                       f"material(s)")
         if extra:
             changes.append(f"{group.name}: {', '.join(f'{k} {v[2:]}' for k, v in extra.items())} beside it, named "
                            f"in the material's customData (UsdPreviewSurface has no input for them)")
     return files
+
+
+def _file(name: str, ext: str, image) -> str:
+    """The file a material reads: ``name.png``, or a UDIM image's ``name.<UDIM>.png``."""
+    return (tile_name(name, None, "mari") if image.tiles else name) + ext
+
+
+def _put_tiles(files: dict, tmp: Path, output: Path, name: str, ext: str, image, values, settings) -> None:
+    """``values`` laid out as ``image`` is: one file, or one per UDIM tile (Mari's names)."""
+    for udim, tile in image.tile_images(values):
+        data = encode_exr(tile) if ext == ".exr" else encode_png(tile, settings.bit_depth)
+        _put(files, tmp, output, (name if udim is None else tile_name(name, udim, "mari")) + ext, data)
 
 
 def _put(files: dict, tmp: Path, output: Path, name: str, data: bytes) -> None:

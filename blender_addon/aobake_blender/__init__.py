@@ -135,7 +135,11 @@ def apply_texture_ao(objects, report: dict) -> int:
         for obj in bare:
             obj.data.materials.append(plain)
     found, default = {}, None  # material name -> (map, UV set); the map of the group with no material
-    for group, path in zip(report.get("uv", []), report.get("outputs", [])):
+    outputs = iter(report.get("outputs", []))
+    for group in report.get("uv", []):
+        # a UDIM map is one file per tile (name.1001.png, ...): the first names the tiled image
+        paths = [next(outputs, None) for _ in range(max(1, len(group.get("tiles", []))))]
+        path = paths[0]
         uv = group["uv"]
         baked = (path, int(uv.split("_")[-1]) if uv.startswith("TEXCOORD_") else 0)
         label = group["image"]  # "material 0 'name'", or "no material"
@@ -154,7 +158,8 @@ def apply_texture_ao(objects, report: dict) -> int:
         nodes = material.node_tree.nodes
         node = _image_node(nodes, "aobake AO", path, images)
         for suffix, name in MAP_NODES.values():  # the maps beside it (--maps), where the bake wrote them
-            beside = os.path.splitext(path)[0] + suffix + ".png"
+            root, tile = re.match(r"(.*?)(\.1\d{3})?$", os.path.splitext(path)[0]).groups()
+            beside = root + suffix + (tile or "") + ".png"
             if os.path.isfile(beside):
                 _image_node(nodes, name, beside, images).location = (node.location.x, node.location.y - 300)
         layers = [obj.data.uv_layers for obj in objects if material in [s.material for s in obj.material_slots]]
@@ -173,9 +178,12 @@ def apply_texture_ao(objects, report: dict) -> int:
 
 def _image_node(nodes, name: str, path: str, images: dict):
     """The Image Texture node ``name`` of a material's ``nodes`` (made where missing), showing the image at
-    ``path``, loaded once (``images``), non-colour data, packed into the .blend."""
+    ``path``, loaded once (``images``), non-colour data, packed into the .blend.  A UDIM tile's path
+    (``name.1001.png``) loads as one tiled image of every tile beside it (Blender finds them)."""
     if path not in images:
         images[path] = bpy.data.images.load(path, check_existing=False)
+        if re.search(r"\.1\d{3}\.[A-Za-z]+$", path):
+            images[path].source = "TILED"
         images[path].colorspace_settings.name = "Non-Color"
         images[path].pack()
     node = nodes.get(name) or nodes.new("ShaderNodeTexImage")
