@@ -6,6 +6,7 @@ the same vertex order); broken compressed data; and ``--compress`` outputs."""
 from __future__ import annotations
 
 import json
+import subprocess
 
 import numpy as np
 import pygltflib
@@ -17,7 +18,7 @@ from aobake.core.errors import LoadError
 from aobake.io.gltf import open_document
 from aobake.io.load import load_scene
 from aobake.tools.cli import main
-from conftest import asset, errors_of, gltf_transform, validate
+from conftest import asset, blender, errors_of, gltf_transform, validate
 
 STEP = 1 / 255  # one 8-bit step
 
@@ -210,3 +211,55 @@ def test_compress_writes_what_it_names(tmp_path, codec, suffix):
         if texture is None:
             for a, b in zip(_read_ao(packed)[1], _read_ao(plain)[1], strict=True):
                 np.testing.assert_array_equal(a, b)
+
+
+def test_blender_imports_a_draco_output_and_finds_the_ao(tmp_path):
+    """Blender's glTF importer decodes Draco through the library Blender ships (libextern_draco); Debian's
+    Blender 3.4 package leaves it out, and then the test says so and skips.  (No Blender importer decodes
+    meshopt: docs/compressed.md.)"""
+    from test_viewers import SCRIPT
+
+    out = tmp_path / "duck.glb"
+    aobake.bake(asset("Duck.glb"), out, compress="draco")
+    found_json = tmp_path / "found.json"
+    run = subprocess.run([blender(), "-b", "--factory-startup", "--python-exit-code", "9", "--python", str(SCRIPT),
+                          "--", str(out), str(found_json)], capture_output=True, text=True, timeout=300)
+    if "libextern_draco" in run.stdout + run.stderr:
+        pytest.skip("this Blender has no Draco library (libextern_draco.so): Debian's package leaves it out")
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    meshes = json.loads(found_json.read_text())["meshes"]
+    assert meshes and all(m["colors"] for m in meshes.values())
+
+
+def _image_bytes(path):
+    doc = open_document(path)
+    out = []
+    for image in doc.gltf.images:
+        view = doc.gltf.bufferViews[image.bufferView]
+        out.append((image.mimeType, doc.buffers[view.buffer][view.byteOffset or 0:][:view.byteLength]))
+    return out
+
+
+def test_webp_and_ktx2_textures_are_kept_byte_for_byte(tmp_path):
+    """EXT_texture_webp (glTF-Transform's ``webp``) and KHR_texture_basisu (a KTX2 image: here the Duck's
+    texture bytes relabelled, as the bake never decodes them) come through a Draco-compressed texture bake
+    byte for byte, and the AO map is added beside them."""
+    webp, draco = tmp_path / "webp.glb", tmp_path / "webp_draco.glb"
+    gltf_transform("webp", asset("Duck.glb"), webp)
+    gltf_transform("draco", webp, draco)
+    ktx2 = tmp_path / "ktx2.glb"
+    gltf = pygltflib.GLTF2.load(asset("Duck.glb"))
+    gltf.images[0].mimeType = "image/ktx2"
+    source = gltf.textures[0].source
+    gltf.textures[0].source = None
+    gltf.textures[0].extensions = {"KHR_texture_basisu": {"source": source}}
+    gltf.extensionsUsed = [*(gltf.extensionsUsed or []), "KHR_texture_basisu"]
+    gltf.extensionsRequired = ["KHR_texture_basisu"]
+    gltf.save_binary(str(ktx2))
+    for source in (draco, ktx2):
+        before = _image_bytes(source)
+        out = tmp_path / f"{source.stem}_ao.glb"
+        aobake.bake(source, out, texture=64)
+        after = _image_bytes(out)
+        assert after[:len(before)] == before and len(after) == len(before) + 1, source.name
+        assert after[-1][0] == "image/png"

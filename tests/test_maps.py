@@ -490,6 +490,6 @@ def test_images_of_no_samples_one_or_three_channels():
     none = np.zeros(0, np.int64)
     texels = TexelSamples(Samples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)), none, none.copy(),
                           np.zeros(0))
-    plan = SimpleNamespace(groups=[SimpleNamespace(width=4, height=4, texcoord=0)])
+    plan = SimpleNamespace(groups=[SimpleNamespace(width=4, height=4, texcoord=0, tiles=())])
     assert ao_images(texels, np.zeros(0), plan, 2)[0].values.shape == (4, 4)
     assert ao_images(texels, np.zeros((0, 3)), plan, 2)[0].values.shape == (4, 4, 3)

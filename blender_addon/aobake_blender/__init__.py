@@ -76,7 +76,9 @@ def bake_arguments(src: str, out: str, report: str, texture: int, radius_fractio
         args += ["--maps", ",".join(maps)]
         if "bent-normal" in maps and normal_format != "opengl":
             args += ["--normal-format", normal_format]
-    return args + (["--texture", str(texture)] if texture else [])
+    # a vertex bake's GLB is read back by Blender's importer, which decodes no meshopt (and Draco only where
+    # Blender ships its library): plain glTF, whatever the command's default
+    return args + (["--texture", str(texture)] if texture else ["--compress", "none"])
 
 
 def apply_vertex_ao(objects, baked_glb: str) -> int:
