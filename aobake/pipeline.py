@@ -58,7 +58,7 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     check_high_to_low(settings, high, cage, miss_map)
     output_path = Path(output_path)
     check_maps_output(settings, output_path)
-    check_output(Path(input_path), output_path, texture=settings.texture is not None,
+    check_output(Path(input_path), output_path, texture=settings.texture is not None, compress=settings.compress,
                  other_inputs=[*(high_paths(high) if high else ()), *([cage] if cage else ()),
                                *([settings.pack_into] if settings.pack_into else ())])
     if miss_map is not None:

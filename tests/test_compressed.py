@@ -263,3 +263,79 @@ def test_webp_and_ktx2_textures_are_kept_byte_for_byte(tmp_path):
         after = _image_bytes(out)
         assert after[:len(before)] == before and len(after) == len(before) + 1, source.name
         assert after[-1][0] == "image/png"
+
+
+def _rich(path):
+    """An icosphere carrying every kind of attribute (two UV sets, normalized 8-bit colours, joints and
+    weights, a custom ``_FOO``) and a morph target."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    v = np.asarray(mesh.vertices, np.float32)
+    n, rng = len(v), np.random.default_rng(1)
+    gltf, blob = pygltflib.GLTF2(asset=pygltflib.Asset(version="2.0")), bytearray()
+
+    def add(data, target, normalized=None):
+        data = np.ascontiguousarray(data)
+        kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}[1 if data.ndim == 1 else data.shape[1]]
+        blob.extend(b"\0" * ((-len(blob)) % 4))
+        gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes,
+                                                     target=target))
+        blob.extend(data.tobytes())
+        acc = pygltflib.Accessor(bufferView=len(gltf.bufferViews) - 1, count=len(data), type=kind,
+                                 normalized=normalized, componentType={"float32": 5126, "uint32": 5125,
+                                                                       "uint8": 5121}[data.dtype.name])
+        if target == 34962 and kind == "VEC3":
+            acc.min, acc.max = data.min(0).tolist(), data.max(0).tolist()
+        gltf.accessors.append(acc)
+        return len(gltf.accessors) - 1
+
+    attrs = pygltflib.Attributes(
+        POSITION=add(v, 34962), NORMAL=add(v / np.linalg.norm(v, axis=1, keepdims=True), 34962),
+        TEXCOORD_0=add(rng.random((n, 2), np.float32), 34962), TEXCOORD_1=add(rng.random((n, 2), np.float32), 34962),
+        COLOR_0=add(rng.integers(0, 256, (n, 4)).astype(np.uint8), 34962, normalized=True),
+        JOINTS_0=add(rng.integers(0, 2, (n, 4)).astype(np.uint8), 34962),
+        WEIGHTS_0=add(np.tile(np.float32([1, 0, 0, 0]), (n, 1)), 34962))
+    attrs._FOO = add(rng.random(n, np.float32), 34962)
+    target = {"POSITION": add((v * 0.1).astype(np.float32), 34962)}
+    gltf.meshes.append(pygltflib.Mesh(weights=[0.5], primitives=[pygltflib.Primitive(
+        attributes=attrs, indices=add(np.asarray(mesh.faces, np.uint32).ravel(), 34963), targets=[target])]))
+    gltf.nodes.append(pygltflib.Node(mesh=0))
+    gltf.scenes, gltf.scene = [pygltflib.Scene(nodes=[0])], 0
+    gltf.buffers = [pygltflib.Buffer(byteLength=len(blob))]
+    gltf.set_binary_blob(bytes(blob))
+    gltf.save_binary(str(path))
+    return path
+
+
+@pytest.mark.parametrize("codec", ["draco", "meshopt"])
+def test_every_attribute_and_morph_target_decodes(tmp_path, codec):
+    """Both codecs over a primitive with every kind of attribute and a morph target: each accessor (the
+    target's too) decodes to glTF-Transform's own decoding of the same file, and the bake's output keeps them
+    all (read back through the same codec: ``--compress auto``)."""
+    packed, plain = tmp_path / f"rich_{codec}.glb", tmp_path / f"rich_{codec}_plain.glb"
+    gltf_transform(codec, _rich(tmp_path / "rich.glb"), packed)
+    gltf_transform("copy", packed, plain)
+    out = tmp_path / "out.glb"
+    aobake.bake(packed, out)
+    ours, theirs, baked = open_document(packed), open_document(plain), open_document(out)
+    prims = [d.gltf.meshes[0].primitives[0] for d in (ours, theirs, baked)]
+    names = [k for k, v in vars(prims[1].attributes).items() if isinstance(v, int)]
+    assert {"TEXCOORD_1", "COLOR_0", "JOINTS_0", "WEIGHTS_0", "_FOO"} <= set(names)
+    for name in names:
+        a, b, c = (d.accessor(getattr(p.attributes, name), raw=True) for d, p in zip((ours, theirs, baked), prims))
+        np.testing.assert_array_equal(a, b, err_msg=name)
+        if name != "COLOR_0":  # (the bake's: the AO multiplied in, the original kept in COLOR_1)
+            np.testing.assert_array_equal(c, b, err_msg=name)  # (draco's lossless generic attributes, meshopt)
+    for d, p in zip((ours, baked), (prims[0], prims[2])):
+        np.testing.assert_array_equal(d.accessor(p.targets[0]["POSITION"]),
+                                      theirs.accessor(prims[1].targets[0]["POSITION"]))
+    assert baked.compression == (codec,) and errors_of(validate(out)[0]) == set()
+
+
+def test_compress_needs_a_gltf_output(tmp_path):
+    out = tmp_path / "ao.png"
+    result = CliRunner().invoke(main, ["bake", str(asset("Duck.glb")), str(out), "--texture", "32",
+                                       "--compress", "draco"])
+    assert result.exit_code == 1 and "--compress draco compresses a glTF's geometry" in result.output
+    assert not out.exists()

@@ -1,7 +1,8 @@
 """KHR_draco_mesh_compression: primitives whose attributes and indices are one Draco bitstream, decoded and
 encoded by Google's Draco through DracoPy.  Each glTF attribute names its Draco attribute by unique id; the
 accessors are the glTF's own (count, type, component type), filled from the decoded values.  Morph targets
-are never in the bitstream (the extension leaves them plain accessors), so they read as they are.
+are never in the bitstream (the extension leaves them plain accessors, the vertex order kept), so they read
+as they are.
 """
 
 from __future__ import annotations
@@ -95,8 +96,9 @@ def _place(gltf, blobs: list[bytes], values: np.ndarray, target: int) -> int:
 
 
 def encode(doc: Document) -> None:
-    """Every indexed triangle primitive without morph targets Draco-compressed (glTF-Transform's defaults);
-    others are left plain (the extension holds no targets).  Raises ``OutputError`` where Draco refuses."""
+    """Every indexed triangle primitive Draco-compressed (glTF-Transform's defaults), its vertex order kept, so
+    its morph targets stay plain accessors beside the bitstream (as the extension has them); others are left
+    plain.  Raises ``OutputError`` where Draco refuses."""
     DracoPy = codec("DracoPy", "--compress draco", OutputError)
 
     gltf = doc.gltf
@@ -105,7 +107,7 @@ def encode(doc: Document) -> None:
     used = False
     for m, mesh in enumerate(gltf.meshes):
         for prim in mesh.primitives:
-            if prim.mode not in (None, 4) or prim.targets or prim.indices is None:
+            if prim.mode not in (None, 4) or prim.indices is None:
                 continue
             names = {k: v for k, v in vars(prim.attributes).items() if isinstance(v, int)}
             key = (prim.indices, tuple(sorted(names.items())))

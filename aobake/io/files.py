@@ -29,13 +29,18 @@ class Written:
         return Written(self.files + other.files, self.changes + other.changes, self.warnings + other.warnings)
 
 
-def check_output(input_path: Path, output_path: Path, texture: bool = False, other_inputs=()) -> None:
+def check_output(input_path: Path, output_path: Path, texture: bool = False, other_inputs=(),
+                 compress: str = "auto") -> None:
     """Refuse bad output paths before any expensive stage (``other_inputs``: files the bake also reads, a
-    high-poly source or a cage, which it must not overwrite either)."""
+    high-poly source or a cage, which it must not overwrite either; ``compress``: ``--compress``, which only
+    a glTF output has)."""
     input_path, output_path = Path(input_path), Path(output_path)
     if output_path.suffix.lower() not in OUTPUT_SUFFIXES:
         raise OutputError(f"{output_path}: unsupported output type {output_path.suffix or '(none)'!r}; "
                           f"pick one of {', '.join(OUTPUT_SUFFIXES)}")
+    if compress in ("draco", "meshopt") and output_path.suffix.lower() not in (".glb", ".gltf"):
+        raise OutputError(f"{output_path}: --compress {compress} compresses a glTF's geometry, and a "
+                          f"{output_path.suffix} output has none: bake to a .glb or .gltf, or drop --compress")
     if not texture and output_path.suffix.lower() in (".png", ".exr"):
         raise OutputError(f"{output_path}: an image output is a texture bake's AO map alone: add --texture SIZE, "
                           f"or bake vertex AO to a .glb, .gltf or .ply")

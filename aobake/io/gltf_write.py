@@ -113,7 +113,7 @@ def compressed_note(doc: Document, codec: str) -> list[str]:
     if not plain:
         return []
     return [f"--compress draco: {len(plain)} primitive(s) written uncompressed (Draco holds indexed triangles "
-            f"without morph targets; e.g. mesh {plain[0]})"]
+            f"with float or unsigned attributes; e.g. mesh {plain[0]})"]
 
 
 def _glb(text: bytes, blob: bytes) -> bytes:
