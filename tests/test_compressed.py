@@ -54,6 +54,8 @@ def test_compressed_input_decodes_as_the_reference_decoder_does(compressed, name
     ours, mine = _arrays(packed)
     _, reference = _arrays(plain)
     assert ours.document.compression == (codec,)
+    info = CliRunner().invoke(main, ["info", str(packed)])
+    assert f"geometry:    {codec}-compressed" in info.output, info.output
     assert len(mine) == len(reference)
     for k, (a, b) in enumerate(zip(mine, reference)):
         # the same codec's values through the same accessors: equal up to float32 rounding, but for normals:

@@ -13,6 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 import aobake
+from aobake.io.image import encode_png
 from aobake.sampling.udim import strip_uv, tile_name, tile_slices, triangle_tiles
 from aobake.tools.cli import main
 from conftest import ROOT, asset, blender, errors_of, read_image, validate
@@ -88,6 +89,12 @@ def test_a_gltf_output_refuses_a_material_over_several_tiles(bottle, tmp_path):
     assert "UDIM tiles 1001, 1002, 1011" in result.output and "glTF has no UDIM" in result.output
     assert "b_ao.1001.png" in result.output and ".usda" in result.output
     assert not list(tmp_path.iterdir())
+    # --pack-into packs one image: refused before the bake too
+    image = tmp_path.parent / "mask.png"
+    image.write_bytes(encode_png(np.ones((64, 64)), 8))
+    result = CliRunner().invoke(main, ["bake", str(tiled), str(tmp_path / "b.png"), "--texture", "64",
+                                       "--pack-into", str(image)])
+    assert result.exit_code == 1 and "UDIM tiles" in result.output and not list(tmp_path.iterdir())
 
 
 def test_materials_each_in_their_own_tile_bake_into_gltf(tmp_path):

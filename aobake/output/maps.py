@@ -56,6 +56,9 @@ def check_plan(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Path)
     (an image ``output``) that fit no UVs of the model, a ``--pack-into`` the plan can't fill, and a material
     over several UDIM tiles in a glTF (which has no UDIM)."""
     maps_only = Path(output).suffix.lower() in MAP_SUFFIXES
+    if settings.pack_into is not None and any(g.tiles for g in plan.groups):
+        raise OutputError(f"{output}: --pack-into packs AO into one image, and the bake's UVs are UDIM tiles: "
+                          f"bake the tiles as maps alone, or drop --pack-into")
     if settings.pack_into is not None:
         check_pack(plan, settings, output, maps_only)
     if maps_only:
@@ -95,9 +98,6 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
     generated = [g.name for g in plan.groups if g.texcoord is None]
     files: dict[Path, bytes] = {}
     protected = [scene.source] + external_files(scene.document, scene.source)
-    if settings.pack_into is not None and any(g.tiles for g in plan.groups):
-        raise OutputError(f"{output}: --pack-into packs AO into one image, and the bake's UVs are UDIM tiles: "
-                          f"bake the tiles as maps alone, or drop --pack-into")
     if settings.pack_into is not None:  # the packed copy is the output
         files = packed_file(plan, artist, output, settings, maps_only=True)
         changes = [f"{plan.groups[0].name}: AO written into {settings.channel.upper()} of a copy of "

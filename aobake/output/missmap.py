@@ -14,6 +14,7 @@ import numpy as np
 
 from aobake.io.files import Written, commit_files
 from aobake.io.image import encode_png
+from aobake.sampling.udim import tile_slices
 
 COLORS = np.array([[0.0, 0.0, 0.0], [0.35, 0.35, 0.35], [1.0, 0.85, 0.0], [1.0, 0.0, 0.0]])  # none, hit, fallback, miss
 
@@ -34,5 +35,8 @@ def write_miss_map(path: Path, texels, projection, plan, protected=()) -> Writte
         mine = texels.image == g
         worst = np.zeros(group.width * group.height, np.int64)
         np.maximum.at(worst, texels.texel[mine], status[mine])
-        files[target] = encode_png(COLORS[worst].reshape(group.height, group.width, 3))
+        image = COLORS[worst].reshape(group.height, group.width, 3)
+        for udim, cols in tile_slices(group.width, group.tiles or (None,)):  # a UDIM image's: one file a tile
+            name = target if udim is None else target.with_name(f"{target.stem}.{udim}{target.suffix}")
+            files[name] = encode_png(image[:, cols])
     return commit_files(files, (), (), protected)

@@ -214,6 +214,8 @@ def check_uv_set(scene: Scene, members, k: int, size: int):
     collapsed = area[uv_area * size * size < 1e-6].sum() / max(area.sum(), 1e-300)
     if collapsed > COLLAPSED_TOLERANCE:
         return found, f"{100 * collapsed:.0f}% of the surface has zero UV area (collapsed or palette UVs)", ()
+    if tiles:  # (checked at most 4096^2 texels over all tiles: 100 tiles at 4096^2 would be 1.6G counts)
+        size = min(size, max(64, int(4096 / np.sqrt(len(tiles)))))
     width = size * max(len(tiles), 1)
     counts = coverage_counts(np.concatenate([f.tri_uv for f in found.values()]) * (width, size), width, size)
     covered = int((counts > 0).sum())

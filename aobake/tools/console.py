@@ -87,6 +87,9 @@ def info_lines(data: dict) -> list[str]:
         lines.extend(usd_lines(data["usd"]))
     elif data["nodes"] is not None:
         lines.append(f"  nodes:       {data['nodes']}")
+    if data.get("compression"):
+        lines.append(f"  geometry:    {' and '.join(data['compression'])}-compressed (decoded; a glTF output keeps "
+                     f"it: --compress)")
     lines.append(f"  parts:       {len(data['parts'])}")
     for p in data["parts"]:
         flags = [f"{p['uv_sets']} UV set(s)"] + (["double-sided"] if p["double_sided"] else []) + \

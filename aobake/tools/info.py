@@ -54,6 +54,7 @@ def describe(path: str | Path, variants: dict[str, str] | None = None) -> dict:
         "fbx_settings": fbx,
         "usd": scene.usd.describe() if scene.usd is not None else None,
         "nodes": nodes,
+        "compression": list(doc.compression) if doc else [],
         "parts": [{"name": p.name, "vertices": p.vertex_count, "triangles": p.face_count,
                    "uv_sets": p.texcoords, "double_sided": p.double_sided, "mirrored": p.flipped}
                   for p in scene.parts],

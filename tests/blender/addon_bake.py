@@ -10,23 +10,12 @@ import json
 import os
 import sys
 
-import addon_utils
 import bpy
-import numpy
 
-if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 glTF importer and numpy 1.24 (see inspect_import.py)
-    numpy.bool = bool
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from addon_setup import selected_model  # noqa: E402
 
-addons, command, sample, out = sys.argv[sys.argv.index("--") + 1:][:4]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-sys.path.insert(0, addons)
-addon_utils.enable("aobake_blender", default_set=True, handle_error=None)
-bpy.context.preferences.addons["aobake_blender"].preferences.command = command
-bpy.ops.import_scene.gltf(filepath=sample)
-meshes = [o for o in bpy.data.objects if o.type == "MESH"]
-for o in bpy.data.objects:
-    o.select_set(o.type == "MESH")
-bpy.context.view_layer.objects.active = meshes[0]
+meshes, out = selected_model()
 found = {"vertex": bpy.ops.aobake.bake(texture=0) == {"FINISHED"}, "meshes": {}}
 for o in meshes:
     attribute = o.data.color_attributes.get("AO")

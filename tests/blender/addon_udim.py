@@ -5,25 +5,15 @@ through the add-on's operator and records the image each material got: a tiled i
 """
 
 import json
+import os
 import sys
 
-import addon_utils
 import bpy
-import numpy
 
-if "bool" not in numpy.__dict__:  # Debian's Blender 3.4 glTF importer and numpy 1.24 (see inspect_import.py)
-    numpy.bool = bool
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from addon_setup import selected_model  # noqa: E402
 
-addons, command, model, out = sys.argv[sys.argv.index("--") + 1:][:4]
-bpy.ops.wm.read_factory_settings(use_empty=True)
-sys.path.insert(0, addons)
-addon_utils.enable("aobake_blender", default_set=True, handle_error=None)
-bpy.context.preferences.addons["aobake_blender"].preferences.command = command
-bpy.ops.import_scene.gltf(filepath=model)
-meshes = [o for o in bpy.data.objects if o.type == "MESH"]
-for o in bpy.data.objects:
-    o.select_set(o.type == "MESH")
-bpy.context.view_layer.objects.active = meshes[0]
+meshes, out = selected_model()
 found = {"texture": bpy.ops.aobake.bake(texture=64, thickness=True) == {"FINISHED"}, "materials": {}}
 for material in {s.material for o in meshes for s in o.material_slots if s.material}:
     record = {}
