@@ -341,3 +341,18 @@ def test_compress_needs_a_gltf_output(tmp_path):
                                        "--compress", "draco"])
     assert result.exit_code == 1 and "--compress draco compresses a glTF's geometry" in result.output
     assert not out.exists()
+
+
+def test_a_quantised_meshopt_input_recompressed_with_draco(duck_inputs, tmp_path):
+    """glTF-Transform's meshopt quantises (KHR_mesh_quantization: int16 positions, int8 normals); Draco's
+    generic attributes take no signed integers, so those accessors become float ones in the bitstream: every
+    primitive compressed, nothing said, validator-clean, the AO as the plain output's."""
+    packed, plain = tmp_path / "d.glb", tmp_path / "p.glb"
+    report = aobake.bake(duck_inputs["meshopt"], packed, compress="draco")
+    aobake.bake(duck_inputs["meshopt"], plain, compress="none")
+    assert not [w for w in report.warnings if "uncompressed" in w], report.warnings
+    gltf = pygltflib.GLTF2.load(packed)
+    assert all("KHR_draco_mesh_compression" in p.extensions for m in gltf.meshes for p in m.primitives)
+    assert errors_of(validate(packed)[0]) == set()
+    for a, b in zip(_read_ao(packed)[1], _read_ao(plain)[1], strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -89,4 +89,6 @@ def as_component(values: np.ndarray, acc: pygltflib.Accessor) -> np.ndarray:
     if dtype.kind in "iu" and values.dtype.kind == "f" and acc.normalized:
         info = np.iinfo(dtype)
         values = np.rint(np.clip(values, -1 if dtype.kind == "i" else 0, 1) * info.max)
+    elif dtype.kind in "iu" and values.dtype.kind == "f":  # (integers through Draco's float quantisation)
+        values = np.rint(values)
     return np.ascontiguousarray(values.astype(dtype.newbyteorder("<"), copy=False))

@@ -12,7 +12,7 @@ import pygltflib
 
 from aobake.core.errors import LoadError, OutputError
 from aobake.io.compression import add_extension, codec, as_component, drop_extension, repack
-from aobake.io.gltf import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, TYPE_SIZES, Document
+from aobake.io.gltf import ARRAY_BUFFER, COMPONENT_DTYPES, ELEMENT_ARRAY_BUFFER, FLOAT, TYPE_SIZES, Document
 
 NAME = "KHR_draco_mesh_compression"
 # What the encoder keeps (Draco's quantisation, glTF-Transform's defaults): positions to 14 bits of the
@@ -105,6 +105,13 @@ def encode(doc: Document) -> None:
     done: dict[tuple, dict] = {}
     replaced: dict[int, bytes] = {}
     used = False
+    # accessors of primitives Draco can't hold keep their type (others may become float: ``_compressed``)
+    frozen = {a for mesh in gltf.meshes for prim in mesh.primitives if prim.mode not in (None, 4) or
+              prim.indices is None for a in vars(prim.attributes).values() if isinstance(a, int)}
+    # signed integer attributes (KHR_mesh_quantization's), read before any of them is re-described as float
+    floats = {a: doc.accessor(a).astype(np.float32) for mesh in gltf.meshes for prim in mesh.primitives
+              for a in vars(prim.attributes).values() if isinstance(a, int) and a not in frozen and
+              COMPONENT_DTYPES[gltf.accessors[a].componentType].kind == "i"}
     for m, mesh in enumerate(gltf.meshes):
         for prim in mesh.primitives:
             if prim.mode not in (None, 4) or prim.indices is None:
@@ -112,7 +119,7 @@ def encode(doc: Document) -> None:
             names = {k: v for k, v in vars(prim.attributes).items() if isinstance(v, int)}
             key = (prim.indices, tuple(sorted(names.items())))
             if key not in done:
-                done[key] = _compressed(doc, prim, names, replaced, DracoPy, m)
+                done[key] = _compressed(doc, prim, names, replaced, DracoPy, m, frozen, floats)
             if done[key] is None:
                 continue
             prim.extensions = {**(prim.extensions or {}), NAME: done[key]}
@@ -138,14 +145,20 @@ def encode(doc: Document) -> None:
     add_extension(doc, NAME)
 
 
-def _compressed(doc: Document, prim, names: dict[str, int], replaced: dict[int, bytes], DracoPy, mesh: int):
+def _compressed(doc: Document, prim, names: dict[str, int], replaced: dict[int, bytes], DracoPy, mesh: int,
+                frozen: set[int], floats: dict[int, np.ndarray]):
     """The primitive's extension object (its bitstream a new bufferView), or None where Draco can't hold it.
     POSITION, NORMAL and TEXCOORD_0 are quantised (``*_BITS``); every other attribute (the baked AO among
     them) goes in as a lossless generic attribute, and the vertex order is kept, so the AO reads back as
-    written."""
+    written.  Signed integer attributes (``KHR_mesh_quantization``'s positions and normals: DracoPy's generic
+    attributes take float and unsigned only) become float accessors, unless ``frozen`` (shared with a
+    primitive left plain); ``floats``: their values, as a reader of the quantised data sees them."""
     gltf = doc.gltf
-    points = doc.accessor(names["POSITION"]).astype(np.float32)
+    if any(i in frozen and COMPONENT_DTYPES[gltf.accessors[i].componentType].kind == "i" for i in names.values()):
+        return None
+    points = floats.get(names["POSITION"], doc.accessor(names["POSITION"])).astype(np.float32)
     faces = doc.accessor(prim.indices).reshape(-1, 3).astype(np.uint32)
+    floats = {i: floats[i] for i in names.values() if i in floats}
     named = {"NORMAL": "normals", "TEXCOORD_0": "tex_coord"}
     given, generic, ids = {}, {}, {}
     for name, index in names.items():
@@ -155,10 +168,10 @@ def _compressed(doc: Document, prim, names: dict[str, int], replaced: dict[int, 
         if name in named and not acc.normalized and acc.componentType == FLOAT:
             given[named[name]] = doc.accessor(index).astype(np.float64)
             continue
-        values = doc.accessor(index, raw=True)
-        if values.dtype.kind == "i":
-            return None  # signed integer attributes: DracoPy's generic attributes take float and unsigned only
-        generic[len(generic) + 1] = values
+        if name in named and index in floats:
+            given[named[name]] = floats[index].astype(np.float64)
+            continue
+        generic[len(generic) + 1] = floats.get(index, doc.accessor(index, raw=True))
         ids[name] = len(generic)
     try:
         blob = DracoPy.encode(points, faces, quantization_bits=POSITION_BITS, compression_level=7,
@@ -175,6 +188,17 @@ def _compressed(doc: Document, prim, names: dict[str, int], replaced: dict[int, 
         name = kinds.get(attribute["attribute_type"])
         if name and (name == "POSITION" or named.get(name) in given):
             ids[name] = attribute["unique_id"]
+    for index, values in floats.items():
+        _to_float(gltf.accessors[index], values)
     gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=0, byteLength=len(blob)))
     replaced[len(gltf.bufferViews) - 1] = blob
     return {"bufferView": len(gltf.bufferViews) - 1, "attributes": ids}
+
+
+def _to_float(acc, values: np.ndarray) -> None:
+    """``acc`` re-described as float ``values`` (its bounds theirs): the Draco bitstream will hold them."""
+    if acc.componentType == FLOAT:
+        return
+    acc.componentType, acc.normalized = FLOAT, None
+    if acc.min and acc.max:
+        acc.min, acc.max = values.min(axis=0).tolist(), values.max(axis=0).tolist()
