@@ -356,3 +356,33 @@ def test_a_quantised_meshopt_input_recompressed_with_draco(duck_inputs, tmp_path
     assert errors_of(validate(packed)[0]) == set()
     for a, b in zip(_read_ao(packed)[1], _read_ao(plain)[1], strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_what_draco_cant_hold_is_written_plain_and_said_once(tmp_path):
+    """A non-indexed primitive beside an indexed one: ``--compress draco`` compresses the one it can and says,
+    on one line, that the other is plain; the output validator-clean."""
+    from conftest import box_mesh, write_gltf
+
+    boxes = [box_mesh((0, 0, 0), (1, 1, 1)), box_mesh((1.2, 0, 0), (2, 1, 1))]
+    source = write_gltf(tmp_path / "two.glb", [{"vertices": b.vertices, "faces": b.faces} for b in boxes])
+    gltf = pygltflib.GLTF2.load(source)
+    gltf.meshes[1].primitives[0].indices = None  # (its index accessor left unused: fine for this test)
+    flat = boxes[1].vertices[boxes[1].faces.ravel()].astype(np.float32)
+    blob = bytearray(gltf.binary_blob())
+    gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=flat.nbytes,
+                                                 target=34962))
+    blob.extend(flat.tobytes())
+    gltf.accessors.append(pygltflib.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=5126,
+                                             count=len(flat), type="VEC3", min=flat.min(0).tolist(),
+                                             max=flat.max(0).tolist()))
+    gltf.meshes[1].primitives[0].attributes.POSITION = len(gltf.accessors) - 1
+    gltf.buffers[0].byteLength = len(blob)
+    gltf.set_binary_blob(bytes(blob))
+    gltf.save_binary(str(source))
+    out = tmp_path / "out.glb"
+    report = aobake.bake(source, out, compress="draco")
+    said = [w for w in report.warnings if "written uncompressed" in w]
+    assert len(said) == 1 and "1 primitive(s)" in said[0], report.warnings
+    written = pygltflib.GLTF2.load(out)
+    assert ["KHR_draco_mesh_compression" in (m.primitives[0].extensions or {}) for m in written.meshes] == [True, False]
+    assert {code for code, _ in errors_of(validate(out)[0])} == set()
