@@ -101,6 +101,7 @@ def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, 
 
 
 def is_fallback_view(view: pygltflib.BufferView) -> bool:
+    """A meshopt-compressed bufferView (its plain bytes stand in a fallback buffer)."""
     return any(name in (view.extensions or {}) for name in MESHOPT)
 
 
@@ -112,8 +113,8 @@ def compressed_note(doc: Document, codec: str) -> list[str]:
              if "KHR_draco_mesh_compression" not in (p.extensions or {})]
     if not plain:
         return []
-    return [f"--compress draco: {len(plain)} primitive(s) written uncompressed (Draco holds indexed triangles "
-            f"with float or unsigned attributes; e.g. mesh {plain[0]})"]
+    return [f"--compress draco: {len(plain)} primitive(s) written uncompressed (Draco holds indexed triangle "
+            f"lists; e.g. mesh {plain[0]})"]
 
 
 def _glb(text: bytes, blob: bytes) -> bytes:

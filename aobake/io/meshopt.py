@@ -12,8 +12,8 @@ import pygltflib
 
 from aobake.core.errors import LoadError, OutputError
 from aobake.io.compression import add_extension, codec, drop_extension, repack
-from aobake.io.gltf import ARRAY_BUFFER, COMPONENT_DTYPES, ELEMENT_ARRAY_BUFFER, MESHOPT as NAMES, TYPE_SIZES, Document
-from aobake.io.gltf import is_fallback
+from aobake.io.gltf import ARRAY_BUFFER, COMPONENT_DTYPES, ELEMENT_ARRAY_BUFFER, TYPE_SIZES, Document, is_fallback
+from aobake.io.gltf import MESHOPT as NAMES
 
 MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
 FILTERS = ("NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL", "COLOR")
