@@ -154,3 +154,22 @@ def test_the_blender_addon_loads_the_tiles_as_one_tiled_image(bottle, tmp_path):
             image = record[node]
             assert image and image["source"] == "TILED" and "<UDIM>" in image["file"], (name, node, image)
             assert image["tiles"] == [[1001, [64, 64]], [1002, [64, 64]], [1011, [64, 64]]], (name, node)
+
+
+def test_seams_across_tiles_read_as_a_single_images_do(bottle):
+    """A viewer's bilinear reads on both sides of every smooth UV seam, as ``tools.seams`` takes them: the
+    tiled bottle's agree as well as the untiled one's (its charts moved apart add seams where two pieces
+    touched in UV: 476 seam points become 636 at 512^2), within one 8-bit step at the 99th percentile and
+    the worst point (measured at 512^2: p99 0.0087 untiled, 0.0077 tiled; worst 0.0103, 0.0104)."""
+    from aobake.sampling.vertices import vertex_samples
+    from aobake.tools.seams import seam_reads
+
+    gaps = []
+    for model in reversed(bottle):  # (the untiled source first)
+        baked = aobake.compute_ao(model, texture=256, existing_occlusion="replace")
+        seams = seam_reads(baked.scene, baked.plan, vertex_samples(baked.scene).normals)
+        reads = seams.read(baked.images, baked.plan)
+        gaps.append(np.abs(reads[:, 0] - reads[:, 1])[seams.smooth])
+    (untiled, tiled) = gaps
+    assert len(tiled) >= len(untiled) > 100
+    assert np.percentile(tiled, 99) <= np.percentile(untiled, 99) + STEP and tiled.max() <= untiled.max() + STEP
