@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck
+from hypothesis import settings as hypothesis_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = Path(os.environ.get("AOBAKE_ASSETS", ROOT.parent / "shared" / "assets"))
@@ -17,6 +19,17 @@ VALIDATOR = ROOT / "tools" / "validator"
 MIKKTSPACE = ROOT / "tools" / "mikktspace"
 VIEWER = ROOT / "tools" / "viewer"  # three.js in a headless Chromium (tests/test_web_viewer.py)
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+# Hypothesis draws the same examples on every run and every machine ("repro", the default, CI's too): a
+# property test that fails, fails every time, for a reason, never by chance of the draw.  "explore" draws
+# anew each run (and keeps what it found in .hypothesis/) to look for new counterexamples; pin each one it
+# finds with @example, then fix the baker or the test's stated precision:
+#     HYPOTHESIS_PROFILE=explore python -m pytest tests/test_properties.py
+hypothesis_settings.register_profile("repro", derandomize=True, database=None, deadline=None, print_blob=True,
+                                     suppress_health_check=[HealthCheck.too_slow])
+hypothesis_settings.register_profile("explore", derandomize=False, deadline=None, print_blob=True,
+                                     suppress_health_check=[HealthCheck.too_slow])
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repro"))
 
 MESH_FILES = sorted(
     p.relative_to(ASSETS).as_posix() for p in ASSETS.rglob("*")

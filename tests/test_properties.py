@@ -4,13 +4,17 @@ Values stay in [0, 1] and finite; scaling mesh and radius together and
 translating leave AO unchanged; 90-degree rotations give the same AO (exactly
 with the exact SDF, up to the grid's error with the grid); adding disjoint
 geometry never raises AO (exact SDF); the same bake twice gives the same bytes.
+
+Each states the precision it holds to, derived from the float resolution of the input where it stands
+(``rounding_bound``), and draws the same examples on every run (tests/conftest.py's "repro" profile): a
+failure is a real one.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from aobake.estimators.calcao import calc_ao
@@ -25,6 +29,8 @@ from conftest import ROOT
 
 SAMPLE = ROOT / "samples" / "blocks.glb"
 PROPS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FALLOFF_SUM = (0.95 ** np.arange(5)).sum()  # calcAO's 5 tap weights
+SHORTEST = 0.1  # the shortest box edge the strategy draws (before any scale)
 
 box = st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-2, 2),
                 st.floats(0.1, 1.5), st.floats(0.1, 1.5), st.floats(0.1, 1.5))
@@ -39,6 +45,23 @@ def scene_of(boxes) -> Scene:
     mesh = trimesh.util.concatenate(meshes)
     v = np.asarray(mesh.vertices, np.float64)
     return Scene(v, np.full_like(v, np.nan), np.asarray(mesh.faces, np.int64), (), ROOT, "obj")
+
+
+def rounding_bound(vertices: np.ndarray, radius: float, shortest: float, ulps: float = 1.0) -> float:
+    """How far calcAO (5 taps, falloff 0.95, strength 3, exact SDF) may move when each coordinate of
+    ``vertices`` is off by up to ``ulps`` units in the last place of the largest one: the float resolution
+    of the input where it stands, not of its extent (at 5e5 float64 resolves 1.2e-10, a millionth of a box
+    scaled by 1e-4).  ``shortest``: the shortest edge, ``radius`` the R of that input.
+
+    A vertex moves by at most delta = sqrt(3) ulps ulp(max |x|).  A tap p + h n moves by delta (p) plus
+    h times the turn of n: a face normal turns by at most 2 delta / (its least height), a box face's least
+    height is at least shortest / sqrt(2), and a vertex normal, the unit mean of three such, by sqrt(3) times
+    that: h <= R gives R 2 sqrt(6) delta / shortest.  The tap's own rounding adds delta / 2, and the surface
+    it measures to moves by delta: d is 1-Lipschitz in both.  Each of the taps' terms (h - d) / s, s = R/0.13,
+    moves by that over s, weighted by 0.95^i, times the strength 3; clamping only shrinks it."""
+    delta = ulps * np.sqrt(3) * np.spacing(np.abs(vertices).max())
+    tap = delta * (1 + 2 * np.sqrt(6) * radius / shortest + 0.5)
+    return 3 * FALLOFF_SUM * (tap + delta) / (radius / 0.13)
 
 
 def disjoint(boxes) -> bool:
@@ -66,13 +89,18 @@ def test_values_are_finite_and_in_range(boxes, radius, taps, falloff, strength, 
 
 @PROPS
 @given(st.lists(box, min_size=1, max_size=3), st.floats(-4, 5), st.floats(-1e6, 1e6))
+# a draw that failed a fixed 1e-6 by chance (1.45e-6 here): 0.4 ulp of 524288 over s, well inside the bound
+@example(boxes=[(-0.48, 0.9, 0.62, 0.5, 0.5, 0.5), (-0.28, 1.47, 0.53, 0.5, 0.5, 0.5)], log_scale=-3.97,
+         offset=524288.0)
 def test_scale_and_translation_leave_ao_unchanged(boxes, log_scale, offset):
     scene = scene_of(boxes)
     k = 10.0 ** log_scale
     moved = Scene(scene.vertices * k + offset, scene.normals, scene.faces, (), ROOT, "obj")
     a, b = ao_of(scene, 0.5), ao_of(moved, 0.5 * k)
-    # exact SDF in float64 on centred coordinates: only rounding remains
-    assert np.abs(a - b).max() <= 1e-6
+    # exact SDF in float64 on centred coordinates: only the rounding of each input where it stands remains
+    # (x k + offset rounds twice: 1 ulp of the largest coordinate)
+    bound = rounding_bound(moved.vertices, 0.5 * k, SHORTEST * k) + rounding_bound(scene.vertices, 0.5, SHORTEST)
+    assert np.abs(a - b).max() <= bound
 
 
 @PROPS
@@ -81,7 +109,9 @@ def test_quarter_turns_give_the_same_ao(boxes, axis, turns):
     scene = scene_of(boxes)
     rotation = trimesh.transformations.rotation_matrix(turns * np.pi / 2, np.eye(3)[axis])[:3, :3]
     turned = Scene(scene.vertices @ rotation.T, scene.normals, scene.faces, (), ROOT, "obj")
-    assert np.abs(ao_of(scene, 0.5) - ao_of(turned, 0.5)).max() <= 1e-9
+    # the turn's matrix holds cos(pi/2) = 6e-17, not 0: each turned coordinate is off by at most 2 ulps
+    bound = 2 * rounding_bound(turned.vertices, 0.5, SHORTEST, ulps=2)
+    assert np.abs(ao_of(scene, 0.5) - ao_of(turned, 0.5)).max() <= bound
     # the grid is axis-aligned, so a quarter turn changes only its discretisation: within its stated
     # bound, 3 * sum(0.95^i) * (cell / 2) / s with cell = R / 12 and s = R / 0.13 (twice: both bakes)
     bound = 2 * 3 * (0.95 ** np.arange(5)).sum() * (0.13 / 12 / 2)
@@ -95,7 +125,10 @@ def test_adding_disjoint_geometry_never_raises_ao(boxes):
         return  # overlapping shells: a tap inside both is nearer an inner face, not the union's boundary
     before = ao_of(scene_of(boxes[:1]), 0.5)
     after = ao_of(scene_of(boxes), 0.5)[: len(before)]
-    assert (after <= before + 1e-12).all()
+    # the first box's vertices, normals and taps are the same numbers in both; a tap's distance to the
+    # same face may come along another path of the tree: 4 ulps of the taps' coordinates, over s, weighted
+    ulp = np.spacing(np.abs(scene_of(boxes).vertices).max() + 0.5)
+    assert (after <= before + 3 * FALLOFF_SUM * 4 * ulp / (0.5 / 0.13)).all()
 
 
 def test_a_grid_read_outside_its_cells_is_an_error_not_nan():
