@@ -30,7 +30,7 @@ def hidden_samples(built, vertices, faces, points, normals, active, radius: floa
         return rows
     scene, center = built
     n = normals[rows]
-    origins = (points[rows] + n * (OFFSET * radius) - center).astype(np.float32)
+    origins = points[rows] + n * (OFFSET * radius) - center
     directions = n.astype(np.float32)
     face = np.empty(len(rows), np.int64)
     distance = np.empty(len(rows))

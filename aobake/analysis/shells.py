@@ -48,8 +48,7 @@ def sheet_parts(scene, solid_faces: np.ndarray, two_sided: str = "auto") -> tupl
     if not probes or not len(solid_faces):
         return ()
     points = np.concatenate([np.concatenate(p) for _, p in probes])
-    w = igl.fast_winding_number(np.ascontiguousarray(scene.vertices), np.ascontiguousarray(solid_faces),
-                                np.ascontiguousarray(points))
+    w = winding_numbers(scene.vertices, solid_faces, points)
     out, at = [], 0
     for i, (front, behind) in probes:
         n = len(front)
@@ -57,6 +56,18 @@ def sheet_parts(scene, solid_faces: np.ndarray, two_sided: str = "auto") -> tupl
             out.append(i)
         at += 2 * n
     return tuple(out)
+
+
+def winding_numbers(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """libigl's fast winding number of the triangles (``vertices``, ``faces``) at ``points``, in coordinates
+    centred on the triangles' bounds and scaled by their size: the winding number is the same wherever the
+    asset stands, libigl's far from the origin was not (the truck scaled by 1e-3 and moved by 1e6 read as five
+    open sheets, and its vertex AO changed by up to 239 8-bit steps)."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    center, unit = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) or 1.0
+    return igl.fast_winding_number(np.ascontiguousarray((vertices - center) / unit),
+                                   np.ascontiguousarray(faces, np.int64),
+                                   np.ascontiguousarray((np.asarray(points, np.float64) - center) / unit))
 
 
 def two_sided_samples(scene, samples, sheets: tuple[int, ...], mode: str) -> np.ndarray:
@@ -112,9 +123,9 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
         beside = _beside_faces(scene, part)
         if beside is None:
             continue
-        verts = np.ascontiguousarray(scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count])
-        faces = np.ascontiguousarray(scene.part_faces(part))
-        w = igl.fast_winding_number(verts, faces, np.ascontiguousarray(beside[0]))
+        verts = scene.vertices[part.vertex_offset: part.vertex_offset + part.vertex_count]
+        faces = scene.part_faces(part)
+        w = winding_numbers(verts, faces, beside[0])
         if np.median(w) >= -0.8:  # an open sheet gives about -1/2 right in front of itself
             continue
         # A room holds something; an empty inside-out shell is a solid wound backwards (mode5's bolts).
@@ -123,8 +134,7 @@ def inside_out_shells(scene) -> tuple[tuple[int, ...], tuple[int, ...]]:
         others &= scene.used
         probe = scene.vertices[others]
         probe = probe[np.linspace(0, len(probe) - 1, min(len(probe), 4096)).astype(np.int64)] if len(probe) else probe
-        if len(probe) and (np.abs(igl.fast_winding_number(np.ascontiguousarray(verts), np.ascontiguousarray(faces),
-                                                          np.ascontiguousarray(probe))) > 0.5).any():
+        if len(probe) and (np.abs(winding_numbers(verts, faces, probe)) > 0.5).any():
             out.append(i)
         else:
             solids.append(i)

@@ -101,7 +101,7 @@ class CrossingWinding:
             for _ in range(MAX_CROSSINGS):
                 if not len(live):
                     break
-                origins = (start[live] + travelled[live, None] * direction).astype(np.float32)
+                origins = start[live] + travelled[live, None] * direction
                 res = self.scene.run(origins, np.ascontiguousarray(np.broadcast_to(d32, origins.shape)), output=1)
                 hit = res["primID"] >= 0
                 live = live[hit]

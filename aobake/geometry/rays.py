@@ -22,7 +22,7 @@ _LAST = Kept()  # the (scene, center) built last (geometry.closest keeps its tre
 
 
 def embree_scene(vertices: np.ndarray, faces: np.ndarray):
-    """An Embree scene of the occluders, shifted to ``center`` for float32 precision; (scene, center).
+    """An Embree scene of the occluders in their own frame (``RayScene``), and its ``center``: (scene, center).
 
     The one built last is returned when it is asked for the same vertices and triangles again (``Kept``):
     a high-to-low bake's projection and its hidden-sample rays read one scene of the high-poly mesh.
@@ -39,13 +39,42 @@ def _build(vertices: np.ndarray, faces: np.ndarray):
         raise SettingsError("ray tracing (--method raytrace, bench, preview) needs Embree through embreex, "
                             "which aobake depends on: pip install embreex") \
             from None
-    center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2 if len(vertices) else np.zeros(3)
+    lo, hi = (vertices.min(axis=0), vertices.max(axis=0)) if len(vertices) else (np.zeros(3), np.zeros(3))
+    center = (lo + hi) / 2
+    unit = float(np.linalg.norm(hi - lo)) / 2 or 1.0
     scene = rtcore_scene.EmbreeScene()
     if len(faces):
-        local = (vertices - center).astype(np.float32)
+        local = ((vertices - center) / unit).astype(np.float32)
         if not _attach(scene, local, faces):
             TriangleMesh(scene, local, faces.astype(np.int32))
-    return scene, center
+    return RayScene(scene, unit), center
+
+
+class RayScene:
+    """An Embree scene of triangles in their own frame: float32 coordinates (x - center) / unit, ``unit`` half
+    their bounds' diagonal, so that the same triangles moved or scaled anywhere are the same float32 numbers
+    and every ray meets what it met before (in world units, float32 rounded the scaled triangles and rays
+    otherwise: the truck scaled by 1000 baked 7 of its vertices up to 114 8-bit steps apart, their rays
+    meeting other faces, or none, where they start in the plane of a face).
+
+    ``run`` is embreex's, in the caller's centred world coordinates (x - center, float64 to keep that
+    promise): origins and ray lengths are brought into the frame, distances (``tfar``) back to world units."""
+
+    def __init__(self, scene, unit: float):
+        self.embree = scene
+        self.unit = unit
+
+    def run(self, origins, directions, dists=None, query="INTERSECT", output=None):
+        local = (np.asarray(origins, np.float64) / self.unit).astype(np.float32)
+        if dists is not None:
+            dists = np.minimum(np.asarray(dists, np.float64) / self.unit, UNBOUNDED).astype(np.float32)
+        res = self.embree.run(local, np.ascontiguousarray(directions, np.float32), dists=dists, query=query,
+                              output=output)
+        if output:
+            res["tfar"] = np.asarray(res["tfar"], np.float64) * self.unit
+        elif query == "DISTANCE":
+            res = np.asarray(res, np.float64) * self.unit
+        return res
 
 
 # Embree 4's C API (rtcore_common.h, rtcore_buffer.h, rtcore_geometry.h)
@@ -151,8 +180,8 @@ def first_hits(scene, origins, directions, limit=UNBOUNDED):
     ``directions`` (centred coordinates), at most ``limit`` (a scalar or one per ray) long, in blocks on
     every core (``in_threads``): the projection's rays and thickness's."""
     n = len(origins)
-    origins, directions = np.array(origins, np.float32), np.array(directions, np.float32)
-    limit = np.array(np.broadcast_to(np.asarray(limit, np.float32), (n,)))  # (embreex writes into it)
+    origins, directions = np.asarray(origins, np.float64), np.array(directions, np.float32)
+    limit = np.array(np.broadcast_to(np.asarray(limit, np.float64), (n,)))
     face, uv, distance = np.empty(n, np.int64), np.empty((n, 2)), np.empty(n)
 
     def block(rows):

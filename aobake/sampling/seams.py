@@ -78,7 +78,7 @@ def find_seams(scene, plan, normals: np.ndarray, at=None, tolerance: float = 1e-
         if not corners:
             continue
         p, uv, nrm = np.concatenate(corners), np.concatenate(corner_uv), np.concatenate(corner_normal)
-        pairs = _shared_edges(p, max(float(np.abs(p).max(initial=0.0)), 1.0) * tolerance)
+        pairs = _shared_edges(p, tolerance)
         if not len(pairs):
             continue
         f0, e0, f1, e1, flip = pairs.T
@@ -113,10 +113,16 @@ def find_seams(scene, plan, normals: np.ndarray, at=None, tolerance: float = 1e-
     return Seams(np.concatenate(images), np.concatenate(uvs), np.concatenate(smooth))
 
 
-def _shared_edges(p: np.ndarray, step: float) -> np.ndarray:
+def _shared_edges(p: np.ndarray, tolerance: float) -> np.ndarray:
     """(E, 5) rows (face, edge, other face, its edge, reversed) of edges two faces share in space: corner
-    positions ``p`` (F, 3, 3) quantised to ``step``; edge k runs from corner k to corner k + 1."""
-    key = np.round(p / step).astype(np.int64)
+    positions ``p`` (F, 3, 3) quantised to ``tolerance`` of their bounds' size, from their least corner (in
+    the asset's frame: a step of ``tolerance`` times the largest coordinate put spot moved by 1e6 on a grid
+    of 17 cells a side, its seams were found along edges it does not have, and its map changed by up to 61
+    8-bit steps); edge k runs from corner k to corner k + 1."""
+    corners = p.reshape(-1, 3)
+    lo = corners.min(axis=0) if len(corners) else np.zeros(3)
+    size = float(np.linalg.norm(corners.max(axis=0) - lo)) if len(corners) else 0.0
+    key = np.round((p - lo) / (max(size, 1e-300) * tolerance)).astype(np.int64)
     start = key.reshape(-1, 3)
     end = key[:, [1, 2, 0]].reshape(-1, 3)
     swap = _greater(start, end)

@@ -62,13 +62,16 @@ def vertex_samples(scene: Scene) -> Samples:
     had_normals = np.isfinite(given).all(axis=1)
     repaired = int((need & had_normals).sum())
     if need.any():
+        # (in units of the scene's size squared, as the thresholds are: the bunny scaled by 1e-3 has faces of
+        # 1e-12 square units, and two of its vertices lost their normals to a threshold in world units)
+        area = max(scene.diagonal, 1e-300) ** 2
         computed = face_area_normals(scene, merge_positions=scene.format != "stl")
-        normals[need] = computed[need]
+        normals[need] = computed[need] / area
         # Where faces cancel (inconsistent winding) or have no area, take the
         # largest adjacent face's normal instead.
         still = need & (np.linalg.norm(normals, axis=1) <= 1e-12)
         if still.any():
-            normals[still] = largest_face_normal(scene)[still]
+            normals[still] = largest_face_normal(scene)[still] / area
     length = np.linalg.norm(normals, axis=1)
     usable = used & (length > 1e-12)
     normals[usable] /= length[usable, None]

@@ -207,7 +207,7 @@ def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Fra
     up = np.asarray(up, np.float64) / np.linalg.norm(up)
     eye, dirs, right, forward = camera_rays(scene, view, size, up)
     embree, center = embree_scene(scene.vertices, scene.faces)
-    hits = embree.run(np.repeat((eye - center)[None].astype(np.float32), len(dirs), axis=0),
+    hits = embree.run(np.repeat((eye - center)[None], len(dirs), axis=0),
                       dirs.astype(np.float32), output=1)
     face = np.asarray(hits["primID"], np.int64)
     on = face >= 0
