@@ -96,10 +96,10 @@ def test_numpy_ray_directions_equal_the_kernels(rays):
     from aobake.estimators import raytrace
 
     rng = np.random.default_rng(7)
-    cells = rng.integers(-(1 << 40), 1 << 40, size=(300, 3))
+    keys = rng.integers(0, 1 << 40, size=300)
     got, want = [np.empty((300, rays)) for _ in range(2)], [np.empty((300, rays)) for _ in range(2)]
-    raytrace._hash_uniforms_numpy(cells, np.uint64(11), *got)
-    raytrace._hash_uniforms(cells, np.uint64(11), *want)
+    raytrace._hash_uniforms_numpy(keys, np.uint64(11), *got)
+    raytrace._hash_uniforms(keys, np.uint64(11), *want)
     assert all(np.array_equal(a, b) for a, b in zip(got, want))
     normals = rng.normal(size=(300, 3))
     normals[:50] = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, -1.0], [0.95, 0.3, 0.0], [-0.9, 0.0, 0.43]] * 10

@@ -49,7 +49,13 @@ def test_samples_hidden_from_the_field_get_the_ray_tracers_answer(sunk_and_under
     baked = aobake.compute_ao(path, method=method, radius=0.5, hidden_rays=64)
     alone = aobake.compute_ao(path, method=method, radius=0.5, hidden_rays=0)
     for where in (inside, under):
-        np.testing.assert_allclose(baked.vertex_ao[where], rays.vertex_ao[where], atol=0.12)  # (64 rays' noise)
+        # the same answer up to both ray tracers' noise, on the mean of the m samples: a share of n rays (the
+        # stratified no noisier than plain) is off by sigma <= 1/(2 sqrt(n)), its mean by that over sqrt(m);
+        # 4 sigma of both (64 and 1024 rays).  One sample alone at 64 rays is off by up to 0.25 at 4 sigma:
+        # a fixed 0.12 per sample held by the luck of the draw (2 sigma), and failed on a new draw
+        m = int(where.sum())
+        bound = 4 * sum(1 / (2 * np.sqrt(n * m)) for n in (64, 1024))
+        assert abs(baked.vertex_ao[where].mean() - rays.vertex_ao[where].mean()) <= bound
     assert rays.vertex_ao[under].max() < 0.2 and alone.vertex_ao[under].min() > 0.5
     if method != "cones":  # (the cones' visibility of a tap inside a solid is 0 too, but its other cones' not)
         assert np.abs(alone.vertex_ao[inside] - rays.vertex_ao[inside]).mean() > 0.15

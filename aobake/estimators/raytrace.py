@@ -10,7 +10,10 @@ their sampling; the Monte Carlo standard error of one sample is
 sqrt(ao (1 - ao) / rays) (lower with stratification).
 
 Embree comes through embreex (a dependency; it also renders ``aobake preview``).
-Deterministic: the directions come from a fixed seed.
+Deterministic: each sample's directions come from a hash of its key (``point_keys``) and a fixed seed, so
+they are the asset's, the same wherever it stands, on any machine and with any threads, and one sample
+leaving the bake shifts no other's rays (drawn in one sequence, two vertices of the bunny scaled by 1e-3
+that lost their normals gave 12,808 others other rays).
 
 Bent normals (``--maps bent-normal``): the mean of the directions that escape, normalised (the normal where
 none does).  The directions are cosine-distributed, so their plain mean is the cosine-weighted mean open
@@ -39,8 +42,8 @@ class RayTraced:
 
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
-                           settings.rays, samples.active, lift=lift_directions(samples),
-                           bent=wants(settings, "bent-normal"))
+                           settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
+                           keys=point_keys(samples.points), bent=wants(settings, "bent-normal"))
 
 
 def lift_directions(samples) -> np.ndarray:
@@ -82,15 +85,15 @@ def _mean_normals(normals, group):
 
 def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray, radius: float,
                 rays: int = 256, active: np.ndarray | None = None, seed: int = 0, built=None,
-                lift: np.ndarray | None = None, by_point: float | None = None, bent: bool = False) -> AoResult:
+                lift: np.ndarray | None = None, keys: np.ndarray | None = None, bent: bool = False) -> AoResult:
     """Ray-traced AO at ``points`` along unit ``normals`` against triangles (vertices, faces); ``built``:
     their ``embree_scene`` if the caller has it; ``lift``: the directions the rays' origins are lifted
     along (``lift_directions``; default the normals).
 
-    ``by_point``: each sample's rays are drawn from a hash of its position on a grid of this step (world
-    units) and ``seed`` (``point_uniforms``), not from one sequence: samples at the same point (the two
-    sides of a UV seam read the edge's points) get the same rays, so the same AO, whatever their order.
-    ``bent``: the bent normals too (the mean escaping direction)."""
+    ``keys``: each sample's rays are drawn from a hash of its key (``point_keys``) and ``seed``
+    (``point_uniforms``), not from one sequence: samples at the same point (the copies of a vertex split at a
+    seam) get the same rays, so the same AO, whatever their order, and the rays are the asset's wherever it
+    stands.  ``bent``: the bent normals too (the mean escaping direction)."""
     lift = normals if lift is None else lift
     scene, center = built if built is not None else embree_scene(vertices, faces)
     n = len(points)
@@ -102,7 +105,7 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         if len(faces):
-            uniforms = None if by_point is None else point_uniforms(points[idx], rays, by_point, seed)
+            uniforms = None if keys is None else point_uniforms(keys[idx], rays, seed)
             ao[idx], open_mean = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng,
                                           uniforms, bent)
             if bent:
@@ -110,33 +113,48 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0, bent=bents)
 
 
-def point_uniforms(points: np.ndarray, rays: int, step: float, seed: int = 0):
-    """(u1, u2), each (N, rays) in [0, 1): a hash (splitmix64) of each point's cell on a grid of ``step``,
-    the ray and ``seed``; the same point gives the same numbers."""
-    cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
-    u1, u2 = np.empty((len(cells), rays)), np.empty((len(cells), rays))
-    hashes = _hash_uniforms if use_kernel(len(cells) * rays) else _hash_uniforms_numpy  # (numba's start: ~1 s)
-    hashes(cells, np.uint64(seed), u1, u2)
+def point_keys(points: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
+    """(N,) int64: the key each sample's rays are drawn from (``point_uniforms``): the id (``ids``, default
+    the row) of the first row at the same position, exactly.  Samples at one point share a key, so the
+    copies of a vertex split at a seam or between parts get the same rays; and a key is a function of the
+    asset, the order of its samples, not of where it stands: moving, scaling or turning the whole input
+    keeps equal positions equal and others apart.  A cell of a grid in world units did not: the teapot moved
+    by 1e6 drew other rays for its hidden vertices (128 of its 161 changed, by up to 24 8-bit steps); and a
+    grid anchored at the bounds and scaled with the radius still moves a point to another cell wherever
+    rounding at the input's own resolution carries it across a cell's face (at 1e-6 R, 10 of the teapot's
+    hidden vertices scaled by 1e-3 and moved by 1e6)."""
+    ids = np.arange(len(points), dtype=np.int64) if ids is None else np.asarray(ids, np.int64)
+    if not len(points):
+        return ids
+    group = groups_of_equal_rows(np.asarray(points))
+    first = np.full(int(group.max()) + 1, np.iinfo(np.int64).max)
+    np.minimum.at(first, group, ids)
+    return first[group]
+
+
+def point_uniforms(keys: np.ndarray, rays: int, seed: int = 0):
+    """(u1, u2), each (N, rays) in [0, 1): a hash (splitmix64) of each sample's key (``point_keys``), the
+    ray and ``seed``; the same key gives the same numbers, on every machine and with any threads."""
+    keys = np.asarray(keys, np.int64)
+    u1, u2 = np.empty((len(keys), rays)), np.empty((len(keys), rays))
+    hashes = _hash_uniforms if use_kernel(len(keys) * rays) else _hash_uniforms_numpy  # (numba's start: ~1 s)
+    hashes(keys, np.uint64(seed), u1, u2)
     return u1, u2
 
 
-def _hash_uniforms_numpy(cells, seed, u1, u2):
+def _hash_uniforms_numpy(keys, seed, u1, u2):
     """``_hash_uniforms`` for few rays (a small bake's hidden samples): the same integers, the same bits."""
     with np.errstate(over="ignore"):
-        h = np.full(len(cells), seed, np.uint64)
-        for a in range(3):
-            h = splitmix64(h ^ (cells[:, a] & 0x7FFFFFFFFFFFFFFF).astype(np.uint64) ^ np.uint64(a << 61))
+        h = splitmix64(splitmix64(np.full(len(keys), seed, np.uint64)) ^ keys.astype(np.uint64))
         k, unit = np.arange(u1.shape[1], dtype=np.uint64), 1.0 / 9007199254740992.0
         u1[:] = (splitmix64(h[:, None] ^ (np.uint64(2) * k + np.uint64(1))) >> np.uint64(11)) * unit
         u2[:] = (splitmix64(h[:, None] ^ (np.uint64(2) * k + np.uint64(2))) >> np.uint64(11)) * unit
 
 
 @njit(cache=True, parallel=True)
-def _hash_uniforms(cells, seed, u1, u2):
-    for i in prange(cells.shape[0]):
-        h = seed
-        for a in range(3):
-            h = _mix(h ^ np.uint64(cells[i, a] & 0x7FFFFFFFFFFFFFFF) ^ np.uint64(a << 61))
+def _hash_uniforms(keys, seed, u1, u2):
+    for i in prange(keys.shape[0]):
+        h = _mix(_mix(seed) ^ np.uint64(keys[i]))
         for k in range(u1.shape[1]):
             u1[i, k] = (_mix(h ^ np.uint64(2 * k + 1)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
             u2[i, k] = (_mix(h ^ np.uint64(2 * k + 2)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
@@ -217,8 +235,8 @@ def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None, ben
     """(the share of each sample's ``rays`` cosine-distributed rays that escape within ``radius``, the sum
     of the escaping directions (m, 3) with ``bent``, else None)."""
     dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
-    origins = np.repeat((points + lift * (OFFSET * radius)).astype(np.float32), rays, axis=0)
-    origins += dirs * np.float32(NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
+    origins = np.repeat(points + lift * (OFFSET * radius), rays, axis=0)  # (float64: ``RayScene`` rounds them)
+    origins += dirs * (NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
     blocked = np.empty(len(origins), np.bool_)
 
     def block(rows):  # the directions are drawn above, in one sequence: threads change no result

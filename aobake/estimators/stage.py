@@ -7,9 +7,9 @@
   each, and they get the ray tracer's answer whatever the estimator, so no rim of a part that touches or
   sinks into another reads black, and a map's seams agree with a ray-traced bake there (docs/accuracy.md,
   "Chart rims").  ``settings.hidden_rays`` stratified rays (by default 16 per texel, 64 per vertex; 64 with
-  ``--quality best``), drawn from a hash of the sample's position: deterministic, and the same at the same
-  point, so both sides of a UV seam, which read the edge's points, agree.  The ray tracer itself needs no
-  such help (``sees_hidden``).
+  ``--quality best``), drawn from a hash of the sample's key (``raytrace.point_keys``: its first twin at the
+  same point): deterministic, the same wherever the asset stands, and the same at the same point, so the
+  copies of a vertex split at a seam agree.  The ray tracer itself needs no such help (``sees_hidden``).
 - **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO (the bent
   normal and thickness are the front's).
 - **The maps beside AO** (``--maps``): bent normals come from the estimator where it is directional (the
@@ -31,12 +31,11 @@ from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.base import AoResult, Estimator, wants
 from aobake.estimators.cones import cone_ao
 from aobake.estimators.thickness import bake_thickness
-from aobake.estimators.raytrace import lift_directions, raytrace_ao
+from aobake.estimators.raytrace import lift_directions, point_keys, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
 TEXEL_HIDDEN_RAYS = 16   # --hidden-rays auto on a texture bake (the truck's 2048^2 map: 147k hidden texels)
 VERTEX_HIDDEN_RAYS = 64  # and on vertices: few, and each one shown (the truck's cones 0.042 -> 0.039 from 16)
-POINT_STEP = 1e-6  # the grid (in R) whose cells seed the hidden samples' rays: one point, one answer
 SCREEN = 0.95     # samples reading more than this share of the first read's height there are not hidden
 
 
@@ -82,7 +81,7 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     bent = wants(settings, "bent-normal")
     hidden = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
                          radius, rays, built=occlusion.rays, lift=lift_directions(samples)[rows],
-                         by_point=POINT_STEP * radius, bent=bent)
+                         keys=point_keys(samples.points[rows], rows), bent=bent)
     traced = hidden.ao
     if bent:
         bents = result.bent.copy()

@@ -14,8 +14,9 @@ distance``, by default the AO radius).  thickness = mean(min(t, D)) / D in [0, 1
 - A sphere of radius r: the chord along a ray at angle theta to -n is 2 r cos(theta), whose cosine-weighted
   mean is 4r/3 (with D >= 2r); a slab of thickness t: t / cos(theta), clamped to D (tests/test_maps.py).
 
-The rays start just inside the surface (``OFFSET`` of D), and are drawn from a hash of the sample's position
-(``raytrace.point_uniforms``): the two sides of a UV seam read the same points and get the same value.
+The rays start just inside the surface (``OFFSET`` of D), and are drawn from a hash of the sample's key
+(``raytrace.point_keys``: its first twin at the same point): the copies of a vertex split at a seam get the
+same value, and the asset the same rays wherever it stands.
 By default 16 stratified rays a texel and 64 a vertex (``THICKNESS_RAYS``); ``--method raytrace``'s
 ``--rays`` with that method (the reference).
 
@@ -36,13 +37,12 @@ import numpy as np
 from aobake.core import registry
 from aobake.fields.crossings import closed_shell
 from aobake.estimators.field_thickness import TEXEL_DIRECTIONS, VERTEX_DIRECTIONS, field_thickness
-from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_uniforms
+from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_keys, point_uniforms
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
 from aobake.sampling.vertices import groups_of_equal_rows
 
 TEXEL_THICKNESS_RAYS = 16   # per texel (each texel's rays differ; the map averages neighbours)
 VERTEX_THICKNESS_RAYS = 64  # per vertex: few samples, each shown
-POINT_STEP = 1e-6  # the grid (in D) whose cells seed each sample's rays
 
 
 def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, settings,
@@ -61,7 +61,8 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
                              settings.cell_ratio, directions, active=seen)
     if len(hidden):
         out[hidden] = raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points[hidden],
-                                         normals[hidden], distance, rays, built=occlusion.rays)
+                                         normals[hidden], distance, rays, built=occlusion.rays,
+                                         keys=point_keys(samples.points[hidden], hidden))
     return out
 
 
@@ -98,24 +99,28 @@ def thickness_distance(settings, radius: float) -> float:
 
 def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, normals: np.ndarray,
                        distance: float, rays: int = 64, active: np.ndarray | None = None, built=None,
-                       seed: int = 7) -> np.ndarray:
+                       seed: int = 7, keys: np.ndarray | None = None) -> np.ndarray:
     """(N,) thickness in [0, 1] at ``points`` with unit outward ``normals`` against the triangles (vertices,
     faces): the mean first-hit distance over ``rays`` cosine-distributed rays about -normal, each clamped to
     ``distance``, over ``distance``; rays that meet nothing at all count 0 (an opening).  Inactive samples
-    get 0.  ``built``: the triangles' ``embree_scene`` if the caller has it."""
+    get 0.  ``built``: the triangles' ``embree_scene`` if the caller has it; ``keys``: what each sample's
+    rays are drawn from (``raytrace.point_keys``; default the points' own)."""
     scene, center = built if built is not None else embree_scene(vertices, faces)
     out = np.zeros(len(points))
     on = np.flatnonzero(np.ones(len(points), bool) if active is None else active)
     if not len(faces) or not len(on):
         return out
+    if keys is None:
+        keys = np.zeros(len(points), np.int64)
+        keys[on] = point_keys(points[on], on)
     chunk = max(1, CHUNK_RAYS // rays)
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         inward = -np.asarray(normals[idx], np.float64)
-        uniforms = point_uniforms(points[idx], rays, POINT_STEP * distance, seed)
+        uniforms = point_uniforms(keys[idx], rays, seed)
         dirs = cosine_directions(inward, rays, np.random.default_rng(seed), np.float32, uniforms).reshape(-1, 3)
-        origins = np.repeat((points[idx] - center + inward * (OFFSET * distance)).astype(np.float32), rays, axis=0)
-        origins += dirs * np.float32(NEAR * distance)
+        origins = np.repeat(points[idx] - center + inward * (OFFSET * distance), rays, axis=0)
+        origins += dirs * (NEAR * distance)
         _, _, reach = first_hits(scene, origins, dirs)  # (inf where the ray meets nothing at any distance)
         reach = np.where(np.isfinite(reach), np.minimum(reach, distance), 0.0)
         out[idx] = reach.reshape(-1, rays).mean(axis=1) / distance
