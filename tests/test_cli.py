@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -163,3 +164,28 @@ def test_info_says_which_uvs_a_texture_bake_takes():
     assert "texture bake" in result.stdout and "overlap" in result.stdout
     data = json.loads(run("info", asset("WaterBottle/PF_WaterBottle_MR.gltf"), "--json").stdout)
     assert data["texture_uv"][0]["uv"] == "TEXCOORD_0"
+
+
+def test_the_help_says_what_each_preset_evaluates():
+    """`--quality`'s help names every preset with what it evaluates, and that every one ray traces the
+    samples no field can see: so `exact` is the exact SDF's formula everywhere but there."""
+    from aobake.core.settings import HIDDEN_NOTE, PRESET_EVALUATES, PRESETS
+
+    text = " ".join(run("bake", "--help").output.split())
+    assert set(PRESET_EVALUATES) == set(PRESETS)
+    for name, what in PRESET_EVALUATES.items():
+        assert f"{name}: {what}" in text
+    assert HIDDEN_NOTE in text
+
+
+def test_quality_exact_ray_traces_what_no_field_sees_as_its_help_says():
+    """The teapot's parts pass into one another: with `--quality exact` the vertices inside another part
+    get the ray tracer's answer (counted), and with `--hidden-rays 0` the exact SDF's, which differs."""
+    import aobake
+
+    path = asset("teapot.obj")
+    exact = aobake.compute_ao(path, quality="exact")
+    formula = aobake.compute_ao(path, quality="exact", hidden_rays=0)
+    assert exact.report.counts["hidden_samples_ray_traced"] > 100
+    assert formula.report.counts["hidden_samples_ray_traced"] == 0
+    assert np.abs(exact.vertex_ao - formula.vertex_ao).max() > 0.1

@@ -21,7 +21,8 @@ from aobake.core.checks import NORMAL_FORMATS, THICKNESS_METHODS
 from aobake.core.errors import EXIT_FAILED, AobakeError, OutputError
 from aobake.core.settings import (BATCH_OUTPUT_TYPES, BIT_DEPTHS, DEFAULTS, ENCODINGS, EXISTING_COLOR,
                        EXISTING_OCCLUSION, IMAGE_FORMATS, INTEGERS,
-                       CHANNELS, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESETS, PROBE_COUNTS, PROJECTIONS, RANGES, TWO_SIDED, UP_CHOICES,
+                       CHANNELS, HIDDEN_NOTE, INVERTED, METHODS, OCCLUDERS, OCCLUSION, PRESET_EVALUATES, PRESETS,
+                       PROBE_COUNTS, PROJECTIONS, RANGES, TWO_SIDED, UP_CHOICES,
                        UV_MODES, VERTEX_FITS, load_toml, resolve_settings)
 from aobake.tools.console import fail, info_lines, peak_memory_mib, print_bake
 from aobake.tools.preview import VIEWS
@@ -70,7 +71,8 @@ def main():
 @click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis of the sky term (+y is glTF's; many OBJ/STL files are +z).")
 @click.option("--quality", type=click.Choice(tuple(PRESETS)), default=None,
-              help="A preset from the accuracy study (docs/accuracy.md); explicit flags override it.")
+              help="A preset from the accuracy study (docs/quality.md); explicit flags override it. "
+                   + "; ".join(f"{name}: {what}" for name, what in PRESET_EVALUATES.items()) + ". " + HIDDEN_NOTE)
 @click.option("--method", type=click.Choice(METHODS), default=DEFAULTS.method, show_default=True,
               help="auto: the grid, or the exact SDF at the taps where they are fewer than the grid's nodes "
                    "(small vertex bakes); grid: sparse trilinear SDF grid; exact: exact mesh SDF at every tap "
