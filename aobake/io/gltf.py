@@ -92,13 +92,46 @@ class Document:
         if stride:
             self.gltf.bufferViews[view].byteStride = stride
         acc = pygltflib.Accessor(bufferView=view, componentType=component, count=int(data.shape[0]),
-                                 type=kind, normalized=True if normalized else None)
+                                 type=kind, normalized=bool(normalized))  # (false written: as it reads back)
         if minmax and len(data):
             finite = np.where(np.isfinite(data), data, 0) if data.dtype.kind == "f" else data
             acc.min = [v.item() for v in finite.min(axis=0)]
             acc.max = [v.item() for v in finite.max(axis=0)]
         self.gltf.accessors.append(acc)
         return len(self.gltf.accessors) - 1
+
+    def put_accessor(self, data: np.ndarray, replacing: int | None, **options) -> int:
+        """``add_accessor``'s, written over accessor ``replacing`` where it holds data of the same shape and
+        type in a bufferView of its own (what an earlier aobake bake wrote and this one replaces: the file
+        keeps its layout, so the same bake of its own output writes the same bytes); else a new one."""
+        if replacing is not None:
+            scratch = Document(gltf=pygltflib.GLTF2(), buffers=[], path=self.path)
+            probe = scratch.gltf.accessors[scratch.add_accessor(data, **options)]
+            view = scratch.gltf.bufferViews[probe.bufferView]
+            old = self.gltf.accessors[replacing]
+            same = (old.componentType, old.type, old.count, bool(old.normalized), old.sparse, old.byteOffset or 0) == \
+                (probe.componentType, probe.type, probe.count, bool(probe.normalized), None, 0)
+            shared = sum(a.bufferView == old.bufferView for a in self.gltf.accessors) > 1
+            if same and not shared and old.bufferView is not None and \
+                    self.gltf.bufferViews[old.bufferView].byteStride == view.byteStride and \
+                    self.rewrite_view(old.bufferView, bytes(scratch.new_data[view.byteOffset:])):
+                old.min, old.max, old.normalized = probe.min, probe.max, probe.normalized
+                return replacing
+        return self.add_accessor(data, **options)
+
+    def rewrite_view(self, view: int, blob: bytes) -> bool:
+        """Put ``blob`` into bufferView ``view`` in place, where it is as long as the view and the view lies
+        in a buffer of the file (see ``put_accessor``); whether it did."""
+        v = self.gltf.bufferViews[view]
+        if v.byteLength != len(blob) or v.buffer is None or not 0 <= v.buffer < len(self.buffers):
+            return False
+        data = bytearray(self.buffers[v.buffer])
+        start = v.byteOffset or 0
+        if start + len(blob) > len(data):
+            return False
+        data[start:start + len(blob)] = blob
+        self.buffers[v.buffer] = bytes(data)
+        return True
 
     def add_buffer_view(self, blob: bytes, *, target: int | None = None) -> int:
         """Append ``blob`` to the new buffer (4-byte aligned) and return a bufferView index."""

@@ -7,7 +7,9 @@ first bake and then bakes the high-poly onto it.  Multiplying the new AO into th
 - **the occlusion maps it wires** (each material's ``occlusionTexture.extras.aobake``, per material,
   since one atlas may serve several): ``{"occlusion": "baked"}``, or, where an artist's occlusion map was
   multiplied in, ``{"occlusion": "multiplied", "artist": {"index": t, "texCoord": k, "strength": s}}``,
-  the artist's own occlusionTexture, which stays in the file (the writer adds textures, never drops one);
+  the artist's own occlusionTexture, which stays in the file; ``"layout": "generated"`` beside either
+  where the map lies on a layout aobake generated (an atlas, which a re-bake finds again:
+  ``generated_atlases``);
 - **the vertex colours it writes** (``primitive.extras.aobake``): ``{"COLOR_0": "baked"}``, or
   ``{"COLOR_0": "multiplied", "original": "COLOR_n"}``, the set where the file's own colours were kept.
 
@@ -25,16 +27,34 @@ import pygltflib
 MARK = "aobake"
 
 
-def marked(info: pygltflib.OcclusionTextureInfo, artist: pygltflib.OcclusionTextureInfo | None = None):
+def marked(info: pygltflib.OcclusionTextureInfo, artist: pygltflib.OcclusionTextureInfo | None = None,
+           generated: bool = False):
     """``info`` (a material's new occlusionTexture) marked as AO aobake wrote; ``artist``: the artist's
-    occlusionTexture that was multiplied into it."""
+    occlusionTexture that was multiplied into it; ``generated``: on a layout aobake generated (an atlas)."""
     mark = {"occlusion": "baked"}
     if artist is not None:
         mark = {"occlusion": "multiplied",
                 "artist": {"index": int(artist.index), "texCoord": int(artist.texCoord or 0),
                            "strength": 1.0 if artist.strength is None else float(artist.strength)}}
+    if generated:
+        mark["layout"] = "generated"
     info.extras = {**(info.extras or {}), MARK: mark}
     return info
+
+
+def generated_atlases(doc) -> dict[int, tuple[int, int]]:
+    """{material: (texture, TEXCOORD set)} of the materials whose occlusion map is a layout aobake generated
+    in an earlier bake (an atlas): marked so, or one AO texture aobake wired into several materials (files
+    marked before the layout was)."""
+    if doc is None:
+        return {}
+    own = {m: material.occlusionTexture for m, material in enumerate(doc.gltf.materials)
+           if occlusion_mark(material.occlusionTexture) is not None}
+    shared: dict[int, int] = {}
+    for info in own.values():
+        shared[info.index] = shared.get(info.index, 0) + 1
+    return {m: (int(info.index), int(info.texCoord or 0)) for m, info in own.items()
+            if occlusion_mark(info).get("layout") == "generated" or shared[info.index] > 1}
 
 
 def artist_occlusion(doc, info: pygltflib.OcclusionTextureInfo | None):

@@ -61,7 +61,7 @@ def check_layout(scene: Scene, plan: UvPlan, settings: BakeSettings, output: Pat
     if settings.image_format != Path(output).suffix.lower()[1:] and settings.image_format != "png":
         raise OutputError(f"{output}: --format {settings.image_format} and a {Path(output).suffix} output disagree: "
                           f"name the output {Path(output).stem}.{settings.image_format}, or drop --format")
-    generated = [g for g in plan.groups if g.texcoord is None]
+    generated = [g for g in plan.groups if g.generated_now]
     if generated and settings.uv != "generate":
         raise OutputError(f"{scene.source}: has no UV set that can carry a bake ({'; '.join(generated[0].reasons)}):"
                           f" a map alone would fit no UVs of the model; add --uv generate (the map then fits a new "
@@ -75,7 +75,7 @@ def write_maps(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], output: 
     output = Path(output)  # (``check_plan`` refused, after the UV stage, what this could not write)
     products = multiplied(scene, plan, images, settings)
     artist = with_artist_maps(images, products)
-    generated = [g.name for g in plan.groups if g.texcoord is None]
+    generated = [g.name for g in plan.groups if g.generated_now]
     files: dict[Path, bytes] = {}
     protected = [scene.source] + external_files(scene.document, scene.source)
     if settings.pack_into is not None:  # the packed copy is the output

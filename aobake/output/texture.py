@@ -19,6 +19,8 @@
 - An occlusionTexture the material already had is multiplied into the AO (``existing``,
   ``--existing-occlusion multiply``, the default), or replaced, with a warning.  aobake's own AO from an
   earlier bake is replaced, never multiplied into: every occlusionTexture it wires is marked (``io.marks``).
+- A re-bake of aobake's own output writes its image over the earlier one (``_earlier_texture``), on the
+  layout the earlier bake generated (``uv.MapGroup.sets``): the same settings write the same bytes.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import pygltflib
 
 from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
 from aobake.io.image import encode_exr, encode_png, read_texture_image
-from aobake.io.marks import marked, restore_colors
+from aobake.io.marks import marked, occlusion_mark, restore_colors
 from aobake.io.scene import Scene
 from aobake.core.settings import BakeSettings
 from aobake.sampling.texels import AoImage
@@ -95,13 +97,18 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
             orm = doc.gltf.materials[group.material].pbrMetallicRoughness.metallicRoughnessTexture
             pixels = _packed(doc, orm.index, image.values)
         wrap = CLAMP_TO_EDGE if group.texcoord is None else REPEAT
+        own = _earlier_texture(doc, group, wrap)
+        if own is not None and wrap not in samplers:
+            samplers[wrap] = doc.gltf.textures[own].sampler
         if wrap not in samplers:
             doc.gltf.samplers.append(pygltflib.Sampler(magFilter=LINEAR, minFilter=LINEAR_MIPMAP_LINEAR,
                                                        wrapS=wrap, wrapT=wrap))
             samplers[wrap] = len(doc.gltf.samplers) - 1
         png = product.orm if product is not None and product.orm is not None and orm is None else \
             encode_png(pixels, bits)
-        texture = _add_image(doc, png, f"{name}.png", is_glb, output, new_files, samplers[wrap])
+        texture = _rewritten(doc, own, png, f"{name}.png", is_glb, output, new_files)
+        if texture is None:
+            texture = _add_image(doc, png, f"{name}.png", is_glb, output, new_files, samplers[wrap])
         bent_uri = thick = None
         if "bent-normal" in maps:  # a file beside the output, named in the material (never its normalTexture)
             bent_uri = f"{map_name(name, output.stem, 'bent-normal')}.png"
@@ -129,6 +136,8 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                                f"bake removed from COLOR_0 (the AO map replaces it)")
             if group.texcoord is not None:
                 k = group.texcoord
+            elif group.sets is not None:  # an atlas an earlier bake generated: the set that holds it
+                k = group.sets[group.materials.index(part.material)]
             else:
                 k = rebuilt[key] = rebuild_primitive(doc, prim, plan.layouts[i])
             if (prim.material, k) not in variants:
@@ -136,7 +145,8 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                 variants[(prim.material, k)] = occlusion_material(doc, prim.material, texture, k, variants,
                                                                   changes, [] if quiet else warnings)
                 marked(doc.gltf.materials[variants[(prim.material, k)]].occlusionTexture,
-                       existing_occlusion(scene, prim.material) if prim.material in kept else None)
+                       existing_occlusion(scene, prim.material) if prim.material in kept else None,
+                       generated=group.texcoord is None)
                 if bent_uri or thick is not None:
                     wire_material(doc, variants[(prim.material, k)], k, bent_uri, thick,
                                   thickness_factor(doc, part, distance), settings.normal_format)
@@ -144,7 +154,8 @@ def texture_files(scene: Scene, plan: UvPlan, images: tuple[AoImage, ...], outpu
                     target = doc.gltf.materials[variants[(prim.material, k)]]
                     target.pbrMetallicRoughness.metallicRoughnessTexture.index = texture
             prim.material = variants[(prim.material, k)]
-        how = f"TEXCOORD_{group.texcoord}" if group.texcoord is not None else "a generated layout"
+        how = f"TEXCOORD_{group.texcoord}" if group.texcoord is not None else "a generated layout" \
+            if group.sets is None else "the layout an earlier bake generated"
         changes.append(f"{group.name}: {group.width}x{group.height} AO " +
                        ("packed into R of its metallicRoughness image " if orm is not None else "image ") +
                        f"{name}.png on {how} ({'; '.join(group.reasons)})")
@@ -207,7 +218,7 @@ def rebuild_primitive(doc: Document, prim: pygltflib.Primitive, layout: PartLayo
     setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(layout.uv.astype(np.float32)))
     index_type = np.uint16 if len(rows) < 65535 else np.uint32
     prim.indices = doc.add_accessor(layout.faces.astype(index_type).ravel(), target=ELEMENT_ARRAY_BUFFER)
-    prim.mode = None  # TRIANGLES (strips and fans were unrolled)
+    prim.mode = 4  # TRIANGLES (strips and fans were unrolled; written, as it reads back)
     return k
 
 
@@ -220,6 +231,48 @@ def _packed(doc: Document, texture: int, ao: np.ndarray) -> np.ndarray:
     out[:, :, 2] = pixels[:, :, 2] if c >= 3 else pixels[:, :, 0]
     out[:, :, 0] = ao
     return out
+
+
+def _earlier_texture(doc: Document, group, wrap: int) -> int | None:
+    """The AO texture an earlier aobake bake wired into every material of ``group`` and into nothing else,
+    sampled as this image will be (``wrap``), or None: a re-bake of its own output writes its image over
+    that one, so the file keeps its layout and the same bake writes the same bytes (added beside it, each
+    re-bake left the last AO image in the file: the truck grew by 49 kB a bake)."""
+    gltf = doc.gltf
+    if any(m is None or not 0 <= m < len(gltf.materials) for m in group.materials):
+        return None
+    infos = [gltf.materials[m].occlusionTexture for m in group.materials]
+    if any(occlusion_mark(info) is None for info in infos) or len({info.index for info in infos}) != 1:
+        return None
+    texture = infos[0].index
+    if not 0 <= texture < len(gltf.textures):
+        return None
+    wired = [m for m, material in enumerate(gltf.materials)
+             if material.occlusionTexture is not None and material.occlusionTexture.index == texture]
+    source = gltf.textures[texture].source
+    sampler = gltf.textures[texture].sampler
+    if set(wired) != set(group.materials) or source is None or sum(t.source == source for t in gltf.textures) > 1 \
+            or sampler is None or not 0 <= sampler < len(gltf.samplers) \
+            or (gltf.samplers[sampler].wrapS, gltf.samplers[sampler].wrapT) != (wrap, wrap):
+        return None
+    return texture
+
+
+def _rewritten(doc: Document, texture: int | None, png: bytes, filename: str, is_glb: bool, output: Path,
+               new_files) -> int | None:
+    """``texture`` (``_earlier_texture``) with ``png`` written over its image, where it is the same image
+    again (a glb's embedded image of the same length, a .gltf's file of the same name); else None."""
+    if texture is None:
+        return None
+    image = doc.gltf.images[doc.gltf.textures[texture].source]
+    if image.name != Path(filename).stem:
+        return None
+    if is_glb and image.uri is None and image.bufferView is not None and doc.rewrite_view(image.bufferView, png):
+        return texture
+    if not is_glb and image.uri == filename:
+        new_files[output.parent / filename] = png
+        return texture
+    return None
 
 
 def _add_image(doc: Document, png: bytes, filename: str, is_glb: bool, output: Path, new_files, sampler) -> int:

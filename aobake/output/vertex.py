@@ -40,6 +40,7 @@ from aobake.io.scene import Scene
 from aobake.output.extramaps import vertex_attributes
 
 RAMP_WIDTH = 256
+RAMP_NAME = "aobake_ao_ramp"  # the uv encoding's ramp texture and image
 
 
 def write_output(scene: Scene, ao: np.ndarray, output: Path, settings: BakeSettings,
@@ -99,17 +100,17 @@ def encode_vertex_ao(doc: Document, parts, ao: np.ndarray, settings: BakeSetting
         prim = gltf.meshes[node_mesh[part.node]].primitives[part.primitive]
         attrs = prim.attributes
         vertex_attributes(doc, part, prim, bent, thickness)
-        if settings.encoding == "attribute":
-            setattr(attrs, "_OCCLUSION", doc.add_accessor(values))
+        if settings.encoding == "attribute":  # (an earlier bake's written over where it fits: the same bytes)
+            setattr(attrs, "_OCCLUSION", doc.put_accessor(values, getattr(attrs, "_OCCLUSION", None)))
         elif settings.encoding == "color":
             _encode_color(doc, part, prim, values, settings, warnings)
         else:
             if ramp is None:
-                ramp = _add_ramp_texture(doc)
-            k = part.texcoords
+                ramp = _ramp_texture(doc)
+            k = _ramp_set(doc, prim, ramp, part.texcoords)
             u = (values * (RAMP_WIDTH - 1) + 0.5) / RAMP_WIDTH
             uv = np.column_stack([u, np.full_like(u, 0.5)]).astype(np.float32)
-            setattr(attrs, f"TEXCOORD_{k}", doc.add_accessor(uv))
+            setattr(attrs, f"TEXCOORD_{k}", doc.put_accessor(uv, getattr(attrs, f"TEXCOORD_{k}", None)))
             key = (prim.material, k)
             if key not in material_variants:
                 quiet = replaced_earlier(doc, prim.material, earlier, changes)
@@ -130,8 +131,9 @@ def _encode_color(doc, part, prim, values, settings, warnings):
     attrs = prim.attributes
     own, original = own_colors(prim)
     existing = getattr(attrs, original, None) if own and original else None if own else getattr(attrs, "COLOR_0", None)
+    earlier = attrs.COLOR_0 if own else None  # an earlier bake's AO: written over where it fits (the same bytes)
     if existing is None:
-        setattr(attrs, "COLOR_0", doc.add_accessor(np.repeat(values[:, None], 3, axis=1)))
+        setattr(attrs, "COLOR_0", doc.put_accessor(np.repeat(values[:, None], 3, axis=1), earlier))
         mark_colors(prim)
         return
     if settings.existing_color == "error":
@@ -148,10 +150,32 @@ def _encode_color(doc, part, prim, values, settings, warnings):
     rgb = old[:, :3] * values[:, None] if settings.existing_color == "multiply" else \
         np.repeat(values[:, None], 3, axis=1)
     new = np.column_stack([rgb, old[:, 3]]) if old.shape[1] == 4 else rgb
-    setattr(attrs, "COLOR_0", doc.add_accessor(new.astype(np.float32)))
+    setattr(attrs, "COLOR_0", doc.put_accessor(new.astype(np.float32), earlier))
     mark_colors(prim, free)
     warnings.append(f"{part.name}: existing COLOR_0 {settings.existing_color}d with AO; "
                     f"the original is kept as {free}" + (" (an earlier aobake bake's AO replaced)" if own else ""))
+
+
+def _ramp_texture(doc: Document) -> int:
+    """The grey ramp the uv encoding reads AO from: an earlier bake's (its texture and image named
+    ``aobake_ao_ramp``), else a new one."""
+    for t, texture in enumerate(doc.gltf.textures):
+        source = texture.source
+        if texture.name == RAMP_NAME and source is not None and 0 <= source < len(doc.gltf.images) and \
+                doc.gltf.images[source].name == RAMP_NAME:
+            return t
+    return _add_ramp_texture(doc)
+
+
+def _ramp_set(doc: Document, prim, ramp: int, sets: int) -> int:
+    """The TEXCOORD set of ``prim`` that carries its AO on the ramp: the one an earlier bake wrote (its
+    material's occlusionTexture, aobake's, reads the ramp on it), else the next free one (``sets``)."""
+    material = doc.gltf.materials[prim.material] if prim.material is not None else None
+    info = material.occlusionTexture if material is not None else None
+    if occlusion_mark(info) is not None and info.index == ramp and \
+            getattr(prim.attributes, f"TEXCOORD_{info.texCoord or 0}", None) is not None:
+        return int(info.texCoord or 0)
+    return sets
 
 
 def _add_ramp_texture(doc: Document) -> int:
@@ -160,10 +184,10 @@ def _add_ramp_texture(doc: Document) -> int:
     ramp = (np.arange(RAMP_WIDTH, dtype=np.float64) / (RAMP_WIDTH - 1))[None, :]
     view = doc.add_buffer_view(encode_png(ramp, bits=8), target=None)
     gltf = doc.gltf
-    gltf.images.append(pygltflib.Image(bufferView=view, mimeType="image/png", name="aobake_ao_ramp"))
+    gltf.images.append(pygltflib.Image(bufferView=view, mimeType="image/png", name=RAMP_NAME))
     gltf.samplers.append(pygltflib.Sampler(magFilter=9729, minFilter=9729, wrapS=33071, wrapT=33071))
     gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1, sampler=len(gltf.samplers) - 1,
-                                           name="aobake_ao_ramp"))
+                                           name=RAMP_NAME))
     return len(gltf.textures) - 1
 
 

@@ -80,7 +80,8 @@ def generate_layout(scene: Scene, members, resolution: int, padding: int, chunk_
             uvs.append(uv / max(side, grid))
             vmaps.append(used[vmap])
             offset += len(uv)
-        uv = np.concatenate(uvs)
+        uv = np.concatenate(uvs).astype(np.float32).astype(np.float64)  # the numbers the file will hold: a
+        # re-bake of the output reads them back, and must bake what this bake baked (float64 texels differed)
         made[key] = PartLayout(uv, faces, np.concatenate(vmaps), uv[faces], np.arange(len(faces)))
     return Atlas(made, pack_options.padding * resolution / max(side, grid), side * resolution / grid, side <= grid)
 
