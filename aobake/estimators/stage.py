@@ -110,7 +110,7 @@ def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) ->
     if occlusion.field is None:
         traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                              settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                             bent=True)
+                             keys=point_keys(samples.points), bent=True)
         return dataclasses.replace(result, bent=traced.bent)
     cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
                     cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)
