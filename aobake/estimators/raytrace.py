@@ -43,7 +43,7 @@ class RayTraced:
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                            settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                           keys=point_keys(samples.points), bent=wants(settings, "bent-normal"))
+                           keys=sample_keys(samples, bool(settings.texture)), bent=wants(settings, "bent-normal"))
 
 
 def lift_directions(samples) -> np.ndarray:
@@ -105,9 +105,8 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
         if len(faces):
-            uniforms = None if keys is None else point_uniforms(keys[idx], rays, seed)
             ao[idx], open_mean = _visible(scene, points[idx] - center, normals[idx], lift[idx], radius, rays, rng,
-                                          uniforms, bent)
+                                          None if keys is None else keys[idx], seed, bent)
             if bent:
                 bents[idx] = unit_or(open_mean, normals[idx])
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0, bent=bents)
@@ -130,6 +129,14 @@ def point_keys(points: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
     first = np.full(int(group.max()) + 1, np.iinfo(np.int64).max)
     np.minimum.at(first, group, ids)
     return first[group]
+
+
+def sample_keys(samples, texture: bool, rows: np.ndarray | None = None) -> np.ndarray:
+    """``point_keys`` of a bake's ``samples`` (of ``rows`` of them, when given), by their rows; a texture
+    bake's are their rows alone: no two texels sample one point, and grouping a 2048^2 map's 4M samples
+    would cost about 2 s (0.27 s for 600k)."""
+    rows = np.arange(len(samples.points), dtype=np.int64) if rows is None else np.asarray(rows, np.int64)
+    return rows.copy() if texture else point_keys(samples.points[rows], rows)
 
 
 def point_uniforms(keys: np.ndarray, rays: int, seed: int = 0):
@@ -231,17 +238,20 @@ def _cosine_kernel(normals, u1, u2, side, out):
             out[i, k, 2] = x * tz + y * bz + z * nz
 
 
-def _visible(scene, points, normals, lift, radius, rays, rng, uniforms=None, bent=False):
+def _visible(scene, points, normals, lift, radius, rays, rng, keys=None, seed=0, bent=False):
     """(the share of each sample's ``rays`` cosine-distributed rays that escape within ``radius``, the sum
-    of the escaping directions (m, 3) with ``bent``, else None)."""
+    of the escaping directions (m, 3) with ``bent``, else None); the rays drawn from ``keys`` and ``seed``
+    (``point_uniforms``), else from ``rng``."""
+    uniforms = None if keys is None else point_uniforms(keys, rays, seed)
     dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
-    origins = np.repeat(points + lift * (OFFSET * radius), rays, axis=0)  # (float64: ``RayScene`` rounds them)
-    origins += dirs * (NEAR * radius)  # (embreex sets no near bound: the ray starts there instead)
+    del uniforms  # (two float64 per ray: gone before the rays are traced)
+    origins = np.repeat(scene.local(points + lift * (OFFSET * radius)), rays, axis=0)  # (in the scene's frame)
+    origins += dirs * np.float32(NEAR * radius / scene.unit)  # (embreex sets no near bound: the ray starts there)
     blocked = np.empty(len(origins), np.bool_)
 
     def block(rows):  # the directions are drawn above, in one sequence: threads change no result
-        hit = scene.run(origins[rows], dirs[rows], dists=np.full(rows.stop - rows.start, radius * (1 - NEAR),
-                                                                 np.float32), query="OCCLUDED")
+        hit = scene.run_local(origins[rows], dirs[rows], dists=np.full(rows.stop - rows.start, radius * (1 - NEAR)),
+                              query="OCCLUDED")
         blocked[rows] = np.asarray(hit) != -1
     in_threads(len(origins), block)
     blocked = blocked.reshape(-1, rays)

@@ -37,7 +37,7 @@ import numpy as np
 from aobake.core import registry
 from aobake.fields.crossings import closed_shell
 from aobake.estimators.field_thickness import TEXEL_DIRECTIONS, VERTEX_DIRECTIONS, field_thickness
-from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_keys, point_uniforms
+from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_keys, point_uniforms, sample_keys
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
 from aobake.sampling.vertices import groups_of_equal_rows
 
@@ -53,7 +53,8 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     rays = thickness_rays(settings)
     if not uses_field(settings, occlusion) or occlusion.exact is None:
         return raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points, normals, distance, rays,
-                                  samples.active, built=occlusion.rays)
+                                  samples.active, built=occlusion.rays,
+                                  keys=sample_keys(samples, bool(settings.texture)))
     seen = samples.active.copy()
     seen[hidden] = False
     directions = TEXEL_DIRECTIONS if settings.texture else VERTEX_DIRECTIONS
@@ -62,7 +63,7 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     if len(hidden):
         out[hidden] = raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points[hidden],
                                          normals[hidden], distance, rays, built=occlusion.rays,
-                                         keys=point_keys(samples.points[hidden], hidden))
+                                         keys=sample_keys(samples, bool(settings.texture), hidden))
     return out
 
 
@@ -119,9 +120,9 @@ def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         inward = -np.asarray(normals[idx], np.float64)
         uniforms = point_uniforms(keys[idx], rays, seed)
         dirs = cosine_directions(inward, rays, np.random.default_rng(seed), np.float32, uniforms).reshape(-1, 3)
-        origins = np.repeat(points[idx] - center + inward * (OFFSET * distance), rays, axis=0)
-        origins += dirs * (NEAR * distance)
-        _, _, reach = first_hits(scene, origins, dirs)  # (inf where the ray meets nothing at any distance)
+        origins = np.repeat(scene.local(points[idx] - center + inward * (OFFSET * distance)), rays, axis=0)
+        origins += dirs * np.float32(NEAR * distance / scene.unit)
+        _, _, reach = first_hits(scene, origins, dirs, local=True)  # (inf where it meets nothing at all)
         reach = np.where(np.isfinite(reach), np.minimum(reach, distance), 0.0)
         out[idx] = reach.reshape(-1, rays).mean(axis=1) / distance
     return out

@@ -58,14 +58,23 @@ class RayScene:
     meeting other faces, or none, where they start in the plane of a face).
 
     ``run`` is embreex's, in the caller's centred world coordinates (x - center, float64 to keep that
-    promise): origins and ray lengths are brought into the frame, distances (``tfar``) back to world units."""
+    promise): origins and ray lengths are brought into the frame, distances (``tfar``) back to world units.
+    ``run_local`` takes origins already in the frame (``local``): many rays from few points, in float32."""
 
     def __init__(self, scene, unit: float):
         self.embree = scene
         self.unit = unit
 
+    def local(self, centred) -> np.ndarray:
+        """(N, 3) float32: centred world points (x - center) in the frame."""
+        return (np.asarray(centred, np.float64) / self.unit).astype(np.float32)
+
     def run(self, origins, directions, dists=None, query="INTERSECT", output=None):
-        local = (np.asarray(origins, np.float64) / self.unit).astype(np.float32)
+        return self.run_local(self.local(origins), directions, dists, query, output)
+
+    def run_local(self, local, directions, dists=None, query="INTERSECT", output=None):
+        """``run`` from origins in the frame (``local``); ray lengths and distances in world units."""
+        local = np.ascontiguousarray(local, np.float32)
         if dists is not None:
             dists = np.minimum(np.asarray(dists, np.float64) / self.unit, UNBOUNDED).astype(np.float32)
         res = self.embree.run(local, np.ascontiguousarray(directions, np.float32), dists=dists, query=query,
@@ -175,18 +184,19 @@ def _loaded_embree() -> str | None:
     return None
 
 
-def first_hits(scene, origins, directions, limit=UNBOUNDED):
+def first_hits(scene, origins, directions, limit=UNBOUNDED, local: bool = False):
     """(triangle or -1, (u, v), distance or inf) of the first hit of each ray from ``origins`` along unit
-    ``directions`` (centred coordinates), at most ``limit`` (a scalar or one per ray) long, in blocks on
-    every core (``in_threads``): the projection's rays and thickness's."""
+    ``directions`` (centred coordinates; with ``local``, in the ``RayScene``'s frame), at most ``limit`` (a
+    scalar or one per ray) long, in blocks on every core (``in_threads``): the projection's rays and
+    thickness's."""
     n = len(origins)
-    origins, directions = np.asarray(origins, np.float64), np.array(directions, np.float32)
+    origins = np.asarray(origins, np.float32) if local else scene.local(origins)
+    directions = np.array(directions, np.float32)
     limit = np.array(np.broadcast_to(np.asarray(limit, np.float64), (n,)))
     face, uv, distance = np.empty(n, np.int64), np.empty((n, 2)), np.empty(n)
 
     def block(rows):
-        res = scene.run(np.ascontiguousarray(origins[rows]), np.ascontiguousarray(directions[rows]),
-                        dists=np.ascontiguousarray(limit[rows]), output=1)
+        res = scene.run_local(origins[rows], np.ascontiguousarray(directions[rows]), dists=limit[rows], output=1)
         face[rows] = res["primID"]
         uv[rows, 0], uv[rows, 1] = res["u"], res["v"]
         distance[rows] = np.where(face[rows] >= 0, res["tfar"], np.inf)
