@@ -38,7 +38,7 @@ import numpy as np
 from aobake.core.jit import njit, prange
 from aobake.estimators.base import AoResult, wants
 from aobake.estimators.fit import FIT_SEED, fit_to_rays
-from aobake.estimators.raytrace import lift_directions, raytrace_ao, sample_keys
+from aobake.estimators.raytrace import lift_directions, point_keys, raytrace_ao
 from aobake.fields.grid import SdfGrid, trilinear_at
 from aobake.geometry.taps import cone_directions, cone_set, cone_steps
 
@@ -68,7 +68,7 @@ class Cones:
                 return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows],
                                    samples.normals[rows], radius, settings.fit_rays, seed=FIT_SEED,
                                    built=occlusion.rays, lift=lift[rows],
-                                   keys=sample_keys(samples, bool(settings.texture), rows)).ao
+                                   keys=point_keys(samples.points[rows], rows)).ao
             fit = fit_to_rays(ao, np.flatnonzero(samples.active), trace, settings.fit_rays)
             ao[samples.active] = fit(ao[samples.active])
             fits = (fit.describe(),)

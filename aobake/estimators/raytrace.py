@@ -43,7 +43,7 @@ class RayTraced:
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                            settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                           keys=sample_keys(samples, bool(settings.texture)), bent=wants(settings, "bent-normal"))
+                           keys=point_keys(samples.points), bent=wants(settings, "bent-normal"))
 
 
 def lift_directions(samples) -> np.ndarray:
@@ -129,14 +129,6 @@ def point_keys(points: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
     first = np.full(int(group.max()) + 1, np.iinfo(np.int64).max)
     np.minimum.at(first, group, ids)
     return first[group]
-
-
-def sample_keys(samples, texture: bool, rows: np.ndarray | None = None) -> np.ndarray:
-    """``point_keys`` of a bake's ``samples`` (of ``rows`` of them, when given), by their rows; a texture
-    bake's are their rows alone: no two texels sample one point, and grouping a 2048^2 map's 4M samples
-    would cost about 2 s (0.27 s for 600k)."""
-    rows = np.arange(len(samples.points), dtype=np.int64) if rows is None else np.asarray(rows, np.int64)
-    return rows.copy() if texture else point_keys(samples.points[rows], rows)
 
 
 def point_uniforms(keys: np.ndarray, rays: int, seed: int = 0):

@@ -31,7 +31,7 @@ from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.base import AoResult, Estimator, wants
 from aobake.estimators.cones import cone_ao
 from aobake.estimators.thickness import bake_thickness
-from aobake.estimators.raytrace import lift_directions, raytrace_ao, sample_keys
+from aobake.estimators.raytrace import lift_directions, point_keys, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
 TEXEL_HIDDEN_RAYS = 16   # --hidden-rays auto on a texture bake (the truck's 2048^2 map: 147k hidden texels)
@@ -81,7 +81,7 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     bent = wants(settings, "bent-normal")
     hidden = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows], samples.normals[rows],
                          radius, rays, built=occlusion.rays, lift=lift_directions(samples)[rows],
-                         keys=sample_keys(samples, bool(settings.texture), rows), bent=bent)
+                         keys=point_keys(samples.points[rows], rows), bent=bent)
     traced = hidden.ao
     if bent:
         bents = result.bent.copy()
@@ -110,7 +110,7 @@ def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) ->
     if occlusion.field is None:
         traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                              settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                             keys=sample_keys(samples, bool(settings.texture)), bent=True)
+                             keys=point_keys(samples.points), bent=True)
         return dataclasses.replace(result, bent=traced.bent)
     cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
                     cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)

@@ -37,7 +37,7 @@ import numpy as np
 from aobake.core import registry
 from aobake.fields.crossings import closed_shell
 from aobake.estimators.field_thickness import TEXEL_DIRECTIONS, VERTEX_DIRECTIONS, field_thickness
-from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_keys, point_uniforms, sample_keys
+from aobake.estimators.raytrace import CHUNK_RAYS, cosine_directions, point_keys, point_uniforms
 from aobake.geometry.rays import NEAR, OFFSET, embree_scene, first_hits
 from aobake.sampling.vertices import groups_of_equal_rows
 
@@ -53,8 +53,7 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     rays = thickness_rays(settings)
     if not uses_field(settings, occlusion) or occlusion.exact is None:
         return raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points, normals, distance, rays,
-                                  samples.active, built=occlusion.rays,
-                                  keys=sample_keys(samples, bool(settings.texture)))
+                                  samples.active, built=occlusion.rays)
     seen = samples.active.copy()
     seen[hidden] = False
     directions = TEXEL_DIRECTIONS if settings.texture else VERTEX_DIRECTIONS
@@ -63,7 +62,7 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     if len(hidden):
         out[hidden] = raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points[hidden],
                                          normals[hidden], distance, rays, built=occlusion.rays,
-                                         keys=sample_keys(samples, bool(settings.texture), hidden))
+                                         keys=point_keys(samples.points[hidden], hidden))
     return out
 
 
