@@ -101,3 +101,23 @@ def test_the_same_bake_with_one_thread_or_two_writes_the_same_bytes(tmp_path, mo
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     for kind in ("vertex", "texture", "raytrace"):
         assert out[kind, 1] == out[kind, 2], kind
+
+
+@pytest.mark.parametrize("settings", [{"texture": 128}, {}], ids=["texels", "vertices"])
+def test_samples_at_one_point_along_one_normal_get_one_answer(settings):
+    """Texels of two charts that clamp to one corner, and the copies of a split vertex, sample one point:
+    along the same normal they get the same AO, ray traced ones too (the same key, the same rays).  The
+    truck's parts sink into one another: many of its such samples are hidden and ray traced."""
+    from aobake.core.settings import DEFAULTS
+    from aobake.pipeline import _compute
+    from aobake.report import Clock
+    from aobake.sampling.vertices import groups_of_equal_rows
+
+    done = _compute(load_scene(asset("CesiumMilkTruck.glb")), DEFAULTS.replace(**settings), Clock(None))
+    samples = done.samples
+    group = groups_of_equal_rows(np.column_stack([samples.points, samples.normals]))
+    shared = np.bincount(group)[group] > 1
+    assert shared.sum() > 100 and done.result.hidden > 100
+    ao = done.result.ao
+    for g in np.unique(group[shared]):
+        assert np.ptp(ao[group == g]) == 0, g
