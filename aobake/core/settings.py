@@ -307,9 +307,8 @@ PRESET_EVALUATES = {  # what each preset evaluates, in words (``--quality``'s he
             "tracing on 2,048 samples; 64 rays a hidden sample",
 }
 HIDDEN_NOTE = ("Every preset ray traces the samples no field can see (inside another solid, under a layer nearer "
-               "than the first tap: 16 rays a texel, 64 a vertex) instead of reading the field there; "
-               "--hidden-rays 0 gives the field's own answer everywhere (with exact: the formula on the exact SDF "
-               "at every sample).")
+               "than the first tap: 16 rays a texel, 64 a vertex) instead of reading the field there; --hidden-rays "
+               "0 gives the field's answer everywhere (exact: the formula on the exact SDF at every sample).")
 
 
 def settings_from_mapping(values: Mapping[str, Any], base: BakeSettings = DEFAULTS, where: str = "settings") -> BakeSettings:

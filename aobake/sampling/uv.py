@@ -29,6 +29,11 @@ check (and the bake) uses the raw values.
 
 A mesh used by several nodes keeps one layout; its texels hold the mean AO
 of its instances (a vertex bake gives each instance its own AO).
+
+A file aobake baked before keeps its layout decisions: a generated atlas it
+wrote (``io.marks``) is found again, with ``--uv auto`` or ``generate``, and
+baked as one image on the TEXCOORD sets that hold it (``MapGroup.sets``), so a
+re-bake with the same settings is the first bake again.
 """
 
 from __future__ import annotations
@@ -172,9 +177,9 @@ def _earlier_atlases(scene: Scene, settings: BakeSettings, size: int) -> dict:
     this file generated (``io.marks.generated_atlases``), with ``--uv auto`` or ``generate``, where every
     primitive of the material still holds that set, finite (aobake laid it out: it is not checked for
     overlap again, which its small charts may show at a smaller size).  A re-bake bakes on them again, one
-    image for the materials that shared one, as the first bake did: taken material by
-    material as a model's own UVs, the truck's atlas became four images of the same size, each with one
-    material's charts, and texels beside another material's charts changed by up to 96 steps (issue 42)."""
+    image for the materials that shared one, as the first bake did: taken material by material as a
+    model's own UVs, the truck's atlas became four images of the same size, each with one material's
+    charts, and texels beside another material's charts changed by up to 96 steps (issue 42)."""
     if settings.uv not in ("auto", "generate"):
         return {}
     out = {}
