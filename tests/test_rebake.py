@@ -92,3 +92,20 @@ def test_a_converted_mesh_rebakes_to_the_same_map(tmp_path):
     OBJ float64, and the map's 8-bit texels are the same."""
     first, second = baked_twice(tmp_path, asset("teapot.obj"), ".glb", {"texture": 64})
     assert first == second
+
+
+def test_a_gltf_baked_again_keeps_every_buffer(tmp_path):
+    """A vertex bake of a texture-baked .gltf adds a buffer; it was written as o.aobake.bin, over the
+    first bake's buffer of that name, which the file still names (its geometry): the validator found the
+    buffer's length wrong.  Each buffer gets a file of its own."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    first.mkdir()
+    second.mkdir()
+    aobake.bake(asset("CesiumMilkTruck.glb"), first / "o.gltf", texture=128)
+    aobake.bake(first / "o.gltf", second / "o.gltf")
+    import json
+
+    uris = [b["uri"] for b in json.loads((second / "o.gltf").read_text())["buffers"]]
+    assert len(set(uris)) == len(uris) == 3
+    report, = validate(second / "o.gltf")
+    assert not errors_of(report)

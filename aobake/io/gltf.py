@@ -121,9 +121,11 @@ class Document:
 
     def rewrite_view(self, view: int, blob: bytes) -> bool:
         """Put ``blob`` into bufferView ``view`` in place, where it is as long as the view and the view lies
-        in a buffer of the file (see ``put_accessor``); whether it did."""
+        in the file's own binary chunk (a buffer with no URI: an external .bin or a data URI is copied to the
+        output as it is, so what is written into it here would be lost); whether it did (``put_accessor``)."""
         v = self.gltf.bufferViews[view]
-        if v.byteLength != len(blob) or v.buffer is None or not 0 <= v.buffer < len(self.buffers):
+        if v.byteLength != len(blob) or v.buffer is None or not 0 <= v.buffer < len(self.buffers) or \
+                v.buffer >= len(self.gltf.buffers) or self.gltf.buffers[v.buffer].uri is not None:
             return False
         data = bytearray(self.buffers[v.buffer])
         start = v.byteOffset or 0

@@ -40,9 +40,15 @@ def gltf_files(doc: Document, source: Path, output: Path, new_files: dict[Path, 
         gltf.set_binary_blob(doc.buffers[0] if doc.buffers else b"")
     else:
         stem = output.stem
+        taken = {unquote(b.uri) for b in gltf.buffers if b.uri} | {unquote(im.uri) for im in gltf.images if im.uri}
         for i, buf in enumerate(gltf.buffers):
             if buf.uri is None:
-                name = f"{stem}.bin" if i == 0 else f"{stem}.aobake.bin"
+                # (a name no other buffer has: a re-bake of a .gltf that adds data wrote its new buffer over
+                # the first bake's o.aobake.bin, which another buffer still named, and the file was broken)
+                name = next(n for n in (f"{stem}.bin" if i == 0 else None, f"{stem}.aobake.bin",
+                                        *(f"{stem}.aobake{k}.bin" for k in range(2, len(gltf.buffers) + 2)))
+                            if n is not None and n not in taken)
+                taken.add(name)
                 buf.uri = name
                 files[output.parent / name] = doc.buffers[i]
     # External resources named by relative URIs must resolve beside the output.
