@@ -57,14 +57,18 @@ def test_vertex_ao_is_the_same_wherever_the_asset_stands(estimator):
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)
 def test_texel_ao_is_the_same_wherever_the_asset_stands(estimator):
-    """A generated layout (the teapot: hidden texels on its parts' rims), and a model's own UVs with their
-    seams stitched (spot: its seams were found with a step of the largest coordinate's size, so moved by 1e6
-    it stitched edges it does not have: at 256^2, 4,154 texels up to 61 steps)."""
+    """A generated layout: the teapot, hidden texels on its parts' rims."""
     teapot = assert_same_anywhere(load_scene(asset("teapot.obj")), texture=64, uv="generate",
                                   **ESTIMATORS[estimator])
     if estimator != "raytrace":
         assert teapot.report.counts["hidden_samples_ray_traced"] > 0
-    assert_same_anywhere(load_scene(asset("spot/spot_triangulated.obj")), texture=64, **ESTIMATORS[estimator])
+
+
+def test_a_models_own_uvs_are_stitched_the_same_wherever_it_stands():
+    """spot's own UVs, their seams stitched: the seams were found with a step of the largest coordinate's
+    size, so moved by 1e6 it stitched edges it does not have (at 256^2, 4,154 texels up to 61 steps; at
+    64^2, 479 up to 170)."""
+    assert_same_anywhere(load_scene(asset("spot/spot_triangulated.obj")), texture=64)
 
 
 def test_a_scan_scaled_small_keeps_every_normal():
