@@ -150,14 +150,14 @@ def test_gpu_hidden_samples_agree_with_embree(changes):
     CPU's (``EmbreeRays``), on the truck (parts sunk into others, chart rims): the same screen (the grid's
     arithmetic), nearly the same samples hidden (a ray along the normal that grazes an edge or starts in a
     face may meet another first face: float32 Moller-Trumbore against Embree's test), and at the samples
-    both find, the same rays (one hash of the position): their shares differ only where a ray grazes a
+    both find, the same rays (one hash of the sample's key): their shares differ only where a ray grazes a
     face, as the rays start within a hair of the part they are hidden in."""
     import dataclasses
 
     from aobake.backends.cpu import CpuBackend
     from aobake.backends.cuda import GpuRays
-    from aobake.estimators.raytrace import lift_directions
-    from aobake.estimators.stage import POINT_STEP, EmbreeRays
+    from aobake.estimators.raytrace import lift_directions, point_keys
+    from aobake.estimators.stage import EmbreeRays
     from aobake.geometry.taps import tap_heights
     from aobake.pipeline import resolve_radius
     from aobake.sampling.texels import texel_samples
@@ -183,7 +183,8 @@ def test_gpu_hidden_samples_agree_with_embree(changes):
     assert len(both) > 100 and len(both) > 0.9 * max(len(found["cpu"]), len(found["gpu"]))
     lift = lift_directions(samples)[both]
     rays = 16 if settings.texture else 64
-    ao = [t.traced(samples.points[both], samples.normals[both], radius, rays, lift, POINT_STEP * radius, True)
+    keys = point_keys(samples.points[both], both)
+    ao = [t.traced(samples.points[both], samples.normals[both], radius, rays, lift, keys, True)
           for t in (cpu, gpu_rays)]
     assert np.abs(ao[0].ao - ao[1].ao).mean() < 0.03 and abs(ao[0].ao.mean() - ao[1].ao.mean()) < 0.02
     assert np.mean(np.einsum("ni,ni->n", ao[0].bent, ao[1].bent) > 0.9) > 0.9

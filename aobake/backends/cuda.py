@@ -133,7 +133,7 @@ class GpuRays:
     """The samples a field can't see, found and ray traced on the GPU (``Occlusion.tracer``; the CPU's is
     ``estimators.stage.EmbreeRays``): the screen's first read through the grid (``cuda_kernels.screen``), one
     ray along each candidate's normal to the first face it meets, and ``rays`` rays at each hidden sample,
-    drawn from the hash of its position that the CPU's are drawn from (``point_uniforms``), so the two agree
+    drawn from the hash of its key that the CPU's are drawn from (``point_uniforms``), so the two agree
     within float32 rounding and both sides of a UV seam get the same rays.  The occluders' linear BVH is
     built on first use (a bake whose samples are all seen builds none)."""
 
@@ -179,14 +179,13 @@ class GpuRays:
         return rows[bvh.hidden(points, normals, rows, OFFSET * radius, first, center)]
 
     @card_sized
-    def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:
+    def traced(self, points, normals, radius: float, rays: int, lift, keys, bent: bool) -> AoResult:
         ao = np.ones(len(points))
         bents = np.array(normals, np.float64) if bent else None
         if len(self.faces) and len(points):
             center, bvh = self.bvh()
-            cells = np.floor(np.asarray(points, np.float64) / step).astype(np.int64)
             answer = bvh.visible(points - center, normals, np.arange(len(points)), radius, rays, OFFSET,
-                                 lifts=lift, near=NEAR, cells=cells, bent=bent)
+                                 lifts=lift, near=NEAR, keys=np.asarray(keys, np.int64), bent=bent)
             if bent:
                 ao, sums = answer
                 bents = unit_or(sums, bents)

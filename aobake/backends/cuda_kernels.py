@@ -116,11 +116,11 @@ class GpuClosest:
 
     def visible(self, points: np.ndarray, normals: np.ndarray, rows: np.ndarray, radius: float, rays: int,
                 offset: float, seed: int = 0, lifts: np.ndarray | None = None, near: float = 0.0,
-                cells: np.ndarray | None = None, bent: bool = False):
+                keys: np.ndarray | None = None, bent: bool = False):
         """(len(rows),) the share of ``rays`` cosine-weighted rays from ``points[rows]`` (centred as the
         vertices, lifted ``offset`` radii along ``lifts``, default the normals) that meet no triangle between
-        ``near`` radii and ``radius``.  ``cells``: (len(rows), 3) int64, each sample's rays drawn from a hash
-        of its cell and ``seed`` (``estimators.raytrace.point_uniforms``' numbers, bit for bit) instead of its
+        ``near`` radii and ``radius``.  ``keys``: (len(rows),) int64, each sample's rays drawn from a hash
+        of its key and ``seed`` (``estimators.raytrace.point_uniforms``' numbers, bit for bit) instead of its
         row; ``bent``: (the shares, (len(rows), 3) the sums of the escaping directions)."""
         import cupy as cp
 
@@ -135,11 +135,11 @@ class GpuClosest:
         for start in range(0, len(rows), chunk):
             r = cp.asarray(np.asarray(rows[start:start + chunk], np.int64))
             o = cp.empty(len(r))
-            c = none[0] if cells is None else cp.asarray(np.ascontiguousarray(cells[start:start + chunk], np.int64))
+            c = none[0] if keys is None else cp.asarray(np.ascontiguousarray(keys[start:start + chunk], np.int64))
             b = cp.empty((len(r), 3)) if bent else none[1]
             _launch("visible", len(r), self.tri, self.order, np.int32(self.n), self.left, self.right, self.box, p, n,
                     lift, r, np.int32(len(r)), np.int32(rays), np.int32(side), np.float32(radius), np.float32(offset),
-                    np.float32(near), np.uint32(seed), c, np.int32(cells is not None), np.int32(bent), b, o)
+                    np.float32(near), np.uint32(seed), c, np.int32(keys is not None), np.int32(bent), b, o)
             out[start:start + len(r)] = cp.asnumpy(o)
             if bent:
                 sums[start:start + len(r)] = cp.asnumpy(b)

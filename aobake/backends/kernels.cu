@@ -283,7 +283,7 @@ __device__ inline bool tri_hit(const float* v, float ox, float oy, float oz, flo
     return t > tmin && t < tmax;
 }
 
-// splitmix64's finaliser (estimators.raytrace._mix), for the rays drawn from a hash of a sample's cell.
+// splitmix64's finaliser (estimators.raytrace._mix), for the rays drawn from a hash of a sample's key.
 __device__ inline unsigned long long mix64(unsigned long long z) {
     z = z + 0x9E3779B97F4A7C15ULL;
     z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
@@ -335,23 +335,19 @@ __global__ void hidden(const float* tri, const long long* order, int n, const in
 
 // The share of ``rays`` cosine-weighted rays (stratified on a side x side grid when rays is a square,
 // jittered by a counter hash of (seed, sample, ray): deterministic) that leave p within ``radius``.
-// ``by_cell``: the jitter is instead estimators.raytrace.point_uniforms' (splitmix64 of ``cells[q]``, the
-// sample's cell on a fine grid, and ``seed``), bit for bit, so the same point gets the same rays as on the
-// CPU; ``want_bent``: ``bent[q]`` the sum of the escaping directions too.
+// ``by_key``: the jitter is instead estimators.raytrace.point_uniforms' (splitmix64 of ``seed`` and of
+// ``keys[q]``, the sample's key: estimators.raytrace.point_keys), bit for bit, so the same point gets the
+// same rays as on the CPU; ``want_bent``: ``bent[q]`` the sum of the escaping directions too.
 __global__ void visible(const float* tri, const long long* order, int n, const int* left, const int* right,
                         const float* box, const double* points, const double* normals, const double* lifts,
                         const long long* rows, int m,
                         int rays, int side, float radius, float offset, float near, unsigned int seed,
-                        const long long* cells, int by_cell, int want_bent, double* bent, double* out) {
+                        const long long* keys, int by_key, int want_bent, double* bent, double* out) {
     int q = blockIdx.x * blockDim.x + threadIdx.x;
     if (q >= m) return;
     long long i = rows[q];
     unsigned long long h = (unsigned long long)seed;
-    if (by_cell) {
-        for (int a = 0; a < 3; a++)
-            h = mix64(h ^ ((unsigned long long)cells[3 * q + a] & 0x7FFFFFFFFFFFFFFFULL)
-                      ^ ((unsigned long long)a << 61));
-    }
+    if (by_key) h = mix64(mix64(h) ^ (unsigned long long)keys[q]);
     double sx = 0.0, sy = 0.0, sz = 0.0;
     double nx = normals[3 * i], ny = normals[3 * i + 1], nz = normals[3 * i + 2];
     double hx = fabs(nx) < 0.9 ? 1.0 : 0.0, hy = fabs(nx) < 0.9 ? 0.0 : 1.0, hz = 0.0;
@@ -367,7 +363,7 @@ __global__ void visible(const float* tri, const long long* order, int n, const i
     int stack[STACK];
     for (int j = 0; j < rays; j++) {
         double r1, r2;
-        if (by_cell) {
+        if (by_key) {
             r1 = (mix64(h ^ (unsigned long long)(2 * j + 1)) >> 11) * (1.0 / 9007199254740992.0);
             r2 = (mix64(h ^ (unsigned long long)(2 * j + 2)) >> 11) * (1.0 / 9007199254740992.0);
         } else {

@@ -7,9 +7,9 @@
   each, and they get the ray tracer's answer whatever the estimator, so no rim of a part that touches or
   sinks into another reads black, and a map's seams agree with a ray-traced bake there (docs/accuracy.md,
   "Chart rims").  ``settings.hidden_rays`` stratified rays (by default 16 per texel, 64 per vertex; 64 with
-  ``--quality best``), drawn from a hash of the sample's position: deterministic, and the same at the same
-  point, so both sides of a UV seam, which read the edge's points, agree.  The ray tracer itself needs no
-  such help (``sees_hidden``).
+  ``--quality best``), drawn from a hash of the sample's key (``raytrace.point_keys``: its first twin at the
+  same point): deterministic, the same wherever the asset stands, and the same at the same point, so the
+  copies of a vertex split at a seam agree.  The ray tracer itself needs no such help (``sees_hidden``).
 - **Two-sided sheets** (``occlusion.back``): their samples get the mean of their front and back AO (the bent
   normal and thickness are the front's).
 - **The maps beside AO** (``--maps``): bent normals come from the estimator where it is directional (the
@@ -31,12 +31,11 @@ from aobake.analysis.hidden import hidden_samples
 from aobake.estimators.base import AoResult, Estimator, wants
 from aobake.estimators.cones import cone_ao
 from aobake.estimators.thickness import bake_thickness
-from aobake.estimators.raytrace import lift_directions, raytrace_ao
+from aobake.estimators.raytrace import lift_directions, point_keys, raytrace_ao
 from aobake.geometry.taps import tap_heights
 
 TEXEL_HIDDEN_RAYS = 16   # --hidden-rays auto on a texture bake (the truck's 2048^2 map: 147k hidden texels)
 VERTEX_HIDDEN_RAYS = 64  # and on vertices: few, and each one shown (the truck's cones 0.042 -> 0.039 from 16)
-POINT_STEP = 1e-6  # the grid (in R) whose cells seed the hidden samples' rays: one point, one answer
 SCREEN = 0.95     # samples reading more than this share of the first read's height there are not hidden
 
 
@@ -82,7 +81,7 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
     bent = wants(settings, "bent-normal")
     hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples, rows),
-                           POINT_STEP * radius, bent)
+                           point_keys(samples.points[rows], rows), bent)
     traced = hidden.ao
     if bent:
         bents = result.bent.copy()
@@ -113,12 +112,12 @@ class EmbreeRays:
         o = self.occlusion
         return hidden_samples(o.rays, o.vertices, o.occluders, points, normals, candidates, radius, first)
 
-    def traced(self, points, normals, radius: float, rays: int, lift, step: float, bent: bool) -> AoResult:
-        """Ray-traced AO (and bent normals) at ``points``, each sample's rays drawn from a hash of its cell on a
-        grid of ``step`` (``raytrace_ao``'s ``by_point``)."""
+    def traced(self, points, normals, radius: float, rays: int, lift, keys, bent: bool) -> AoResult:
+        """Ray-traced AO (and bent normals) at ``points``, each sample's rays drawn from a hash of its key
+        (``raytrace.point_keys``)."""
         o = self.occlusion
         return raytrace_ao(o.vertices, o.occluders, points, normals, radius, rays, built=o.rays, lift=lift,
-                           by_point=step, bent=bent)
+                           keys=keys, bent=bent)
 
 
 def ao_alone(settings):
@@ -136,7 +135,7 @@ def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) ->
     if occlusion.field is None:
         traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                              settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                             bent=True)
+                             keys=point_keys(samples.points), bent=True)
         return dataclasses.replace(result, bent=traced.bent)
     cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
                     cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)
