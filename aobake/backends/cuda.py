@@ -10,7 +10,7 @@ normals with calcAO and the ray tracer, thickness, the cones' fit to rays), whic
 the winding-number signs run on the GPU (``GpuWinding``; libigl's on the CPU with ``CudaBackend.winding``
 None).  Without the hidden samples, results equal the CPU path's within float32 rounding of the band
 distances (fcpw's are float32 too); the estimators' arithmetic is the CPU kernels' (float64, no fused
-multiply-adds).  The hidden samples' rays are the CPU's rays (the same hash of the position), but their
+multiply-adds).  The hidden samples' rays are the CPU's rays (the same hash of the sample's key), but their
 triangle test is float32 Moller-Trumbore, not Embree's: a ray that grazes an edge may be counted otherwise
 (docs/performance.md, "Issue 44").
 """
