@@ -62,9 +62,14 @@ def test_compressed_input_decodes_as_the_reference_decoder_does(compressed, name
         # the meshopt binding (meshoptimizer 1.3) and glTF-Transform's bundled decoder round a few 8-bit
         # octahedral normals one step apart (5 of the truck's 1,856): 1/127 in a component
         np.testing.assert_allclose(a, b, rtol=0, atol=0.012 if k == 1 else 1e-6)
-    # the same arrays, so the same AO: per vertex, within one 8-bit step (they are the same bake)
-    a, b = aobake.compute_ao(packed), aobake.compute_ao(plain)
+    # the same arrays, so the same AO: per vertex, within one 8-bit step (they are the same bake) where the
+    # field answers; a hidden sample's rays turn with its normal, which the meshopt decoders may round one
+    # octahedral step apart: there, within the rays' noise
+    a, b = aobake.compute_ao(packed, hidden_rays=0), aobake.compute_ao(plain, hidden_rays=0)
     assert np.abs(a.vertex_ao - b.vertex_ao).max() <= STEP
+    a, b = aobake.compute_ao(packed), aobake.compute_ao(plain)
+    gap = np.abs(a.vertex_ao - b.vertex_ao)
+    assert (gap > STEP).mean() < 0.01 and gap.mean() < STEP / 4
 
 
 def test_compressed_duck_bakes_as_its_source(tmp_path):

@@ -198,8 +198,8 @@ def _earlier_atlases(scene: Scene, settings: BakeSettings, size: int) -> dict:
         members = groups.get(material, [])
         if not members or min(scene.parts[i].texcoords for i in members) <= k:
             continue
-        found, _ = check_uv_set(scene, members, k, size)
-        if all(np.isfinite(layout.uv).all() for layout in found.values()):
+        found, _, tiles = check_uv_set(scene, members, k, size)
+        if not tiles and all(np.isfinite(layout.uv).all() for layout in found.values()):
             out[material] = (texture, k, found)
     return out
 
