@@ -183,7 +183,7 @@ def test_gpu_hidden_samples_agree_with_embree(changes):
     assert len(both) > 100 and len(both) > 0.9 * max(len(found["cpu"]), len(found["gpu"]))
     lift = lift_directions(samples)[both]
     rays = 16 if settings.texture else 64
-    keys = point_keys(samples.points[both], both)
+    keys = point_keys(samples.points[both], occlusion.vertices)
     ao = [t.traced(samples.points[both], samples.normals[both], radius, rays, lift, keys, True)
           for t in (cpu, gpu_rays)]
     assert np.abs(ao[0].ao - ao[1].ao).mean() < 0.03 and abs(ao[0].ao.mean() - ao[1].ao.mean()) < 0.02

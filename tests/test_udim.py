@@ -57,10 +57,7 @@ def test_a_udim_bake_matches_the_untiled_bake(bottle):
     assert ((count > 0) == a.covered).all()  # the tiles together cover what the untiled image does
     assert (count > 1).sum() < 0.01 * a.covered.sum()
     diff = np.concatenate([np.abs(values - a.values)[covered & (count == 1)] for _, values, covered in tiles])
-    # (the samples no field can see draw their rays from each sample's key, its first twin's place among the
-    # samples (issue 42), which the strip's order of texels changes: those texels, 0.6% of them, agree within
-    # the rays' noise only; with the rays hashed from a position, as before, all but 1 in 10,000 agreed)
-    assert (diff > STEP + 1e-6).mean() <= 0.01 and diff.mean() <= STEP / 4
+    assert (diff > STEP + 1e-6).mean() <= 1e-4 and diff.max() <= 3 * STEP
     means = []
     for udim, values, covered in tiles:  # padded tile by tile: beyond the padding, each tile holds its own mean
         found, counts = np.unique(values[~covered], return_counts=True)
@@ -175,5 +172,4 @@ def test_seams_across_tiles_read_as_a_single_images_do(bottle):
         gaps.append(np.abs(reads[:, 0] - reads[:, 1])[seams.smooth])
     (untiled, tiled) = gaps
     assert len(tiled) >= len(untiled) > 100
-    # (the worst point: +2 steps, the hidden samples' rays drawn anew in the strip's order of texels: above)
-    assert np.percentile(tiled, 99) <= np.percentile(untiled, 99) + STEP and tiled.max() <= untiled.max() + 2 * STEP
+    assert np.percentile(tiled, 99) <= np.percentile(untiled, 99) + STEP and tiled.max() <= untiled.max() + STEP

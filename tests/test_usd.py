@@ -195,23 +195,21 @@ def test_instanceable_prims_and_point_instancers_are_expanded(tmp_path):
 
 
 def test_the_same_ao_whether_the_truck_arrives_as_gltf_or_as_usd(tmp_path, assets_dir):
-    """Per corner: the field's answer within one 8-bit step everywhere; with the samples no field can see ray
-    traced (the default), those draw their rays from each sample's key (its first twin's place among the
-    samples: ``raytrace.point_keys``), which USD's welding of corners reorders, so they agree within the
-    rays' noise (as FBX's do: tests/test_fbx.py)."""
+    """Per corner, within one 8-bit step, the field's answer and the hidden samples' rays alike: their rays
+    are drawn from each sample's place in the asset's frame (``raytrace.point_keys``), which USD's welding
+    of corners into other vertices does not change."""
     glb = asset("CesiumMilkTruck.glb")
     reference = load_scene(glb)
-    field = DEFAULTS.replace(hidden_rays=0)
-    expected = {s: compute_ao(reference, s).vertex_ao[reference.faces] for s in (field, DEFAULTS)}
+    expected = {s: compute_ao(reference, s).vertex_ao[reference.faces] for s in (DEFAULTS.replace(hidden_rays=0),
+                                                                                  DEFAULTS)}
     for up, meters in (("Y", 1.0), ("Z", 0.01)):  # a Z-up stage in centimetres arrives the same
         usd = gltf_to_usd(glb, tmp_path / f"truck_{up}.usda", up=up, meters=meters)
         scene = load_scene(usd)
         assert len(scene.faces) == len(reference.faces)
         assert np.abs(scene.vertices[scene.faces] - reference.vertices[reference.faces]).max() < 1e-9
-        got = compute_ao(scene, field).vertex_ao[scene.faces]
-        assert np.abs(got - expected[field]).max() < 1 / 255, up
-        gap = np.abs(compute_ao(scene, DEFAULTS).vertex_ao[scene.faces] - expected[DEFAULTS])
-        assert np.median(gap) < 1 / 255 and gap.mean() < 0.01, up
+        for settings, ao in expected.items():
+            got = compute_ao(scene, settings).vertex_ao[scene.faces]
+            assert np.abs(got - ao).max() < 1 / 255, (up, settings.hidden_rays)
 
 
 def test_a_texture_bake_on_its_own_uvs_matches_the_gltfs(tmp_path, assets_dir):

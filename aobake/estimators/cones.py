@@ -68,7 +68,7 @@ class Cones:
                 return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points[rows],
                                    samples.normals[rows], radius, settings.fit_rays, seed=FIT_SEED,
                                    built=occlusion.rays, lift=lift[rows],
-                                   keys=point_keys(samples.points[rows], rows)).ao
+                                   keys=point_keys(samples.points[rows], occlusion.vertices)).ao
             fit = fit_to_rays(ao, np.flatnonzero(samples.active), trace, settings.fit_rays)
             ao[samples.active] = fit(ao[samples.active])
             fits = (fit.describe(),)

@@ -43,7 +43,8 @@ class RayTraced:
     def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                            settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                           keys=point_keys(samples.points), bent=wants(settings, "bent-normal"))
+                           keys=point_keys(samples.points, occlusion.vertices),
+                           bent=wants(settings, "bent-normal"))
 
 
 def lift_directions(samples, rows: np.ndarray | None = None) -> np.ndarray:
@@ -119,23 +120,31 @@ def raytrace_ao(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, nor
     return AoResult(ao=ao, evaluations=int(len(on) * rays), stopped=0, bent=bents)
 
 
-def point_keys(points: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
-    """(N,) int64: the key each sample's rays are drawn from (``point_uniforms``): the id (``ids``, default
-    the row) of the first row at the same position, exactly.  Samples at one point share a key, so the
-    copies of a vertex split at a seam or between parts get the same rays; and a key is a function of the
-    asset, the order of its samples, not of where it stands: moving, scaling or turning the whole input
-    keeps equal positions equal and others apart.  A cell of a grid in world units did not: the teapot moved
-    by 1e6 drew other rays for its hidden vertices (128 of its 161 changed, by up to 24 8-bit steps); and a
-    grid anchored at the bounds and scaled with the radius still moves a point to another cell wherever
-    rounding at the input's own resolution carries it across a cell's face (at 1e-6 R, 10 of the teapot's
-    hidden vertices scaled by 1e-3 and moved by 1e6)."""
-    ids = np.arange(len(points), dtype=np.int64) if ids is None else np.asarray(ids, np.int64)
+KEY_CELLS = 1 << 12  # a key's cell: the occluders' bounding-box diagonal over this (``point_keys``)
+
+
+def point_keys(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(N,) int64: the key each sample's rays are drawn from (``point_uniforms``): its cell, of a side of
+    1/4096 of the bounding-box diagonal of the occluders' ``vertices``, counted from their least corner.  So
+    a key is a function of the surface point in the asset's own frame: the copies of a vertex split at a
+    seam or between parts share it, and so do the same points whatever their samples' order (a USD mesh's
+    welded corners, a decoder's reordered vertices, a UDIM strip's texels); moving or scaling the whole input
+    moves the frame with it.  A cell of a grid in world units did not (the teapot moved by 1e6 drew other
+    rays for 128 of its 161 hidden vertices, by up to 24 8-bit steps); the sample's first twin's place among
+    the samples did, but not across orders (the truck's 1,002 hidden vertices as USD: up to 32 steps).  The
+    cell is large against the rounding at the input's own resolution, so rounding carries a point into
+    another cell once in about 10^5 at 1e-3 of the size and 1e6 away (a cell of 1e-6 R: 10 of the teapot's
+    161); samples closer than a cell share their rays, as neighbouring texels of one surface may."""
+    points = np.asarray(points, np.float64)
     if not len(points):
-        return ids
-    group = groups_of_equal_rows(np.asarray(points))
-    first = np.full(int(group.max()) + 1, np.iinfo(np.int64).max)
-    np.minimum.at(first, group, ids)
-    return first[group]
+        return np.zeros(0, np.int64)
+    v = np.asarray(vertices, np.float64)
+    lo = v.min(axis=0) if len(v) else np.zeros(3)
+    size = float(np.linalg.norm(v.max(axis=0) - lo)) if len(v) else 1.0
+    with np.errstate(invalid="ignore", over="ignore"):
+        cell = np.floor((points - lo) * (KEY_CELLS / max(size, 1e-300)))
+    cell = np.clip(np.nan_to_num(cell, nan=0.0), -(1 << 19), (1 << 19) - 1).astype(np.int64) + (1 << 19)
+    return (cell[:, 0] << 40) | (cell[:, 1] << 20) | cell[:, 2]
 
 
 def point_uniforms(keys: np.ndarray, rays: int, seed: int = 0):

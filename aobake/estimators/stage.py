@@ -81,7 +81,7 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
     bent = wants(settings, "bent-normal")
     hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples, rows),
-                           point_keys(samples.points[rows], rows), bent)
+                           point_keys(samples.points[rows], occlusion.vertices), bent)
     traced = hidden.ao
     if bent:
         bents = result.bent.copy()
@@ -135,7 +135,7 @@ def _with_bent(result: AoResult, occlusion, samples, radius: float, settings) ->
     if occlusion.field is None:
         traced = raytrace_ao(occlusion.vertices, occlusion.occluders, samples.points, samples.normals, radius,
                              settings.rays, samples.active, built=occlusion.rays, lift=lift_directions(samples),
-                             keys=point_keys(samples.points), bent=True)
+                             keys=point_keys(samples.points, occlusion.vertices), bent=True)
         return dataclasses.replace(result, bent=traced.bent)
     cones = cone_ao(_cone_field(occlusion, samples, radius, settings), samples.points, samples.normals, radius,
                     cones=settings.cones, steps=settings.cone_steps, active=samples.active, bent=True)

@@ -15,7 +15,7 @@ distance``, by default the AO radius).  thickness = mean(min(t, D)) / D in [0, 1
   mean is 4r/3 (with D >= 2r); a slab of thickness t: t / cos(theta), clamped to D (tests/test_maps.py).
 
 The rays start just inside the surface (``OFFSET`` of D), and are drawn from a hash of the sample's key
-(``raytrace.point_keys``: its first twin at the same point): the copies of a vertex split at a seam get the
+(``raytrace.point_keys``: its cell in the asset's frame): the copies of a vertex split at a seam get the
 same value, and the asset the same rays wherever it stands.
 By default 16 stratified rays a texel and 64 a vertex (``THICKNESS_RAYS``); ``--method raytrace``'s
 ``--rays`` with that method (the reference).
@@ -62,7 +62,7 @@ def bake_thickness(occlusion, samples, normals: np.ndarray, radius: float, setti
     if len(hidden):
         out[hidden] = raytrace_thickness(occlusion.vertices, occlusion.occluders, samples.points[hidden],
                                          normals[hidden], distance, rays, built=occlusion.rays,
-                                         keys=point_keys(samples.points[hidden], hidden))
+                                         keys=point_keys(samples.points[hidden], occlusion.vertices))
     return out
 
 
@@ -104,7 +104,7 @@ def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     faces): the mean first-hit distance over ``rays`` cosine-distributed rays about -normal, each clamped to
     ``distance``, over ``distance``; rays that meet nothing at all count 0 (an opening).  Inactive samples
     get 0.  ``built``: the triangles' ``embree_scene`` if the caller has it; ``keys``: what each sample's
-    rays are drawn from (``raytrace.point_keys``; default the points' own)."""
+    rays are drawn from (``raytrace.point_keys``; default the points' own, in the frame of ``vertices``)."""
     scene, center = built if built is not None else embree_scene(vertices, faces)
     out = np.zeros(len(points))
     on = np.flatnonzero(np.ones(len(points), bool) if active is None else active)
@@ -112,7 +112,7 @@ def raytrace_thickness(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         return out
     if keys is None:
         keys = np.zeros(len(points), np.int64)
-        keys[on] = point_keys(points[on], on)
+        keys[on] = point_keys(points[on], vertices)
     chunk = max(1, CHUNK_RAYS // rays)
     for start in range(0, len(on), chunk):
         idx = on[start:start + chunk]
