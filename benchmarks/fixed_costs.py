@@ -81,7 +81,8 @@ def main() -> None:
                 runs.append((seconds, json.loads(report.read_text())["timings"]))
             whole = median(r[0] for r in runs)
             stages = {k: median(r[1].get(k, 0.0) for r in runs) for k in runs[0][1]}
-            rest = whole - sum(stages.values())
+            inside = stages.pop("total", sum(stages.values()))  # (the report's own sum of the stages)
+            rest = whole - inside
             record["workloads"][label] = {"wall_s": whole, "stages": stages, "outside_stages_s": rest}
             parts = ", ".join(f"{k} {v:.2f}" for k, v in stages.items() if v >= 0.005)
             print(f"{label:<24} {whole:6.2f} s | {parts} | outside the stages {rest:.2f} s", flush=True)
