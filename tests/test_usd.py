@@ -461,3 +461,16 @@ def test_without_usd_core_the_error_says_what_to_install(tmp_path, monkeypatch):
     monkeypatch.setattr(usd, "pxr_modules", lambda: None)
     with pytest.raises(LoadError, match=r"pip install 'aobake\[usd\]'"):
         load_scene(path)
+
+
+def test_an_output_named_as_a_layer_the_input_reads_is_refused(tmp_path):
+    """The layer a stage references is an input of the bake too: writing over it is refused, nothing written."""
+    _mesh_layer(tmp_path / "part.usda")
+    stage = new_stage(tmp_path / "scene.usda")
+    stage.GetPrimAtPath("/world").GetReferences().AddReference("./part.usda")
+    stage.GetRootLayer().Save()
+    before = (tmp_path / "part.usda").read_bytes()
+    with pytest.raises(OutputError, match="overwrite an input file"):
+        bake(tmp_path / "scene.usda", tmp_path / "part.usda", SMALL)
+    assert (tmp_path / "part.usda").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["part.usda", "scene.usda"]

@@ -36,7 +36,7 @@ from aobake.core.errors import OutputError
 from aobake.core.settings import BakeSettings
 from aobake.io.files import Written, commit_files
 from aobake.io.scene import Scene
-from aobake.io.usd import UsdMesh, open_stage
+from aobake.io.usd import UsdMesh
 from aobake.output.usd_texture import mesh_parts, texture_files, usd_array
 
 STAGE_METADATA = ("defaultPrim", "upAxis", "metersPerUnit", "kilogramsPerUnit", "startTimeCode", "endTimeCode",
@@ -68,6 +68,8 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
         layer.comment = f"aobake: ambient occlusion baked over {source.path.name} (sublayered, unchanged)"
         layer.subLayerPaths.append(str(source.path.resolve()))
         stage = Usd.Stage.Open(layer, Usd.Stage.LoadAll)
+        read = [Path(used.realPath) for used in stage.GetUsedLayers()  # what the bake read: never overwritten
+                if used.realPath and Path(used.realPath).parent != tmp]
         stage.SetEditTarget(layer)
         _pin_variants(stage, source, changes)
         _uninstance(stage, source, changes)
@@ -98,14 +100,8 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
             changes.append(f"packaged with its images and every layer it reaches into {output.name}")
         else:
             files[output] = work.read_bytes()
-    protected = [scene.source, *used_files(source.path)]
+    protected = [scene.source, *read]
     return commit_files(files, tuple(changes), tuple(warnings), protected)
-
-
-def used_files(path: Path) -> list[Path]:
-    """Every layer file a stage reads: never to be overwritten."""
-    stage = open_stage(path)
-    return [Path(layer.realPath) for layer in stage.GetUsedLayers() if layer.realPath]
 
 
 def _pin_variants(stage, source, changes) -> None:
