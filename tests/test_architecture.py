@@ -27,10 +27,7 @@ LAYERS = [
 ]
 
 # Modules allowed past MAX_LINES, each with the sentence that defends it.
-LONG_MODULES = {
-    "aobake.tools.cli": "the click app: every command's options, help text and flag rules, which read best "
-                        "together (what the commands print is tools/console.py's)",
-}
+LONG_MODULES: dict[str, str] = {}  # none now: the command line's options live in tools/bake_options.py
 MAX_LINES = 400
 
 
