@@ -75,6 +75,21 @@ def test_multiply_on_the_maps_own_uvs_writes_r_of_a_copy(tmp_path):
     assert not errors_of(validate(tmp_path / "m.glb")[0])
 
 
+def test_the_maps_own_texels_are_taken_as_the_bilinear_read_there_gives(tmp_path, monkeypatch):
+    """On the artist's own UV set at its size, ``multiply`` takes each texel as it is (``own_texels``):
+    the same bytes as reading it through the artist's interpolated UVs, on a map of noise (every texel its
+    own value, so a read one texel off would show)."""
+    from aobake.output import existing
+
+    artist = np.random.default_rng(7).integers(0, 256, (SIZE, SIZE, 3)).astype(np.uint8)
+    src = corner(tmp_path, artist, strength=0.7)
+    _, _, taken = baked(src, tmp_path / "own.glb")
+    monkeypatch.setattr(existing, "own_texels", lambda *args: False)
+    _, _, read = baked(src, tmp_path / "read.glb")
+    assert (taken[:, :, 1:] == artist[:, :, 1:]).all()
+    assert np.array_equal(taken, read)
+
+
 @pytest.mark.parametrize("strength", [1.0, 0.5])
 def test_multiply_onto_another_size_applies_the_strength(tmp_path, strength):
     src = corner(tmp_path, orm(0.2)[::2, ::2].copy(), strength=strength)  # 32^2, baked at 64^2

@@ -156,8 +156,10 @@ def _encode(data: np.ndarray, fmt, suffix: str, unassociated: bool = False) -> b
             spec.attribute("oiio:UnassociatedAlpha", 1)
         if suffix == ".png":
             # Paeth alone: half the time of libpng's adaptive filter choice, and as small (2048^2 AO: 0.13 ->
-            # 0.07 s, 257 -> 255 kB), at zlib's default level
-            spec.attribute("png:compressionLevel", 6)
+            # 0.07 s, 257 -> 255 kB), at zlib's default level for one channel; several channels (an artist's
+            # ORM copy: noise-like roughness and metalness) at level 4: the water bottle's 2048^2 ORM 0.74 ->
+            # 0.25 s, 2.44 -> 2.70 MB (an AO map alone at 4: 0.09 -> 0.06 s, 7% larger: not worth it)
+            spec.attribute("png:compressionLevel", 6 if c == 1 else 4)
             spec.attribute("png:filter", 128)
         if suffix == ".exr":
             spec.attribute("compression", "zip")

@@ -5,7 +5,9 @@ it in R); replacing it would lose that detail.  With ``multiply`` the written ma
 occlusion, as glTF defines it (1 + strength (R - 1)), times the baked AO, texel by texel:
 
 - on the baked map's layout: at every texel centre inside a triangle, the artist's UVs are interpolated
-  and their map read bilinearly (repeating, as glTF's default sampler does); texels outside every
+  and their map read bilinearly (repeating, as glTF's default sampler does; on the artist's own UV set at
+  the map's size the read is the texel itself, so it is taken as it is: 1 s less on the water bottle's
+  2048^2 map, the same bytes); texels outside every
   triangle (the chart rims and the padding) take the value of their nearest such texel, so the padding
   stays as clean as the bake's;
 - where the bake uses the artist map's own UV set at its size, the texels are the same, and the product
@@ -94,10 +96,15 @@ def _multiply(scene: Scene, plan: UvPlan, g: int, image: AoImage) -> Multiplied 
                          f"replaced by the baked AO")
             continue
         layout = plan.layouts[i]
-        corner_uv = uv[layout.vertex_map[layout.faces]]  # (F, 3, 2) the artist's UVs at our faces' corners
-        texel, bary, tri = _inside(layout.tri_uv * (width, height), width, height)
-        at = np.einsum("nk,nkc->nc", bary, corner_uv[layout.tri_face[tri]])
-        factor.reshape(-1)[texel] = bilinear(_occlusion(stored[0], info), at)
+        occlusion = _occlusion(stored[0], info)
+        if own_texels(group, info, image, occlusion):
+            texel = rasterize(layout.tri_uv * (width, height), width, height, strict=True).sample
+            factor.reshape(-1)[texel] = occlusion.reshape(-1)[texel]
+        else:
+            corner_uv = uv[layout.vertex_map[layout.faces]]  # (F, 3, 2) the artist's UVs at our faces' corners
+            texel, bary, tri = _inside(layout.tri_uv * (width, height), width, height)
+            at = np.einsum("nk,nkc->nc", bary, corner_uv[layout.tri_face[tri]])
+            factor.reshape(-1)[texel] = bilinear(occlusion, at)
         if part.material not in materials:
             materials.append(part.material)
     if not materials:
@@ -121,6 +128,12 @@ def _multiply(scene: Scene, plan: UvPlan, g: int, image: AoImage) -> Multiplied 
         said.append(f"material {m}{f' {name!r}' if name else ''}: its own occlusion map multiplied by the baked "
                     f"AO, {how}; --existing-occlusion replace writes the baked AO alone")
     return Multiplied(values, tuple(materials), orm, tuple(notes), tuple(said))
+
+
+def own_texels(group, info, image: AoImage, occlusion: np.ndarray) -> bool:
+    """Whether the baked image's texels are the artist map's own (its UV set, its size, no UDIM strip): a
+    texel centre's UV is then its own, and a LINEAR read there is the texel itself."""
+    return group.texcoord == (info.texCoord or 0) and not image.tiles and occlusion.shape == image.values.shape
 
 
 def _stored(scene: Scene, texture: int):
