@@ -1,0 +1,121 @@
+"""Issue 40's aims, each against its peer in the same run, whole ``aobake bake`` processes:
+
+    python benchmarks/fixed_cost_aims.py --baseline /path/to/checkout-of-03975b0 [--runs 5] [--blender-runs 1]
+        [--json benchmarks/results/fixed_cost_aims.json]
+
+1. **A game prop's 2048^2 map on its own UVs** (the water bottle: its own ORM multiplied in, a label over
+   its body) against Blender's Cycles AO bake of the very layout aobake baked, 64 samples, AO distance =
+   aobake's radius (``perf.blender``); aim: 50x.
+2. **The Cesium Milk Truck at 2048^2** (a generated layout) against ``--baseline``, the code the issue was
+   filed at, runs alternating (A, B, A, B ...), so both meet the same load; aim: at most half its time.
+3. **Vertex bakes** of a scan (stanford-bunny, 35k vertices), a CAD part (fandisk) and a game scene (the
+   Kenney building) against Embree with 64 cosine rays per vertex at the same radius (``perf.embree``: a
+   process that loads the mesh as aobake does and traces the rays), alternating; aim: 1.2x faster.
+
+Medians of ``--runs``.  The kernels must be compiled in both checkouts (a first run of each does it);
+the machine should be otherwise idle (the figures are whole processes on all its cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT))
+
+from perf import blender, embree  # noqa: E402
+from aobake.tools.study import machine  # noqa: E402
+
+ASSETS = ROOT.parent / "shared" / "assets"
+PROP = ("water bottle 2048^2, own UVs", "WaterBottle/PF_WaterBottle_MR.gltf", 2048)
+TRUCK = ("Cesium Milk Truck 2048^2, generated layout", "CesiumMilkTruck.glb", 2048)
+VERTEX = [("scan: stanford-bunny, 35k vertices", "stanford-bunny.obj"),
+          ("CAD part: fandisk, 6.5k vertices", "fandisk.obj"),
+          ("game scene: Kenney building, 1.3k vertices", "kenney-city/building-small-c.glb")]
+
+
+def bake_cmd(path: Path, out: Path, size: int | None, report: Path) -> list[str]:
+    return [sys.executable, "-m", "aobake", "bake", str(path), str(out), *(["--texture", str(size)] if size else []),
+            "--report", str(report), "-q"]
+
+
+def ours(cmd: list[str], src: Path = ROOT) -> float:
+    """Wall seconds of one ``aobake`` process of checkout ``src`` (run in it, on its PYTHONPATH)."""
+    start = time.perf_counter()
+    subprocess.run(cmd, cwd=src, env=dict(os.environ, PYTHONPATH=str(src)), check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def alternating(a, b, runs: int) -> tuple[list[float], list[float]]:
+    """``runs`` walls of ``a()`` and of ``b()``, taken in turn."""
+    first, second = [], []
+    for _ in range(runs):
+        first.append(a())
+        second.append(b())
+    return first, second
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--baseline", type=Path, required=True, help="a checkout of the code to halve (03975b0)")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--blender-runs", type=int, default=1)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    median = statistics.median
+    record = {"date": time.strftime("%Y-%m-%d"), "machine": machine(), "runs": args.runs,
+              "baseline": str(args.baseline), "aims": {}}
+    with tempfile.TemporaryDirectory(prefix="aobake-aims-") as tmp:
+        tmp = Path(tmp)
+        report = tmp / "report.json"
+
+        label, name, size = PROP
+        out = tmp / "prop.gltf"
+        walls = [ours(bake_cmd(ASSETS / name, out, size, report)) for _ in range(args.runs)]
+        radius = json.loads(report.read_text())["radius"]
+        peers = [blender(out, size, radius) for _ in range(args.blender_runs)]
+        if peers[0] is None:
+            print("Blender is not on PATH: the prop's aim is not measured")
+        else:
+            peer = median(p["wall"] for p in peers)
+            record["aims"]["prop"] = {"label": label, "aobake_s": median(walls), "walls": walls,
+                                      "blender_s": peer, "blender": peers[0]["blender"],
+                                      "ratio": peer / median(walls), "aim": 50.0}
+            print(f"{label}: aobake {median(walls):.2f} s, Blender Cycles 64 spp {peer:.1f} s: "
+                  f"{peer / median(walls):.1f}x (aim 50x)", flush=True)
+
+        label, name, size = TRUCK
+        new, old = alternating(lambda: ours(bake_cmd(ASSETS / name, tmp / "t.glb", size, report)),
+                               lambda: ours(bake_cmd(ASSETS / name, tmp / "b.glb", size, tmp / "b.json"),
+                                            args.baseline), args.runs)
+        record["aims"]["truck"] = {"label": label, "aobake_s": median(new), "walls": new,
+                                   "baseline_s": median(old), "baseline_walls": old,
+                                   "share": median(new) / median(old), "aim": 0.5}
+        print(f"{label}: {median(new):.2f} s against the baseline's {median(old):.2f} s: "
+              f"{median(new) / median(old):.2f} of it (aim 0.5)", flush=True)
+
+        record["aims"]["vertex"] = []
+        for label, name in VERTEX:
+            path = ASSETS / name
+            new, peer = alternating(lambda: ours(bake_cmd(path, tmp / "v.glb", None, report)),
+                                    lambda: embree(path, 0, 64)["wall"], args.runs)
+            row = {"label": label, "aobake_s": median(new), "walls": new, "embree_s": median(peer),
+                   "embree_walls": peer, "ratio": median(peer) / median(new), "aim": 1.2}
+            record["aims"]["vertex"].append(row)
+            print(f"{label}: aobake {median(new):.2f} s, Embree 64 rays {median(peer):.2f} s: "
+                  f"{row['ratio']:.2f}x (aim 1.2x)", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(record, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
