@@ -21,7 +21,7 @@ from pathlib import Path
 
 from aobake.backends import backend
 from aobake.baked import Baked, Computed
-from aobake.core import jit, registry
+from aobake.core import registry
 from aobake.core.ahead import Ahead
 from aobake.core.settings import BakeSettings, bake_settings, check_high_to_low, variant_choices
 from aobake.estimators.base import wants
@@ -66,8 +66,8 @@ def bake(input_path: str | Path, output_path: str | Path, settings: BakeSettings
     clock = Clock(progress)
     with clock("load"):
         scene = load_scene(input_path, variant_choices(settings))
-        # (the layout planned in a forked child while the high-poly source loads and numba starts: core.ahead)
-        uvs = Ahead(plan_uvs, scene, settings) if settings.texture else None
+        # (the low-poly layout unwrapped in a forked child while the high-poly source loads: core.ahead)
+        uvs = Ahead(plan_uvs, scene, settings) if high and settings.texture else None
         source, cage_scene = load_sources(scene, high, cage)
     baked = _compute(scene, settings, clock, source, cage_scene, output_path, uvs)
     with clock("write"):
@@ -96,8 +96,6 @@ def _compute(scene: Scene, settings: BakeSettings, clock: Clock, high: HighSourc
     plan = texels = projection = groups = surface = None
     if settings.texture:
         with clock("uv"):
-            if uvs is not None and uvs.forked:
-                jit.start()  # (numba's own setup, which every texture bake pays, beside the child's work)
             plan = uvs.result() if uvs is not None else plan_uvs(scene, settings)
             if output is not None:  # what the write stage could not do is refused now
                 check_plan(scene, plan, settings, output)

@@ -62,32 +62,28 @@ def test_where_forking_is_not_allowed_the_work_runs_at_result(monkeypatch):
     assert job.result()[0] == os.getpid()
 
 
-@pytest.mark.parametrize("pair", [True, False], ids=["high-to-low", "self-bake"])
-def test_a_command_line_texture_bake_planned_ahead_writes_the_in_process_bake(tmp_path, pair):
-    """The command line forks the layout's planning (its process allows it) while the high-poly source
-    loads, or, baking itself, while numba starts: the AO image equals compute_ao's."""
+def test_a_command_line_pair_bake_unwrapped_ahead_writes_the_in_process_bake(tmp_path):
+    """The command line forks the unwrap (its process allows it): the AO image equals compute_ao's."""
     import trimesh
 
     from conftest import read_image
     from aobake.pipeline import compute_ao
 
-    trimesh.creation.icosphere(4).export(tmp_path / "high.ply")
+    high = trimesh.creation.icosphere(4)
+    high.export(tmp_path / "high.ply")
     trimesh.creation.icosphere(1).export(tmp_path / "low.ply")
     out, report = tmp_path / "ao.png", tmp_path / "r.json"
-    high = ["--high", str(tmp_path / "high.ply")] if pair else []
-    args = ["bake", str(tmp_path / "low.ply"), str(out), *high, "--texture", "64", "--uv", "generate", "--report",
-            str(report), "-q"]
-    code = ("import aobake.core.ahead as a, aobake.core.jit as j, aobake.tools.cli as c; made = []\n"
-            "real = a.Ahead.__init__\n"
+    code = ("import aobake.core.ahead as a, aobake.tools.cli as c; made = []; real = a.Ahead.__init__\n"
             "def spy(self, *args): real(self, *args); made.append(self.forked)\n"
             "a.Ahead.__init__ = spy\n"
-            f"try:\n    c.main({args!r}, standalone_mode=False)\n"
-            "finally:\n    print('forked', made, 'numba', j.started())\n")
+            "import atexit, sys\n"
+            f"try:\n    c.main({[ 'bake', str(tmp_path / 'low.ply'), str(out), '--high', str(tmp_path / 'high.ply'), '--texture', '64', '--uv', 'generate', '--report', str(report), '-q']!r}, standalone_mode=False)\n"
+            "finally:\n    print('forked', made)\n")
     run = subprocess.run([sys.executable, "-c", "from aobake.core.budget import tune_command_line; tune_command_line()\n" + code],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
-    assert "forked [True] numba True" in run.stdout
-    baked = compute_ao(tmp_path / "low.ply", high=tmp_path / "high.ply" if pair else None, texture=64, uv="generate")
+    assert "forked [True]" in run.stdout
+    baked = compute_ao(tmp_path / "low.ply", high=tmp_path / "high.ply", texture=64, uv="generate")
     image = read_image(out)
     assert json.loads(report.read_text())["counts"]["samples"] > 0
     pixels = (image[..., 0] if image.ndim == 3 else image).astype(np.float64)

@@ -3,9 +3,7 @@
 A high-to-low texture bake unwraps its low-poly mesh (xatlas: 0.9 s on the 1.6M scan's 5,000-triangle
 low-poly mesh) and loads its high-poly source (1.4 s); both hold the GIL, so threads would take turns.  A
 forked child unwraps while the parent loads, on the other core, and sends back the result (a pickle
-through a pipe): the 1.6M pair's uv stage 0.9 -> 0 s.  Every texture bake plans its layout so (the checks
-of its UV sets, xatlas), while the parent starts numba (``jit.start``: 0.5 s of its own setup, which the
-child's first kernel pays too, beside it).
+through a pipe): the 1.6M pair's uv stage 0.9 -> 0 s.
 
 Only the command line's own process forks (``allow``, from ``budget.tune_command_line``: a library
 caller's process is never forked), where ``os.fork`` exists, no other Python thread runs and numba's

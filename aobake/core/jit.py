@@ -95,18 +95,3 @@ def row_bands(rows: int, stride: int, end: int | None = None):
     bounds = np.unique(np.linspace(0, rows, count + 1).round().astype(np.int64)) * stride
     bounds[-1] = rows * stride if end is None else end
     return bounds
-
-
-def start() -> None:
-    """Start numba now: its import and the first kernel made (about 0.5 s of its own setup, whichever kernel
-    comes first), where this process has nothing else to do (``pipeline``: while a forked child plans the
-    layout).  Every kernel after it loads from the cache in about 10 ms."""
-    if not _started:
-        import numpy as np
-
-        _first(np.zeros(1))
-
-
-@njit()
-def _first(x):
-    return x.shape[0]

@@ -44,10 +44,8 @@ def _scene(folder: Path) -> tuple[Path, Path, Path]:
 def warm(verbose: bool = True) -> float:
     """Run the warm-up bakes (nothing is kept); returns the seconds they took."""
     from aobake import bake
-    from aobake.core import jit
 
     started = time.perf_counter()
-    jit.start()  # (the command line's texture bakes start numba through its first kernel)
     with tempfile.TemporaryDirectory(prefix="aobake-warm-") as tmp:
         tmp = Path(tmp)
         scene, low, high = _scene(tmp)
