@@ -15,7 +15,8 @@ radius, in the same run:
 - Blender's Cycles AO bake (``blender`` on PATH, Debian's package) at 64 samples, on the very UV layout
   aobake baked (``benchmarks/blender_bake.py``), AO distance = aobake's radius.
 
-Writes the JSON record (``--json``), docs/performance.md and its log-log plot (``--doc``).
+Writes the JSON record (``--json``), its own block of docs/performance.md (the sections written by hand
+around it are kept) and its log-log plot (``--doc``).
 """
 
 from __future__ import annotations
@@ -240,9 +241,14 @@ def plot(record: dict, path: Path) -> None:
     fig.savefig(path, dpi=90)
 
 
+DOC_BEGIN = "<!-- benchmarks/perf.py --doc writes from here to its end mark; the sections after it are written by hand -->"
+DOC_END = "<!-- end of benchmarks/perf.py --doc -->"
+
+
 def write_doc(record: dict, path: Path) -> None:
-    lines = ["# Performance", "",
-             f"Regenerate: `{record['command']}` ({record['machine']}; {record['date']}). Whole processes, "
+    """The suite's own block of ``path`` (between ``DOC_BEGIN`` and ``DOC_END``) rewritten from ``record``;
+    what the document holds around it (the sections written by hand) is kept as it is."""
+    lines = [f"Regenerate: `{record['command']}` ({record['machine']}; {record['date']}). Whole processes, "
              f"median of {record['runs']} runs, default quality; the peers ran on the same mesh, samples and "
              f"radius in the same run. JSON: `{record['json']}`.", "",
              "## Targets (issue 6)", "",
@@ -295,7 +301,12 @@ def write_doc(record: dict, path: Path) -> None:
             lines.append(f"| {r['size']}^2 | {r['samples']:,} | {r['wall']:.2f} | "
                          f"{r['stages'].get('samples', 0):.2f} | {r['stages'].get('sdf', 0):.2f} | "
                          f"{r['peak_mib']:.0f} |")
-    path.write_text("\n".join(lines) + "\n")
+    block = "\n".join([DOC_BEGIN, *lines, DOC_END])
+    text = path.read_text() if path.exists() else f"# Performance\n\n{DOC_BEGIN}\n{DOC_END}\n"
+    if DOC_BEGIN not in text or DOC_END not in text:
+        raise SystemExit(f"{path}: no {DOC_BEGIN!r} ... {DOC_END!r} block to rewrite; the document is left as it is")
+    before, after = text.split(DOC_BEGIN, 1)[0], text.split(DOC_END, 1)[1]
+    path.write_text(before + block + after)
 
 
 ASSETS = ROOT.parent / "shared" / "assets"
