@@ -64,3 +64,25 @@ def test_tiny_scenes(faces):
     face, *_ = _cast(scene, center, np.array([[0.2, 0.2, 1.0]]), np.array([[0.0, 0, -1]]))
     rays._LAST.clear()
     assert face[0] == (0 if len(faces) else -1)
+
+
+@pytest.mark.parametrize("count", [16, 64, 12])  # stratified (squares) and plain random
+def test_keyed_rays_are_the_three_steps_bit_for_bit(count):
+    """``raytrace.keyed_rays`` (one compiled pass) draws the directions and origins that ``point_uniforms``,
+    ``cosine_directions`` and the repeated starts moved ``near`` along them give, to the bit."""
+    from aobake.estimators import raytrace
+
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(500, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals[:50] = [1.0, 0.0, 0.0]  # (the other frame axis)
+    keys = rng.integers(0, 1 << 60, 500)
+    starts = rng.normal(size=(500, 3)).astype(np.float32)
+    near = np.float32(3.7e-7)
+    dirs, origins = raytrace.keyed_rays(keys, 5, normals, count, starts, near)
+    uniforms = raytrace.point_uniforms(keys, count, 5)
+    expected = raytrace.cosine_directions(normals, count, None, np.float32, uniforms).reshape(-1, 3)
+    moved = np.repeat(starts, count, axis=0)
+    moved += expected * near
+    assert dirs.dtype == origins.dtype == np.float32
+    assert np.array_equal(dirs, expected) and np.array_equal(origins, moved)

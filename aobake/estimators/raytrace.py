@@ -229,32 +229,78 @@ def _cosine_kernel(normals, u1, u2, side, out):
     ``side``) in the frame (t, b, n) of normals[i] (t = n x (x or y axis), b = n x t)."""
     for i in prange(normals.shape[0]):
         nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
-        hx, hy = (1.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0)
-        tx, ty, tz = -nz * hy, nz * hx, nx * hy - ny * hx  # n x h, with h = (hx, hy, 0)
-        length = np.sqrt(tx * tx + ty * ty + tz * tz)
-        tx, ty, tz = tx / length, ty / length, tz / length
-        bx, by, bz = ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+        tx, ty, tz, bx, by, bz = _frame(nx, ny, nz)
         for k in range(u1.shape[1]):
-            a, c = u1[i, k], u2[i, k]
-            if side:
-                a = (k // side + a) / side
-                c = (k % side + c) / side
-            r, phi = np.sqrt(a), 2.0 * np.pi * c
-            x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(max(1.0 - a, 0.0))
-            out[i, k, 0] = x * tx + y * bx + z * nx
-            out[i, k, 1] = x * ty + y * by + z * ny
-            out[i, k, 2] = x * tz + y * bz + z * nz
+            out[i, k, 0], out[i, k, 1], out[i, k, 2] = _direction(u1[i, k], u2[i, k], k, side, tx, ty, tz, bx, by,
+                                                                  bz, nx, ny, nz)
+
+
+@njit(cache=True, inline="always")
+def _frame(nx, ny, nz):
+    """(t, b) of the frame (t, b, n) of unit normal n: t = n x (x or y axis), b = n x t."""
+    hx, hy = (1.0, 0.0) if abs(nx) < 0.9 else (0.0, 1.0)
+    tx, ty, tz = -nz * hy, nz * hx, nx * hy - ny * hx  # n x h, with h = (hx, hy, 0)
+    length = np.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx / length, ty / length, tz / length
+    return tx, ty, tz, ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx
+
+
+@njit(cache=True, inline="always")
+def _direction(a, c, k, side, tx, ty, tz, bx, by, bz, nx, ny, nz):
+    """The cosine-distributed direction of uniforms (a, c) (in stratum k of a side x side grid when ``side``)
+    in the frame (t, b, n)."""
+    if side:
+        a = (k // side + a) / side
+        c = (k % side + c) / side
+    r, phi = np.sqrt(a), 2.0 * np.pi * c
+    x, y, z = r * np.cos(phi), r * np.sin(phi), np.sqrt(max(1.0 - a, 0.0))
+    return x * tx + y * bx + z * nx, x * ty + y * by + z * ny, x * tz + y * bz + z * nz
+
+
+def keyed_rays(keys, seed: int, normals, rays: int, starts, near):
+    """(directions, origins), each (m * rays, 3) float32: the rays of ``_visible`` drawn from ``keys`` in one
+    compiled pass: ``point_uniforms``' hash, ``cosine_directions``' arithmetic and the origins ``near`` along
+    each from its sample's start, bit for bit those three steps' (tests/test_rays.py), without their
+    (m, rays) float64 uniforms or the repeated starts (a ray-traced 1024^2 map: 0.4 s of 3.9)."""
+    m = len(normals)
+    side = int(round(np.sqrt(rays)))
+    dirs, origins = np.empty((m * rays, 3), np.float32), np.empty((m * rays, 3), np.float32)
+    _keyed_rays(np.asarray(keys, np.int64), np.uint64(seed), np.ascontiguousarray(normals, np.float64), rays,
+                side if side * side == rays else 0, np.ascontiguousarray(starts, np.float32), np.float32(near), dirs,
+                origins)
+    return dirs, origins
+
+
+@njit(cache=True, parallel=True)
+def _keyed_rays(keys, seed, normals, rays, side, starts, near, dirs, origins):
+    unit = 1.0 / 9007199254740992.0
+    for i in prange(normals.shape[0]):
+        h = _mix(_mix(seed) ^ np.uint64(keys[i]))  # as ``_hash_uniforms``
+        nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        tx, ty, tz, bx, by, bz = _frame(nx, ny, nz)
+        for k in range(rays):
+            row = i * rays + k
+            dirs[row, 0], dirs[row, 1], dirs[row, 2] = _direction(
+                (_mix(h ^ np.uint64(2 * k + 1)) >> np.uint64(11)) * unit,
+                (_mix(h ^ np.uint64(2 * k + 2)) >> np.uint64(11)) * unit, k, side, tx, ty, tz, bx, by, bz, nx, ny, nz)
+            for axis in range(3):
+                origins[row, axis] = starts[i, axis] + dirs[row, axis] * near
 
 
 def _visible(scene, points, normals, lift, radius, rays, rng, keys=None, seed=0, bent=False):
     """(the share of each sample's ``rays`` cosine-distributed rays that escape within ``radius``, the sum
     of the escaping directions (m, 3) with ``bent``, else None); the rays drawn from ``keys`` and ``seed``
     (``point_uniforms``), else from ``rng``."""
-    uniforms = None if keys is None else point_uniforms(keys, rays, seed)
-    dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
-    del uniforms  # (two float64 per ray: gone before the rays are traced)
-    origins = np.repeat(scene.local(points + lift * (OFFSET * radius)), rays, axis=0)  # (in the scene's frame)
-    origins += dirs * np.float32(NEAR * radius / scene.unit)  # (embreex sets no near bound: the ray starts there)
+    starts = scene.local(points + lift * (OFFSET * radius))  # (in the scene's frame)
+    near = np.float32(NEAR * radius / scene.unit)  # (embreex sets no near bound: a ray starts that far along)
+    if keys is not None and use_kernel(len(points) * rays):
+        dirs, origins = keyed_rays(keys, seed, normals, rays, starts, near)
+    else:
+        uniforms = None if keys is None else point_uniforms(keys, rays, seed)
+        dirs = cosine_directions(normals, rays, rng, np.float32, uniforms).reshape(-1, 3)
+        del uniforms  # (two float64 per ray: gone before the rays are traced)
+        origins = np.repeat(starts, rays, axis=0)
+        origins += dirs * near
     blocked = np.empty(len(origins), np.bool_)
 
     def block(rows):  # the directions are drawn above, in one sequence: threads change no result
