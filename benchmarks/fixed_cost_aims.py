@@ -12,6 +12,9 @@
    Kenney building) against Embree with 64 cosine rays per vertex at the same radius (``perf.embree``: a
    process that loads the mesh as aobake does and traces the rays), alternating; aim: 1.2x faster.
 
+And, beside the aims, what a batch makes of the fixed costs (start-up, imports, numba's start): the prop
+``BATCH`` times in one ``aobake bake FOLDER -j 1``, seconds a file.
+
 Medians of ``--runs``.  The kernels must be compiled in both checkouts (a first run of each does it);
 the machine should be otherwise idle (the figures are whole processes on all its cores).
 """
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -41,6 +45,7 @@ TRUCK = ("Cesium Milk Truck 2048^2, generated layout", "CesiumMilkTruck.glb", 20
 VERTEX = [("scan: stanford-bunny, 35k vertices", "stanford-bunny.obj"),
           ("CAD part: fandisk, 6.5k vertices", "fandisk.obj"),
           ("game scene: Kenney building, 1.3k vertices", "kenney-city/building-small-c.glb")]
+BATCH = 6  # copies of the prop in the batch row
 
 
 def bake_cmd(path: Path, out: Path, size: int | None, report: Path) -> list[str]:
@@ -113,6 +118,19 @@ def main() -> None:
             record["aims"]["vertex"].append(row)
             print(f"{label}: aobake {median(new):.2f} s, Embree 64 rays {median(peer):.2f} s: "
                   f"{row['ratio']:.2f}x (aim 1.2x)", flush=True)
+        # what a batch makes of the fixed costs: the prop several times over in one `aobake bake FOLDER`
+        label, name, size = PROP
+        folder = tmp / "batch"
+        for k in range(BATCH):
+            shutil.copytree((ASSETS / name).parent, folder / f"copy{k}")
+        started = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "aobake", "bake", str(folder), "-o", str(tmp / "baked"), "--texture",
+                        str(size), "-j", "1", "-q"], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+        each = (time.perf_counter() - started) / BATCH
+        record["batch"] = {"label": f"{label}, {BATCH} copies in one `aobake bake FOLDER -j 1`", "per_file_s": each}
+        if "prop" in record["aims"]:
+            record["batch"]["blender_ratio"] = record["aims"]["prop"]["blender_s"] / each
+        print(f"{record['batch']['label']}: {each:.2f} s a file", flush=True)
     if args.json:
         args.json.write_text(json.dumps(record, indent=2) + "\n")
 
