@@ -5,7 +5,7 @@
 
 1. **A game prop's 2048^2 map on its own UVs** (the water bottle: its own ORM multiplied in, a label over
    its body) against Blender's Cycles AO bake of the very layout aobake baked, 64 samples, AO distance =
-   aobake's radius (``perf.blender``); aim: 50x.
+   aobake's radius (``perf.blender``); aim: 50x.  (And against ``--baseline``, alternating, for the change.)
 2. **The Cesium Milk Truck at 2048^2** (a generated layout) against ``--baseline``, the code the issue was
    filed at, runs alternating (A, B, A, B ...), so both meet the same load; aim: at most half its time.
 3. **Vertex bakes** of a scan (stanford-bunny, 35k vertices), a CAD part (fandisk) and a game scene (the
@@ -85,7 +85,9 @@ def main() -> None:
 
         label, name, size = PROP
         out = tmp / "prop.gltf"
-        walls = [ours(bake_cmd(ASSETS / name, out, size, report)) for _ in range(args.runs)]
+        walls, before = alternating(lambda: ours(bake_cmd(ASSETS / name, out, size, report)),
+                                    lambda: ours(bake_cmd(ASSETS / name, tmp / "pb.gltf", size, tmp / "pb.json"),
+                                                 args.baseline), args.runs)
         radius = json.loads(report.read_text())["radius"]
         peers = [blender(out, size, radius) for _ in range(args.blender_runs)]
         if peers[0] is None:
@@ -93,10 +95,10 @@ def main() -> None:
         else:
             peer = median(p["wall"] for p in peers)
             record["aims"]["prop"] = {"label": label, "aobake_s": median(walls), "walls": walls,
-                                      "blender_s": peer, "blender": peers[0]["blender"],
+                                      "baseline_s": median(before), "baseline_walls": before, "blender_s": peer, "blender": peers[0]["blender"],
                                       "ratio": peer / median(walls), "aim": 50.0}
-            print(f"{label}: aobake {median(walls):.2f} s, Blender Cycles 64 spp {peer:.1f} s: "
-                  f"{peer / median(walls):.1f}x (aim 50x)", flush=True)
+            print(f"{label}: aobake {median(walls):.2f} s (the baseline {median(before):.2f} s), Blender Cycles 64 "
+                  f"spp {peer:.1f} s: {peer / median(walls):.1f}x (aim 50x)", flush=True)
 
         label, name, size = TRUCK
         new, old = alternating(lambda: ours(bake_cmd(ASSETS / name, tmp / "t.glb", size, report)),
