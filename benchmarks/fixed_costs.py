@@ -29,6 +29,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from aobake.tools.study import machine  # noqa: E402
+
 ASSETS = ROOT.parent / "shared" / "assets"
 WORKLOADS = [("prop 2048^2, own UVs", "WaterBottle/PF_WaterBottle_MR.gltf", ["--texture", "2048"]),
              ("truck 2048^2, generated", "CesiumMilkTruck.glb", ["--texture", "2048"]),
@@ -68,7 +72,7 @@ def main() -> None:
                                         check=True).stdout) for _ in range(args.runs))
     print(f"start-up {start:.3f} s | imports {imports:.3f} s | numba's start (import + a cached kernel) "
           f"{numba:.3f} s")
-    record = {"date": time.strftime("%Y-%m-%d"), "startup_s": start, "imports_s": imports, "numba_s": numba,
+    record = {"date": time.strftime("%Y-%m-%d"), "machine": machine(), "startup_s": start, "imports_s": imports, "numba_s": numba,
               "workloads": {}}
     with tempfile.TemporaryDirectory(prefix="aobake-fixed-") as tmp:
         report = Path(tmp) / "report.json"
