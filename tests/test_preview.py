@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from aobake.pipeline import bake
-from aobake.tools.preview import SKY_COLOR, _linear_to_srgb, panels, preview, read_look, render
+from aobake.tools.preview import SKY_COLOR, linear_to_srgb, panels, preview, read_look, render
 from aobake.core.settings import DEFAULTS
 
 from conftest import GLTF_FILES, asset, read_image, write_gltf
@@ -76,7 +76,7 @@ def test_lit_panels_are_what_the_lights_give(tmp_path):
     hit = frame.hit
     assert hit.sum() > 1000
     assert np.abs(ao_panel[hit] - 1.0).max() < 1e-6  # barycentrics from Embree are float32
-    expected = _linear_to_srgb(SKY_COLOR)  # glTF's default material: white; n = up: full sky
+    expected = linear_to_srgb(SKY_COLOR)  # glTF's default material: white; n = up: full sky
     assert np.abs(sky[hit] - expected).max() < 1e-6 and np.abs(sky_ao[hit] - expected).max() < 1e-6
     assert np.all(back[hit] == 0.0)  # the back light is horizontal: a floor gets none
 

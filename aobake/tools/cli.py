@@ -35,6 +35,7 @@ def main():
       aobake bake bunny.obj bunny_ao.glb --radius 0.05 --up +z --sky
       aobake bake assets/ -o baked/ -j 2 --texture 1024
       aobake preview scene_ao.glb -o scene_ao.png
+      aobake view scene_ao.glb
       aobake info scene.glb
       aobake bench model.glb --texture 1024 --plot curve.png
     """
@@ -261,6 +262,42 @@ def preview(input, output, compare, size, views, up, map_name, as_json):
             line += (f"; vs {compare}: mean |dAO| {stats['mean_abs_difference']:.4f}, "
                      f"p99 {stats['p99_abs_difference']:.4f}")
         click.echo(line)
+
+
+@main.command()
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("--compare", type=click.Path(path_type=Path), default=None,
+              help="A second bake of the same model: side by side, split by a slider, or the |difference|.")
+@click.option("--port", type=click.IntRange(0, 65535), default=8080, show_default=True,
+              help="The port to serve on (0: any free one; a taken one: the next free one).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="The address to serve on (0.0.0.0: every interface, for another machine to look).")
+@click.option("--no-browser", is_flag=True, help="Print the URL and open no browser.")
+@click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
+              help="Up axis for the sky light and the orbit.")
+def view(file, compare, port, host, no_browser, up):
+    """Look at a baked glTF in a web viewer on this machine, until Ctrl-C.
+
+    Orbit and zoom; AO on, off and alone; the calcAO demo's sky light and back
+    light, each alone or together; bent normals and thickness where baked.
+    With --compare, two bakes side by side, split by a slider, or their
+    |difference| as a heat map.  Works offline (needs aobake[view]).
+
+    \b
+    Examples:
+      aobake view baked.glb
+      aobake view baked.glb --compare reference.glb
+      aobake view baked.glb --no-browser --port 8090
+    """
+    from aobake.tools.view.server import serve
+
+    try:
+        code = serve(file, compare, host=host, port=port, open_browser=not no_browser,
+                     up=DEFAULTS.replace(up=up).up_vector, echo=click.echo)
+    except AobakeError as exc:
+        fail(exc)
+    click.echo("aobake view: stopped", err=True)
+    sys.exit(code)
 
 
 @main.command()

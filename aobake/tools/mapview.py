@@ -91,16 +91,22 @@ def map_panel(look, frame, name: str, background: float) -> np.ndarray:
     """(H, W, 3) display values of map ``name`` where ``frame`` (``preview.Frame``) hit, ``background``
     elsewhere: each hit's barycentrics found again from its position on its triangle."""
     scene = look.scene
-    sources = map_sources(look, name)
     size = frame.hit.shape[0]
     out = np.full((size, size, 3), background)
-    hit = frame.hit
-    face = frame.face[hit]
+    face = frame.face[frame.hit]
+    bary = barycentrics(scene.vertices[scene.faces[face]], frame.position[frame.hit])
+    out[frame.hit] = map_values(look, map_sources(look, name), face, bary, background)
+    return out
+
+
+def map_values(look, sources: list, face: np.ndarray, bary: np.ndarray, missing: float) -> np.ndarray:
+    """(m, 3) display values in [0, 1] of a map (``sources``: ``map_sources``'s answer) at points of
+    ``look``'s scene: (m,) triangles and (m, 3) barycentric weights; ``missing`` where a part has no map."""
+    scene = look.scene
     corners = scene.faces[face]
-    bary = _barycentrics(scene.vertices[corners], frame.position[hit])
     offsets = np.array([p.face_offset for p in scene.parts])
     owner = np.searchsorted(offsets, face, side="right") - 1
-    values = np.full((len(face), 3), background)
+    values = np.full((len(face), 3), missing, np.float64)
     for k in np.unique(owner):
         rows = np.flatnonzero(owner == k)
         texture, vertex = sources[k]
@@ -112,12 +118,11 @@ def map_panel(look, frame, name: str, background: float) -> np.ndarray:
         else:
             continue
         values[rows] = got[:, :3] if got.shape[1] >= 3 else np.repeat(got[:, :1], 3, axis=1)
-    out[hit] = np.clip(values, 0, 1)
-    return out
+    return np.clip(values, 0, 1)
 
 
-def _barycentrics(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(m, 3) barycentric weights of ``points`` on ``triangles`` (m, 3, 3)."""
+def barycentrics(triangles: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(m, 3) barycentric weights of ``points`` on ``triangles`` (m, 3, D): in 3D, or in a UV plane (D = 2)."""
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
     v0, v1, v2 = b - a, c - a, points - a
     d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)

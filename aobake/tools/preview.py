@@ -211,8 +211,6 @@ def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Fra
                       dirs.astype(np.float32), output=1)
     face = np.asarray(hits["primID"], np.int64)
     on = face >= 0
-    m = int(on.sum())
-    ao, albedo = np.ones(m), np.zeros((m, 3))
     f = face[on]
     bary = np.column_stack([1 - hits["u"][on] - hits["v"][on], hits["u"][on], hits["v"][on]]).astype(np.float64)
     corners = scene.faces[f]
@@ -222,14 +220,7 @@ def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Fra
     shading[bad] = geometric[bad]
     normal = shading / np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-30)
     normal[(normal * dirs[on]).sum(axis=1) > 0] *= -1  # seen from behind: light the side the camera sees
-    offsets = np.array([p.face_offset for p in scene.parts])
-    owner = np.searchsorted(offsets, f, side="right") - 1
-    for k in np.unique(owner):
-        part, part_look = scene.parts[k], look.parts[k]
-        rows = np.flatnonzero(owner == k)
-        local = corners[rows] - part.vertex_offset
-        b = bary[rows]
-        ao[rows], albedo[rows] = _shade_part(part_look, local, b)
+    ao, albedo = shade(look, f, bary)
     back_dir = direction(math.radians(KEY_AZIMUTH + 180), 0.0, up)  # the key light's horizontal opposite
     sky = np.clip(0.5 + 0.5 * normal @ up, 0, 1)
     back = np.clip(normal @ back_dir, 0, 1)
@@ -238,6 +229,20 @@ def render(look: Look, view="front", size: int = 512, up=(0.0, 1.0, 0.0)) -> Fra
     return Frame(hit=on.reshape(size, size), ao=full(ao, 1.0), albedo=full(albedo, 0.0), sky=full(sky, 0.0),
                  back=full(back, 0.0), face=np.where(on, face, -1).reshape(size, size),
                  position=full(position, np.nan))
+
+
+def shade(look: Look, face: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """AO (m,) and linear albedo (m, 3) a viewer reads at points of ``look``'s scene: (m,) triangles of
+    ``scene.faces`` and (m, 3) barycentric weights on them."""
+    scene = look.scene
+    ao, albedo = np.ones(len(face)), np.zeros((len(face), 3))
+    offsets = np.array([p.face_offset for p in scene.parts])
+    owner = np.searchsorted(offsets, face, side="right") - 1
+    for k in np.unique(owner):
+        rows = np.flatnonzero(owner == k)
+        local = scene.faces[face[rows]] - scene.parts[k].vertex_offset
+        ao[rows], albedo[rows] = _shade_part(look.parts[k], local, bary[rows])
+    return ao, albedo
 
 
 def _shade_part(look: PartLook, corners: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +262,7 @@ def _shade_part(look: PartLook, corners: np.ndarray, bary: np.ndarray) -> tuple[
     albedo = np.broadcast_to(look.base_factor, (len(bary), 3)).copy()
     if look.base_texture is not None:
         sample = look.base_texture.sample(uv_of(look.base_texture))
-        albedo *= _srgb_to_linear(sample[:, :3] if sample.shape[1] >= 3 else np.repeat(sample[:, :1], 3, axis=1))
+        albedo *= srgb_to_linear(sample[:, :3] if sample.shape[1] >= 3 else np.repeat(sample[:, :1], 3, axis=1))
     if look.vertex_color is not None:
         albedo *= vertex(look.vertex_color)
     return np.clip(ao, 0, 1), albedo
@@ -270,11 +275,11 @@ def _image(on, values, size, fill):
     return out.reshape((size, size) + values.shape[1:])
 
 
-def _srgb_to_linear(c):
+def srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
-def _linear_to_srgb(c):
+def linear_to_srgb(c):
     c = np.clip(c, 0, 1)
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
 
@@ -286,7 +291,7 @@ def panels(frame: Frame) -> list[np.ndarray]:
     ao = frame.ao[..., None]
     sky = frame.albedo * SKY_COLOR * frame.sky[..., None]
     back = frame.albedo * BACK_COLOR * frame.back[..., None]
-    lit = [np.where(hit, _linear_to_srgb(x), BACKGROUND) for x in (sky, sky * ao, back, back * ao)]
+    lit = [np.where(hit, linear_to_srgb(x), BACKGROUND) for x in (sky, sky * ao, back, back * ao)]
     return [ao_panel(frame)] + lit
 
 
@@ -302,9 +307,10 @@ def difference(a: Frame, b: Frame) -> np.ndarray:
 
 
 def heat(diff: np.ndarray, full_scale: float = 0.25) -> np.ndarray:
-    """A black-red-yellow-white map of ``diff`` / full_scale (NaN: background grey)."""
+    """A black-red-yellow-white map of ``diff`` / full_scale, one (..., 3) colour a value (NaN: background
+    grey): display values, black where the difference is 0, white from ``full_scale`` up."""
     t = np.clip(np.nan_to_num(diff, nan=0.0) / full_scale, 0, 1)[..., None]
-    rgb = np.concatenate([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], axis=2)
+    rgb = np.concatenate([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], axis=-1)
     return np.where(np.isnan(diff)[..., None], BACKGROUND, rgb)
 
 
