@@ -21,7 +21,7 @@ import pytest
 from click.testing import CliRunner
 
 from aobake import compute_ao
-from aobake.core.errors import SettingsError
+from aobake.core.errors import LoadError, SettingsError
 from aobake.core.settings import DEFAULTS
 from aobake.pipeline import bake
 from aobake.tools.cli import main
@@ -80,6 +80,26 @@ def test_ao_alone_is_the_baked_map(bakes):
         assert min(np.abs(values[covered] - m[covered]).max() for m in maps) <= 0.5 / 255 + 1e-6  # 8-bit PNG
         on, off = lit[k].texture[covered], bare[k].texture[covered]
         np.testing.assert_allclose(on, linear_to_srgb(srgb_to_linear(off) * written[covered][:, None]), atol=1e-6)
+
+
+def test_a_map_alone_is_viewed_through_its_report(bakes, tmp_path):
+    """``aobake bake model.glb ao.png --report r.json``, then ``aobake view r.json``: the map on the model's
+    UVs (here, the atlas an earlier bake wrote) shows as the same bake wired into a glTF does, texel for
+    texel; a report naming no map alone is refused."""
+    from aobake.tools.view.report import read_report
+
+    alone, report = tmp_path / "alone.png", tmp_path / "alone.json"
+    run = CliRunner().invoke(main, ["bake", str(bakes["texture"]), str(alone), "--texture", "64", "--report",
+                                    str(report), "-q"])
+    assert run.exit_code == 0, run.output
+    look = read_report(report)
+    assert look.sources() == ["occlusionTexture"]
+    for mine, wired in zip(surfaces(look, "AO alone"), surfaces(read_look(bakes["texture"]), "AO alone")):
+        np.testing.assert_array_equal(mine.texture, wired.texture)
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({**json.loads(report.read_text()), "uv": []}))
+    with pytest.raises(LoadError, match="broken.json: reports 1 map"):
+        read_report(broken)
 
 
 def test_maps_show_as_stored(bakes):
@@ -197,8 +217,11 @@ def test_bad_input_is_refused_before_anything_is_served(tmp_path, no_server):
     junk.write_bytes(b"not a glb at all")
     obj = tmp_path / "model.obj"
     obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    notes = tmp_path / "notes.json"
+    notes.write_text("{}")
     cases = [(tmp_path / "missing.glb", "missing.glb: no such file"), (obj, "model.obj: aobake view shows glTF"),
-             (junk, "junk.glb"), (SAMPLE, "blocks.glb: no AO in it")]
+             (junk, "junk.glb"), (SAMPLE, "blocks.glb: no AO in it"),
+             (notes, "notes.json: not the report of an aobake bake")]
     for path, message in cases:
         run = CliRunner().invoke(main, ["view", str(path), "--no-browser"])
         assert run.exit_code == 3, (path, run.output)

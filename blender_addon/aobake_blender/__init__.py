@@ -10,10 +10,15 @@ shows in the status bar), and the result is put back on your own objects:
   one get a material ``aobake AO``), wired into the glTF exporter's Occlusion socket where the material has
   one, so a glTF export carries it.
 
+Object > View AO bake in aobake opens the last bake in aobake's web viewer (``aobake view``: orbit, AO on, off
+and alone, the calcAO demo's sky and back lights) in your browser: a vertex bake's GLB, or a texture bake's
+map on your UVs through its report.  It stops when the next one starts, or with Blender.
+
 Installs as a Blender extension (4.2 and later: ``blender_manifest.toml``) or as a legacy add-on (``bl_info``).
 """
 
 
+import atexit
 import json
 import os
 import re
@@ -35,6 +40,8 @@ bl_info = {
 }
 
 STAGES = ("load", "uv", "samples", "sdf", "ao", "write")
+LAST = {}    # the last bake's result, as "aobake view" reads it: {"path": the vertex bake's GLB, or the report}
+VIEWER = {}  # the running "aobake view": {"process": Popen}
 
 
 class AobakePreferences(bpy.types.AddonPreferences):
@@ -249,6 +256,7 @@ class AOBAKE_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         with open(self._report) as fh:
             report = json.load(fh)
+        LAST["path"] = self._report if self.texture else self._out  # a map alone is viewed through its report
         if self.texture:
             count = apply_texture_ao(self._objects, report)
             self.report({"INFO"}, f"aobake: AO map on {count} material(s)")
@@ -288,11 +296,49 @@ class AOBAKE_OT_bake(bpy.types.Operator):
         return self._finish(context, output)
 
 
+def view_arguments(path: str) -> list[str]:
+    """The command's arguments that open ``path`` (a bake's GLB, or a texture bake's report) in the viewer."""
+    return ["view", path]
+
+
+def stop_viewer() -> None:
+    """End the ``aobake view`` this add-on started, if it still runs (Ctrl-C's signal: it stops cleanly)."""
+    process = VIEWER.pop("process", None)
+    if process is not None and process.poll() is None:
+        process.send_signal(2)  # SIGINT
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+atexit.register(stop_viewer)
+
+
+class AOBAKE_OT_view(bpy.types.Operator):
+    """Open the last aobake bake in aobake's web viewer, in your browser"""
+
+    bl_idname = "aobake.view"
+    bl_label = "View AO bake in aobake"
+
+    @classmethod
+    def poll(cls, context):
+        return "path" in LAST
+
+    def execute(self, context):
+        stop_viewer()
+        VIEWER["process"] = subprocess.Popen(_command(context) + view_arguments(LAST["path"]),
+                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.report({"INFO"}, "aobake view: opening in your browser (the next view, or quitting Blender, stops it)")
+        return {"FINISHED"}
+
+
 def menu(self, context):
     self.layout.operator(AOBAKE_OT_bake.bl_idname)
+    self.layout.operator(AOBAKE_OT_view.bl_idname)
 
 
-CLASSES = (AobakePreferences, AOBAKE_OT_bake)
+CLASSES = (AobakePreferences, AOBAKE_OT_bake, AOBAKE_OT_view)
 
 
 def register():
@@ -302,6 +348,7 @@ def register():
 
 
 def unregister():
+    stop_viewer()
     bpy.types.VIEW3D_MT_object.remove(menu)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -3,20 +3,46 @@
 Enables the add-on in ADDONS (blender_addon/), points its preferences at COMMAND, imports SAMPLE, bakes the
 selection through the add-on's operator, per vertex, then (after a Smart UV Project packs every object's
 islands into one layout) as a 64^2 map, then again with the bent normal and thickness maps (DirectX
-normals), and records what landed on the user's own objects.
+normals), and records what landed on the user's own objects; after the first two bakes, the add-on's View
+button opens each in ``aobake view`` (its page fetched from the URL the command prints), and the viewer
+stops with the add-on.
 """
 
 import json
 import os
+import select
 import sys
+import time
+import urllib.request
 
+import addon_utils
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from addon_setup import selected_model  # noqa: E402
 
+
+
+def view() -> dict:
+    """The View button: what it ran, and what its viewer served at the URL it printed."""
+    import aobake_blender
+
+    done = bpy.ops.aobake.view() == {"FINISHED"}
+    process = aobake_blender.VIEWER["process"]
+    line, deadline = "", time.monotonic() + 120
+    while "http://" not in line and time.monotonic() < deadline and process.poll() is None:
+        if select.select([process.stdout], [], [], 1.0)[0]:
+            line = process.stdout.readline()
+    url = "http://" + line.split("http://", 1)[1].split()[0] if "http://" in line else None
+    page = urllib.request.urlopen(url, timeout=30).read() if url else b""
+    return {"done": done, "args": list(process.args), "url": url, "page": len(page),
+            "html": b"<html" in page.lower()}
+
+
 meshes, out = selected_model()
 found = {"vertex": bpy.ops.aobake.bake(texture=0) == {"FINISHED"}, "meshes": {}}
+found["view_vertex"] = view()
+first = __import__("aobake_blender").VIEWER["process"]
 for o in meshes:
     attribute = o.data.color_attributes.get("AO")
     values = [attribute.data[i].color[0] for i in range(len(attribute.data))] if attribute else []
@@ -28,6 +54,8 @@ bpy.ops.mesh.select_all(action="SELECT")
 bpy.ops.uv.smart_project(island_margin=0.02)
 bpy.ops.object.mode_set(mode="OBJECT")
 found["texture"] = bpy.ops.aobake.bake(texture=64) == {"FINISHED"}
+found["view_texture"] = view()
+found["first_stopped"] = first.poll()  # the first viewer, ended by the second
 found["materials"] = {}
 for material in {s.material for o in meshes for s in o.material_slots if s.material}:
     node = material.node_tree.nodes.get("aobake AO") if material.use_nodes else None
@@ -48,5 +76,8 @@ for material in {s.material for o in meshes for s in o.material_slots if s.mater
             "size": list(image.size) if image else None, "packed": bool(image and image.packed_file),
             "file": os.path.basename(image.filepath) if image else None,
             "green": pixels[1::4], "red": pixels[0::4]}
+last = __import__("aobake_blender").VIEWER["process"]
+addon_utils.disable("aobake_blender")
+found["last_stopped"] = last.poll()
 with open(out, "w") as fh:
     json.dump(found, fh)

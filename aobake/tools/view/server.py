@@ -27,6 +27,7 @@ from aobake.core.errors import LoadError, SettingsError
 from aobake.tools.mapview import map_sources
 from aobake.tools.preview import BACK_COLOR, KEY_AZIMUTH, SKY_COLOR, VIEWS, direction, read_look
 from aobake.tools.view import glb
+from aobake.tools.view.report import read_report
 from aobake.tools.view.surfaces import (HEAT_SCALE, SHOWS, beside_offset, blank, check_same_model, check_viewable, clip,
                                         difference, heat_surfaces, legend, shifted, surfaces)
 
@@ -36,13 +37,15 @@ LIGHT = math.pi  # a light of intensity pi: three.js's Lambert term (albedo / pi
 
 
 def read_view(path: Path):
-    """The ``Look`` of a baked glTF, or ``LoadError`` naming the file (missing, not glTF, no AO)."""
+    """The ``Look`` of a baked glTF (or of a map alone, through its bake's ``--report`` JSON), or
+    ``LoadError`` naming the file (missing, not glTF, no AO)."""
     path = Path(path)
     if not path.is_file():
         raise LoadError(f"{path}: no such file")
-    if path.suffix.lower() not in (".glb", ".gltf"):
-        raise LoadError(f"{path}: aobake view shows glTF (.glb, .gltf); preview other files with aobake preview")
-    look = read_look(path)
+    if path.suffix.lower() not in (".glb", ".gltf", ".json"):
+        raise LoadError(f"{path}: aobake view shows glTF (.glb, .gltf), or a map alone through its bake's "
+                        f"--report JSON; preview other files with aobake preview")
+    look = read_report(path) if path.suffix.lower() == ".json" else read_look(path)
     check_viewable(look)
     return look
 
