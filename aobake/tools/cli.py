@@ -276,7 +276,8 @@ def preview(input, output, compare, size, views, up, map_name, as_json):
 @click.option("--up", type=click.Choice(UP_CHOICES), default=DEFAULTS.up, show_default=True,
               help="Up axis for the sky light and the orbit.")
 def view(file, compare, port, host, no_browser, up):
-    """Look at a baked glTF in a web viewer on this machine, until Ctrl-C.
+    """Look at a baked glTF (or a map alone, through its bake's --report JSON) in a web viewer on this
+    machine, until Ctrl-C.
 
     Orbit and zoom; AO on, off and alone; the calcAO demo's sky light and back
     light, each alone or together; bent normals and thickness where baked.
@@ -288,6 +289,7 @@ def view(file, compare, port, host, no_browser, up):
       aobake view baked.glb
       aobake view baked.glb --compare reference.glb
       aobake view baked.glb --no-browser --port 8090
+      aobake view crate_report.json
     """
     from aobake.tools.view.server import serve
 
