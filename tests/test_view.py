@@ -27,7 +27,7 @@ from aobake.pipeline import bake
 from aobake.tools.cli import main
 from aobake.tools.preview import heat, linear_to_srgb, read_look, srgb_to_linear
 from aobake.tools.view.glb import WHITE, as_shown, encode, tone, untone
-from aobake.tools.view.surfaces import (Surface, check_same_model, clip, difference, domain, heat_surfaces,
+from aobake.tools.view.surfaces import (Surface, check_same_model, clip, difference, domains, heat_surfaces,
                                         legend, surfaces)
 
 from conftest import ROOT, VIEWER, ensure_viewer, node_for
@@ -65,21 +65,22 @@ def test_ao_alone_is_the_baked_vertex_ao(bakes, kind, tolerance):
 
 
 def test_ao_alone_is_the_baked_map(bakes):
-    """A texture bake: each part's texture is its AO map, texel for texel where a triangle covers the texel
-    (to the 8-bit rounding of the written map); lit, it is the base colour times that AO."""
+    """A texture bake: one surface a map (the parts of an atlas drawn as one mesh), its texture the AO map,
+    texel for texel where a triangle covers the texel (the baked values to the written map's 8-bit
+    rounding); lit, it is the base colour times that AO."""
     look = read_look(bakes["texture"])
     maps = [image.values for image in compute_ao(SAMPLE, texture=64).images]
+    found = domains(look)
     alone, lit, bare = surfaces(look, "AO alone"), surfaces(look, "lit", True), surfaces(look, "lit", False)
-    for k, shown in enumerate(alone):
-        values = shown.texture[..., 0]
-        assert shown.texture.shape == (64, 64, 3) and not shown.lit and lit[k].lit
-        written = look.parts[k].ao_texture.pixels[..., 0]
-        covered = domain(look, k).covered.reshape(64, 64)
-        assert covered.sum() > 20  # (the parts share one atlas)
-        np.testing.assert_allclose(values[covered], written[covered], atol=1e-9)
-        assert min(np.abs(values[covered] - m[covered]).max() for m in maps) <= 0.5 / 255 + 1e-6  # 8-bit PNG
-        on, off = lit[k].texture[covered], bare[k].texture[covered]
-        np.testing.assert_allclose(on, linear_to_srgb(srgb_to_linear(off) * written[covered][:, None]), atol=1e-6)
+    assert len(found) == len(maps) == 1 and found[0].parts == tuple(range(len(look.scene.parts)))
+    assert len(alone[0].positions) == len(look.scene.vertices)
+    shown, covered = alone[0].texture, found[0].covered.reshape(64, 64)
+    assert shown.shape == (64, 64, 3) and not alone[0].lit and lit[0].lit and covered.mean() > 0.3
+    written = look.parts[0].ao_texture.pixels[..., 0]
+    np.testing.assert_allclose(shown[..., 0][covered], written[covered], atol=1e-9)
+    assert np.abs(shown[..., 0][covered] - maps[0][covered]).max() <= 0.5 / 255 + 1e-6  # 8-bit PNG
+    on, off = lit[0].texture[covered], bare[0].texture[covered]
+    np.testing.assert_allclose(on, linear_to_srgb(srgb_to_linear(off) * written[covered][:, None]), atol=1e-6)
 
 
 def test_a_map_alone_is_viewed_through_its_report(bakes, tmp_path):
@@ -199,7 +200,8 @@ def test_the_viewers_glb_holds_every_part(bakes):
     look = read_look(bakes["maps"])
     for show in ("lit", "AO alone", "thickness"):
         gltf = pygltflib.GLTF2.load_from_bytes(encode(surfaces(look, show)))
-        assert len(gltf.meshes) == len(look.scene.parts) and len(gltf.images) == len(look.scene.parts)
+        assert len(gltf.meshes) == len(gltf.images) == 1  # one atlas: one mesh, one image
+        assert gltf.accessors[gltf.meshes[0].primitives[0].attributes.POSITION].count == len(look.scene.vertices)
         assert (show != "lit") == bool(gltf.materials[0].extensions.get("KHR_materials_unlit") is not None)
 
 

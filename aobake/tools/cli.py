@@ -298,6 +298,9 @@ def view(file, compare, port, host, no_browser, up):
                      up=DEFAULTS.replace(up=up).up_vector, echo=click.echo)
     except AobakeError as exc:
         fail(exc)
+    except KeyboardInterrupt:  # Ctrl-C while the files were still being read: nothing was served
+        click.echo("aobake view: interrupted", err=True)
+        sys.exit(130)
     click.echo("aobake view: stopped", err=True)
     sys.exit(code)
 

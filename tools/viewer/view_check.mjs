@@ -19,12 +19,24 @@ const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 // the largest canvas is the 3D view (viser draws its 2D overlay on another)
 const view = () => [...document.querySelectorAll("canvas")].sort((a, b) => b.width * b.height - a.width * a.height)[0];
 
-async function grab(page) {
-  // settled: the same pixels twice, 400 ms apart (the viewer renders on demand, after each message)
+// whether the view shows anything yet (the model arrives over the page's websocket after it loads)
+const drawn = (page) => page.evaluate((f) => {
+  const canvas = eval(f)(), copy = document.createElement("canvas");
+  copy.width = canvas.width; copy.height = canvas.height;
+  const context = copy.getContext("2d");
+  context.drawImage(canvas, 0, 0);
+  return context.getImageData(0, 0, copy.width, copy.height).data.some((v, i) => i % 4 === 3 && v > 0);
+}, `(${view})`);
+const shot = (page) => page.evaluate((f) => eval(f)().toDataURL("image/png"), `(${view})`);
+
+async function grab(page, before) {
+  // after a control changed: first the view changes (up to 30 s: the server makes the new view, the
+  // client loads it), then it settles: the same pixels twice, 250 ms apart (the viewer renders on demand)
+  for (let i = 0; before !== null && i < 120 && (await shot(page)) === before; i++) await sleep(250);
   let last = null;
-  for (let i = 0; i < 60; i++) {
-    await sleep(400);
-    const now = await page.evaluate((f) => eval(f)().toDataURL("image/png"), `(${view})`);
+  for (let i = 0; i < 120; i++) {
+    await sleep(250);
+    const now = await shot(page);
     if (now === last) return now;
     last = now;
   }
@@ -56,7 +68,7 @@ const browser = await puppeteer.launch({ executablePath: await chromium.executab
 async function visit(url, steps) {
   const origin = new URL(url).origin;
   const page = await browser.newPage();
-  await page.setViewport({ width: 900, height: 600 });
+  await page.setViewport({ width: 720, height: 480 });
   const errors = [], offline = [];
   page.on("pageerror", (e) => errors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
@@ -69,10 +81,17 @@ async function visit(url, steps) {
   });
   await page.goto(url);
   await page.waitForSelector("canvas");
+  for (let i = 0; i < 240 && !(await drawn(page)); i++) await sleep(250);
   const grabs = {};
+  let before = null;  // the view before the last control was set (none yet: the first load)
   for (const step of steps) {
-    if (step.grab) grabs[step.grab] = await grab(page);
-    else await set(page, ...step.set);
+    if (step.grab) {
+      grabs[step.grab] = await grab(page, before);
+      before = null;
+    } else {
+      before = before ?? (await shot(page));
+      await set(page, ...step.set);
+    }
   }
   await page.close();
   return { url, grabs, errors, offline };

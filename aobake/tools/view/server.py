@@ -28,8 +28,8 @@ from aobake.tools.mapview import map_sources
 from aobake.tools.preview import BACK_COLOR, KEY_AZIMUTH, SKY_COLOR, VIEWS, direction, read_look
 from aobake.tools.view import glb
 from aobake.tools.view.report import read_report
-from aobake.tools.view.surfaces import (HEAT_SCALE, SHOWS, beside_offset, blank, check_same_model, check_viewable, clip,
-                                        difference, heat_surfaces, legend, shifted, surfaces)
+from aobake.tools.view.surfaces import (HEAT_SCALE, SHOWS, beside_offset, blank, check_same_model,
+                                        check_viewable, clip, difference, heat_surfaces, legend, shifted, surfaces)
 
 COMPARES = ("side by side", "split", "|difference|")
 INSTALL = 'pip install "aobake[view]"  (or, from a checkout: pip install -e ".[view]")'
@@ -60,8 +60,7 @@ class Viewer:
         self.centre, self.size = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
         self.beside = beside_offset(look, self.up)
         self.lock = threading.Lock()
-        self.cache: dict = {}
-        self.found = difference(look, other) if other is not None else None
+        self.cache: dict = {}  # what was made once: each view's surfaces and GLB, the difference
         self._lights()
         self._gui()
         self.show()
@@ -100,8 +99,7 @@ class Viewer:
             self.scale = gui.add_slider("heat scale", 0.01, 1.0, 0.01, HEAT_SCALE, hint="|dAO| shown white")
             self.legend = gui.add_image(glb.as_shown(legend(HEAT_SCALE)),
                                         label="|dAO|: 0 (black) to the heat scale (white)")
-            f = self.found
-            gui.add_markdown(f"|dAO| mean {f.mean:.4f}, p99 {f.p99:.4f}, max {f.max:.4f}")
+            self.figures = gui.add_markdown("|dAO|: mean, p99 and max with the difference")
             controls += [self.compare, self.split, self.scale]
         for control in controls:
             control.on_update(lambda _: self.show())
@@ -131,8 +129,18 @@ class Viewer:
         return self.cache[key]
 
     def _view(self, look, show: str, ao: bool):
-        """``look``'s surfaces in view ``show``; a bake without that map, in grey."""
-        return self._surfaces(look, show, ao) or blank(look)
+        """``look``'s surfaces in view ``show`` (made once); a bake without that map, in grey."""
+        key = ("surfaces", id(look), show, ao)
+        if key not in self.cache:
+            self.cache[key] = self._surfaces(look, show, ao) or blank(look)
+        return self.cache[key]
+
+    def _difference(self):
+        """The two bakes' difference (made once, when first shown), its figures under the legend."""
+        if "difference" not in self.cache:
+            found = self.cache["difference"] = difference(self.look, self.other)
+            self.figures.content = f"|dAO| mean {found.mean:.4f}, p99 {found.p99:.4f}, max {found.max:.4f}"
+        return self.cache["difference"]
 
     def show(self):
         """Put what the controls say into the scene: the file's view, and the second bake's."""
@@ -143,12 +151,12 @@ class Viewer:
             self.ao.disabled = show != "lit"
             if mode is not None:
                 self.split.visible = mode == "split"
-                self.scale.visible = self.legend.visible = mode == "|difference|"
+                self.scale.visible = self.legend.visible = self.figures.visible = mode == "|difference|"
             scene = self.server.scene
             if mode == "|difference|":
                 scale = float(self.scale.value)
                 self.legend.image = glb.as_shown(legend(scale))
-                scene.add_glb("/bake", self._glb(("heat", scale), lambda: heat_surfaces(self.found, scale)))
+                scene.add_glb("/bake", self._glb(("heat", scale), lambda: heat_surfaces(self._difference(), scale)))
                 scene.add_glb("/other", glb.encode([]), visible=False)
                 return
             mine = self._glb(("mine", show, ao), lambda: self._view(self.look, show, ao))

@@ -41,17 +41,19 @@ HEAT_SCALE = 0.25  # |dAO| drawn white by default: the preview's difference pane
 
 @dataclass(frozen=True)
 class Domain:
-    """Where one part's colours live: its vertices (``shape`` None: m = its vertex count, sample i at vertex
-    i), or the texels of an H x W map (``shape`` (H, W), m = H * W in rows, through ``uv``).
+    """Where the colours of some parts live: one part's vertices (``shape`` None: m = its vertex count,
+    sample i at vertex i), or the texels of an H x W map the parts share (``shape`` (H, W), m = H * W in
+    rows, each part through its own UVs: an atlas holds several).
 
+    parts:   indices into ``Scene.parts``, in order.
     face:    (m,) int64 triangle of ``Scene.faces`` each sample lies on.
     bary:    (m, 3) float64 its barycentric weights there.
     covered: (m,) bool: the sample is on the surface; a texel no triangle covers takes its nearest covered
              texel's point (so bilinear filtering at a chart's edge reads the chart).
-    uv:      (n, 2) the part's vertex UVs of the map's set (texels), else None.
+    uv:      (n, 2) the parts' vertex UVs of the map's set, one part after the other (texels), else None.
     """
 
-    part: int
+    parts: tuple[int, ...]
     face: np.ndarray
     bary: np.ndarray
     covered: np.ndarray
@@ -85,39 +87,61 @@ def check_viewable(look: Look) -> None:
                         f"bake it first, e.g. aobake bake {look.scene.source.name} baked.glb")
 
 
-def domain(look: Look, k: int, texture: Texture | None = None) -> Domain:
-    """Part ``k``'s domain: the texels of ``texture`` (default: its AO map) where it has one of at least
-    2 x 2 texels, else its vertices."""
-    texture = texture if texture is not None else look.parts[k].ao_texture
-    if texture is not None and min(texture.pixels.shape[:2]) >= 2:
-        found = _texel_domain(look, k, texture)
-        if found is not None:
-            return found
-    return _vertex_domain(look, k)
+def domains(look: Look, textures: list | None = None) -> list[Domain]:
+    """The domains of ``look``'s parts: the texels of each map (``textures``, one a part or None; default:
+    the AO maps) at least 2 x 2 in size, shared by the parts whose map has the same pixels; else each
+    part's vertices."""
+    textures = [p.ao_texture for p in look.parts] if textures is None else textures
+    shared: list[tuple[list[int], Texture]] = []
+    alone = []
+    for k, texture in enumerate(textures):
+        if texture is None or min(texture.pixels.shape[:2]) < 2:
+            alone.append(k)
+            continue
+        same = next((g for g in shared if g[1].pixels.shape == texture.pixels.shape
+                     and np.array_equal(g[1].pixels, texture.pixels)), None)
+        if same is None:
+            shared.append(([k], texture))
+        else:
+            same[0].append(k)
+    out = []
+    for parts, texture in shared:
+        found = _texel_domain(look, parts, [textures[k] for k in parts])
+        if found is None:
+            alone.extend(parts)
+        else:
+            out.append(found)
+    out += [_vertex_domain(look, k) for k in alone]
+    return sorted(out, key=lambda d: d.parts[0])
 
 
 def _vertex_domain(look: Look, k: int) -> Domain:
     part = look.scene.parts[k]
-    local = look.scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
     first = np.zeros(part.vertex_count, np.int64)
-    used, at = np.unique(local.ravel(), return_index=True)
+    used, at = np.unique(_local_faces(look, k).ravel(), return_index=True)
     first[used] = at  # each vertex: a corner of a triangle it belongs to (unused vertices: any, never drawn)
     covered = np.zeros(part.vertex_count, bool)
     covered[used] = True
-    return Domain(k, part.face_offset + first // 3, np.eye(3)[first % 3], covered)
+    return Domain((k,), part.face_offset + first // 3, np.eye(3)[first % 3], covered)
 
 
-def _texel_domain(look: Look, k: int, texture: Texture) -> Domain | None:
-    """Every texel of ``texture``'s grid: the point of the part's surface its centre lies on, through the
-    texture's UVs (the first triangle that covers it), or its nearest covered texel's; None where no
-    triangle covers a texel."""
+def _local_faces(look: Look, k: int) -> np.ndarray:
+    part = look.scene.parts[k]
+    return look.scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
+
+
+def _texel_domain(look: Look, parts: list[int], textures: list[Texture]) -> Domain | None:
+    """Every texel of the grid ``textures`` share (one a part of ``parts``): the point of the parts' surface
+    its centre lies on, each part through its texture's UVs (the first triangle that covers it), or its
+    nearest covered texel's; None where no triangle covers a texel."""
     from aobake.sampling.raster import rasterize
     from aobake.sampling.texels import nearest_covered
 
-    part = look.scene.parts[k]
-    height, width = texture.pixels.shape[:2]
-    local = look.scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
-    tri = texture.uv[local] * np.array([width, height], np.float64)  # texel units, y down as glTF's v
+    height, width = textures[0].pixels.shape[:2]
+    scale = np.array([width, height], np.float64)  # texel units, y down as glTF's v
+    tri = np.concatenate([t.uv[_local_faces(look, k)] * scale for k, t in zip(parts, textures)])
+    faces = np.concatenate([np.arange(look.scene.parts[k].face_count) + look.scene.parts[k].face_offset
+                            for k in parts])
     hits = rasterize(tri, width, height)
     texel, first = np.unique(hits.sample, return_index=True)
     if not len(texel):
@@ -131,15 +155,18 @@ def _texel_domain(look: Look, k: int, texture: Texture) -> Domain | None:
     row = np.full(height * width, -1, np.int64)
     row[texel] = np.arange(len(texel))
     source = row[(iy * width + ix).ravel()]
-    return Domain(k, part.face_offset + t[source], bary[source], covered, (height, width), texture.uv)
+    return Domain(tuple(parts), faces[t[source]], bary[source], covered, (height, width),
+                  np.concatenate([t.uv for t in textures]))
 
 
-def _surface(look: Look, k: int, where: Domain, values: np.ndarray, lit: bool) -> Surface:
-    """Part ``k`` of ``look`` with display ``values`` (m, 3) on ``where``: vertex colours (linear) or a
-    texture (sRGB-encoded); ``values`` are linear where ``lit``, display values where not."""
-    scene, part = look.scene, look.scene.parts[k]
-    rows = slice(part.vertex_offset, part.vertex_offset + part.vertex_count)
-    faces = scene.faces[part.face_offset: part.face_offset + part.face_count] - part.vertex_offset
+def _surface(look: Look, where: Domain, values: np.ndarray, lit: bool) -> Surface:
+    """The parts of ``where`` with display ``values`` (m, 3) on it: vertex colours (linear) or a texture
+    (sRGB-encoded), one mesh; ``values`` are linear where ``lit``, display values where not."""
+    scene = look.scene
+    rows = np.concatenate([np.arange(scene.parts[k].vertex_count) + scene.parts[k].vertex_offset
+                           for k in where.parts])
+    starts = np.cumsum([0] + [scene.parts[k].vertex_count for k in where.parts])
+    faces = np.concatenate([_local_faces(look, k) + start for k, start in zip(where.parts, starts)])
     mesh = Surface(scene.vertices[rows], scene.normals[rows], faces, lit=lit)
     values = np.clip(values, 0, 1)
     if where.shape is None:
@@ -149,29 +176,26 @@ def _surface(look: Look, k: int, where: Domain, values: np.ndarray, lit: bool) -
 
 
 def surfaces(look: Look, show: str = "lit", ao: bool = True) -> list[Surface]:
-    """Every part of ``look`` in view ``show`` (``SHOWS``); ``ao``: AO on (lit view)."""
+    """``look`` in view ``show`` (``SHOWS``), a surface a domain; ``ao``: AO on (lit view)."""
     if show not in SHOWS:
         raise SettingsError(f"view {show!r} is not valid: pick from {', '.join(SHOWS)}")
     if show in ("bent normal", "thickness"):
         sources = map_sources(look, show.replace(" ", "-"))
-        out = []
-        for k in range(len(look.scene.parts)):
-            where = domain(look, k, sources[k][0])
-            out.append(_surface(look, k, where, map_values(look, sources, where.face, where.bary, MISSING), False))
-        return out
+        return [_surface(look, where, map_values(look, sources, where.face, where.bary, MISSING), False)
+                for where in domains(look, [texture for texture, _ in sources])]
     out = []
-    for k, part_look in enumerate(look.parts):
-        where = domain(look, k)
+    for where in domains(look):
         occlusion, albedo = shade(look, where.face, where.bary)
         if show == "AO alone":
-            out.append(_surface(look, k, where, np.repeat(occlusion[:, None], 3, axis=1), False))
+            out.append(_surface(look, where, np.repeat(occlusion[:, None], 3, axis=1), False))
         elif where.shape is not None:  # base colour times AO at every texel
-            out.append(_surface(look, k, where, albedo * (occlusion[:, None] if ao else 1.0), True))
+            out.append(_surface(look, where, albedo * (occlusion[:, None] if ao else 1.0), True))
         else:  # per vertex: the AO and the base colour factor in the vertex colours, its texture kept
+            part_look = look.parts[where.parts[0]]
             base = np.broadcast_to(part_look.base_factor, (len(occlusion), 3))
             if part_look.vertex_color is not None:
                 base = base * part_look.vertex_color
-            mesh = _surface(look, k, where, base * (occlusion[:, None] if ao else 1.0), True)
+            mesh = _surface(look, where, base * (occlusion[:, None] if ao else 1.0), True)
             if part_look.base_texture is not None:
                 pixels = part_look.base_texture.pixels
                 mesh = replace(mesh, texture=pixels[..., :3] if pixels.shape[2] >= 3 else
@@ -182,7 +206,7 @@ def surfaces(look: Look, show: str = "lit", ao: bool = True) -> list[Surface]:
 
 def blank(look: Look) -> list[Surface]:
     """Every part of ``look`` in the grey of a map it has not got (unlit)."""
-    return [_surface(look, k, _vertex_domain(look, k), np.full((p.vertex_count, 3), MISSING), False)
+    return [_surface(look, _vertex_domain(look, k), np.full((p.vertex_count, 3), MISSING), False)
             for k, p in enumerate(look.scene.parts)]
 
 
@@ -209,36 +233,31 @@ class Difference:
 
     domains: tuple[Domain, ...]
     values: tuple[np.ndarray, ...]
-    looks: tuple[Look, ...]  # the bake whose geometry (and UVs) each part is drawn with
+    look: Look  # the bake whose domains they are: its geometry and UVs draw them
     mean: float
     p99: float
     max: float
 
 
 def difference(look: Look, other: Look) -> Difference:
-    """|AO(look) - AO(other)| at the texels of the AO map of ``look``'s part (else ``other``'s), else at
-    its vertices: both bakes read at the same points of the same triangles."""
+    """|AO(look) - AO(other)| at the texels of ``look``'s AO maps (else, where it has none, of ``other``'s),
+    else at the vertices: both bakes read at the same points of the same triangles."""
     check_same_model(look, other)
-    domains, values, drawn = [], [], []
-    for k in range(len(look.scene.parts)):
-        where, on = domain(look, k), look
-        if where.shape is None and other.parts[k].ao_texture is not None:
-            where, on = domain(other, k), other
-        a, b = shade(look, where.face, where.bary)[0], shade(other, where.face, where.bary)[0]
-        domains.append(where)
-        values.append(np.abs(a - b))
-        drawn.append(on)
-    seen = np.concatenate([v[d.covered] for v, d in zip(values, domains)] or [np.zeros(1)])
+    mapped = lambda x: any(p.ao_texture is not None for p in x.parts)  # noqa: E731
+    on = look if mapped(look) or not mapped(other) else other
+    found = domains(on)
+    values = [np.abs(shade(look, d.face, d.bary)[0] - shade(other, d.face, d.bary)[0]) for d in found]
+    seen = np.concatenate([v[d.covered] for v, d in zip(values, found)] or [np.zeros(1)])
     seen = seen if len(seen) else np.zeros(1)
-    return Difference(tuple(domains), tuple(values), tuple(drawn), float(seen.mean()),
-                      float(np.percentile(seen, 99)), float(seen.max()))
+    return Difference(tuple(found), tuple(values), on, float(seen.mean()), float(np.percentile(seen, 99)),
+                      float(seen.max()))
 
 
 def heat_surfaces(found: Difference, scale: float = HEAT_SCALE) -> list[Surface]:
     """The difference as a heat map on every part (unlit): black where the bakes agree, white from
     ``scale`` up."""
-    return [_surface(on, where.part, where, heat(values, scale), False)
-            for where, values, on in zip(found.domains, found.values, found.looks)]
+    return [_surface(found.look, where, heat(values, scale), False)
+            for where, values in zip(found.domains, found.values)]
 
 
 def legend(scale: float = HEAT_SCALE, width: int = 256, height: int = 20) -> np.ndarray:
