@@ -48,16 +48,25 @@ def bakes(tmp_path_factory):
     for kind, settings in kinds.items():
         out[kind] = folder / (f"{kind}.gltf" if kind == "maps" else f"{kind}.glb")
         bake(SAMPLE, out[kind], settings)
+    # a map alone, on the atlas the texture bake wrote, and its report (what --report writes)
+    out["alone"] = folder / "alone.json"
+    out["alone"].write_text(json.dumps(bake(out["texture"], folder / "alone.png", texture=64).to_dict()))
     return out
 
 
 # -- the views as arrays ------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("kind, tolerance", [("vertex", 1e-6), ("attribute", 1e-6), ("uv", 1.0 / 255)])
-def test_ao_alone_is_the_baked_vertex_ao(bakes, kind, tolerance):
+@pytest.mark.parametrize("kind, tolerance", [("vertex", 1e-6), ("attribute", 1e-6), ("uv", 1.0 / 255),
+                                             ("draco", 1e-6), ("meshopt", 1e-6)])
+def test_ao_alone_is_the_baked_vertex_ao(bakes, kind, tolerance, tmp_path):
     """Each vertex's colour shows its AO as the bake computed it: float COLOR_0 and ``_OCCLUSION`` to float32
-    rounding, the ``uv`` encoding's 256-texel ramp to one 8-bit step (its texel values)."""
+    rounding, the ``uv`` encoding's 256-texel ramp to one 8-bit step (its texel values); a Draco or meshopt
+    output (decoded on reading) as its plain twin."""
     expected = compute_ao(SAMPLE).vertex_ao
+    if kind in ("draco", "meshopt"):
+        pytest.importorskip({"draco": "DracoPy", "meshopt": "meshopt"}[kind])
+        bakes = {kind: tmp_path / f"{kind}.glb"}
+        bake(SAMPLE, bakes[kind], DEFAULTS.replace(compress=kind))
     shown = surfaces(read_look(bakes[kind]), "AO alone")
     assert all(s.texture is None and not s.lit for s in shown)
     colours = np.concatenate([s.colors for s in shown])
@@ -89,9 +98,9 @@ def test_a_map_alone_is_viewed_through_its_report(bakes, tmp_path):
     texel; a report naming no map alone is refused."""
     from aobake.tools.view.report import read_report
 
-    alone, report = tmp_path / "alone.png", tmp_path / "alone.json"
-    run = CliRunner().invoke(main, ["bake", str(bakes["texture"]), str(alone), "--texture", "64", "--report",
-                                    str(report), "-q"])
+    report = tmp_path / "alone.json"
+    run = CliRunner().invoke(main, ["bake", str(bakes["texture"]), str(tmp_path / "alone.png"), "--texture", "64",
+                                    "--report", str(report), "-q"])  # the command's own report
     assert run.exit_code == 0, run.output
     look = read_report(report)
     assert look.sources() == ["occlusionTexture"]
@@ -296,7 +305,8 @@ def assert_ao_shows_where_it_is(grabs) -> None:
 
 
 def test_every_output_kind_in_the_viewer(bakes):
-    """One headless Chromium visits a viewer per output kind, clicking through its controls."""
+    """One headless Chromium visits a viewer per output kind (vertex AO with its maps, a texture .glb, a .gltf
+    with its maps, a map alone through its report), clicking through its controls."""
     node = node_for(ensure_viewer(), "the aobake view check")
     pytest.importorskip("viser")
     toggles = [{"grab": "on"}, {"set": ["AO", False]}, {"grab": "off"}, {"set": ["show", "AO alone"]}, {"grab": "ao"}]
@@ -304,7 +314,8 @@ def test_every_output_kind_in_the_viewer(bakes):
     heat_map = [{"set": ["compare", "|difference|"]}, {"grab": "heat"}]
     pages = [(bakes["vertex"], ["--compare", bakes["vertex"]], toggles + maps + heat_map),  # itself: black
              (bakes["texture"], ["--compare", bakes["vertex"]], toggles + heat_map),  # another bake: not black
-             (bakes["maps"], [], toggles + maps)]
+             (bakes["maps"], [], toggles + maps),
+             (bakes["alone"], [], toggles)]  # a map alone, through its report
     servers = [start(path, *args) for path, args, _ in pages]
     try:
         plan = bakes["vertex"].parent / "pages.json"
