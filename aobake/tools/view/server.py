@@ -148,10 +148,12 @@ class Viewer:
             show, ao = self.shown.value, self.ao.value
             self.sky.visible, self.back.visible = self.sky_on.value, self.back_on.value
             mode = self.compare.value if self.other is not None else None
-            self.ao.disabled = show != "lit"
+            self.ao.disabled = show != "lit" or mode == "|difference|"
+            self.shown.disabled = self.sky_on.disabled = self.back_on.disabled = mode == "|difference|"
             if mode is not None:
                 self.split.visible = mode == "split"
                 self.scale.visible = self.legend.visible = self.figures.visible = mode == "|difference|"
+                self._mark_split(mode == "split")
             scene = self.server.scene
             if mode == "|difference|":
                 scale = float(self.scale.value)
@@ -168,12 +170,33 @@ class Viewer:
                 scene.add_glb("/other", self._glb(("theirs", show, ao), lambda: [
                     shifted(s, self.beside) for s in self._view(self.other, show, ao)]))
                 return
-            axis = int(np.argmax(np.abs(self.beside)))  # split across the axis the two stand along
-            lo, hi = self.look.scene.vertices[:, axis].min(), self.look.scene.vertices[:, axis].max()
-            at = lo + float(self.split.value) * (hi - lo)
+            axis, at = self._split_plane()
             for name, look, below in (("/bake", self.look, True), ("/other", self.other, False)):
                 cut = [clip(s, axis, at, below) for s in self._view(look, show, ao)]
                 scene.add_glb(name, glb.encode(cut, -self.centre))
+
+    def _split_plane(self) -> tuple[int, float]:
+        """(axis, world coordinate) of the split: across the axis the pair stands along, ``split at`` of the
+        way over the model."""
+        axis = int(np.argmax(np.abs(self.beside)))
+        lo, hi = self.look.scene.vertices[:, axis].min(), self.look.scene.vertices[:, axis].max()
+        return axis, float(lo + float(self.split.value) * (hi - lo))
+
+    def _mark_split(self, shown: bool):
+        """The split plane's outline across the model's bounds (yellow), or none."""
+        if not shown:
+            self.server.scene.add_line_segments("/split", np.zeros((0, 2, 3)), (255, 200, 0), visible=False)
+            return
+        axis, at = self._split_plane()
+        lo, hi = self.look.scene.vertices.min(axis=0), self.look.scene.vertices.max(axis=0)
+        a, b = (i for i in range(3) if i != axis)
+        corners = np.zeros((4, 3))
+        corners[:, axis] = at
+        corners[:, a] = [lo[a], hi[a], hi[a], lo[a]]
+        corners[:, b] = [lo[b], lo[b], hi[b], hi[b]]
+        corners -= self.centre
+        self.server.scene.add_line_segments("/split", np.stack([corners, np.roll(corners, -1, axis=0)], axis=1),
+                                            (255, 200, 0), thickness=2e-3 * self.size)
 
     def frame(self, camera):
         """Point ``camera`` (the server's initial camera, every new client's) at the model, from the
@@ -210,6 +233,8 @@ def serve(path: Path, compare: Path | None = None, *, host: str = "127.0.0.1", p
         viewer.frame(server.initial_camera)
         shown = "localhost" if host in ("0.0.0.0", "::", "") else host
         url = f"http://{shown}:{server.get_port()}"
+        if port and server.get_port() != port:
+            echo(f"aobake view: port {port} is taken: serving on {server.get_port()}")
         echo(f"aobake view: {url} ({Path(path).name}{f' vs {Path(compare).name}' if compare else ''}); "
              f"Ctrl-C stops")
         if open_browser:
