@@ -312,10 +312,12 @@ def test_every_output_kind_in_the_viewer(bakes):
     toggles = [{"grab": "on"}, {"set": ["AO", False]}, {"grab": "off"}, {"set": ["show", "AO alone"]}, {"grab": "ao"}]
     maps = [{"set": ["show", "bent normal"]}, {"grab": "bent"}, {"set": ["show", "thickness"]}, {"grab": "thickness"}]
     heat_map = [{"set": ["compare", "|difference|"]}, {"grab": "heat"}]
+    lights = [{"set": ["show", "lit"]}, {"set": ["sky light", False]}, {"grab": "back off"},
+              {"set": ["AO", True]}, {"grab": "back on"}]  # the back light alone, AO off and on
     pages = [(bakes["vertex"], ["--compare", bakes["vertex"]], toggles + maps + heat_map),  # itself: black
              (bakes["texture"], ["--compare", bakes["vertex"]], toggles + heat_map),  # another bake: not black
              (bakes["maps"], [], toggles + maps),
-             (bakes["alone"], [], toggles)]  # a map alone, through its report
+             (bakes["alone"], [], toggles + lights)]  # a map alone, through its report
     servers = [start(path, *args) for path, args, _ in pages]
     try:
         plan = bakes["vertex"].parent / "pages.json"
@@ -326,6 +328,7 @@ def test_every_output_kind_in_the_viewer(bakes):
                              text=True, timeout=600)
         assert run.returncode == 0 and out.is_file(), run.stdout[-2000:] + run.stderr[-2000:]
         found = json.loads(out.read_text())
+        print("view_check seconds:", [page["seconds"] for page in found])
     finally:
         stopped = [stop(process) for process, _ in servers]
     for (path, _, _), page in zip(pages, found):
@@ -339,6 +342,12 @@ def test_every_output_kind_in_the_viewer(bakes):
             assert bent[model][:, 2].mean() > bent[model][:, 0].mean() + 20
         assert np.abs(thick[model][:, 0] - thick[model][:, 2]).max() <= 2
         assert np.abs(thick[model][:, 0] - ao[model][:, 0]).mean() > 10
+    grabs = found[3]["grabs"]  # the back light alone: less light than both, and AO shows where it lights
+    both, on, off, ao = (pixels(grabs[k]) for k in ("on", "back on", "back off", "ao"))
+    assert on[..., :3].sum() < 0.9 * both[..., :3].sum()
+    lit = (ao[..., 3] > 0) & (off[..., :3].sum(axis=2) > 60)  # faces the back light reaches
+    dark = lit & (ao[..., 0] < 180)
+    assert dark.sum() > 100 and (np.abs(on - off)[..., :3].sum(axis=2)[dark] > 6).mean() > 0.95
     same, other = (pixels(page["grabs"]["heat"]) for page in found[:2])
     assert (same[..., 3] > 0).sum() > 2000 and same[same[..., 3] > 0][:, :3].max() <= 2  # itself: black
     assert (other[other[..., 3] > 0][:, :3].max(axis=1) > 40).mean() > 0.01  # another bake: it shows

@@ -6,8 +6,8 @@
 // PAGES is a list of {"url": ..., "steps": [...]}, each step {"set": [label, value]} (a checkbox's true or
 // false, or a dropdown's option, chosen by clicking them as a user does) or {"grab": name} (the 3D view's
 // pixels, once they have stopped changing, as a PNG data URL; the background is transparent). OUT.json gets,
-// a page each, the grabs, the console's errors and uncaught exceptions, and every request the page made
-// off its server's origin (refused: the viewer must work offline).
+// a page each, the grabs, the console's errors and uncaught exceptions, every request the page made off
+// its server's origin (refused: the viewer must work offline), and the seconds the load and each grab took.
 import { readFileSync, writeFileSync } from "node:fs";
 import chromium from "@sparticuz/chromium";
 import puppeteer from "puppeteer-core";
@@ -66,9 +66,10 @@ async function set(page, label, value) {
 const browser = await puppeteer.launch({ executablePath: await chromium.executablePath(), args: chromium.args,
                                          headless: true });
 async function visit(url, steps) {
+  const started = Date.now();
   const origin = new URL(url).origin;
   const page = await browser.newPage();
-  await page.setViewport({ width: 720, height: 480 });
+  await page.setViewport({ width: 560, height: 400 });
   const errors = [], offline = [];
   page.on("pageerror", (e) => errors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
@@ -82,11 +83,13 @@ async function visit(url, steps) {
   await page.goto(url);
   await page.waitForSelector("canvas");
   for (let i = 0; i < 240 && !(await drawn(page)); i++) await sleep(250);
-  const grabs = {};
+  const grabs = {}, seconds = { load: (Date.now() - started) / 1000 };
   let before = null;  // the view before the last control was set (none yet: the first load)
   for (const step of steps) {
     if (step.grab) {
+      const at = Date.now();
       grabs[step.grab] = await grab(page, before);
+      seconds[step.grab] = (Date.now() - at) / 1000;
       before = null;
     } else {
       before = before ?? (await shot(page));
@@ -94,7 +97,7 @@ async function visit(url, steps) {
     }
   }
   await page.close();
-  return { url, grabs, errors, offline };
+  return { url, grabs, errors, offline, seconds };
 }
 
 try {
