@@ -4,7 +4,7 @@ its own wheel, a scene and GUI controls driven from here).
 read (``surfaces``: the views as arrays) -> encode (``glb``) -> the viewer's scene, again whenever a control
 changes what is shown.  The lights are the calcAO demo's: the sky, a hemisphere light from the up axis
 (``0.5 + 0.5 n.up``, no light from the ground), and the back light, a directional light opposite the key
-light, horizontal (``tools.preview``'s).  The GUI (every control: docs/cli.md#aobake-view):
+light, horizontal (``tools.preview``'s).  The GUI (every control: docs/cli.md#aobake-view-file):
 
 - show: lit | AO alone | bent normal | thickness (the maps where the bake wrote them);
 - AO (lit: base colour times AO, or alone), sky light, back light;
@@ -103,8 +103,13 @@ class Viewer:
             controls += [self.compare, self.split, self.scale]
         for control in controls:
             control.on_update(lambda _: self.show())
-        if self.other is not None:  # a new layout, framed anew: the pair beside each other, or the one model
-            self.compare.on_update(lambda _: [self.frame(c.camera) for c in self.server.get_clients().values()])
+        if self.other is not None:
+            self.compare.on_update(self._reframe)
+
+    def _reframe(self, _event=None):
+        """A new layout, framed anew in every browser: the pair beside each other, or the one model."""
+        for client in self.server.get_clients().values():
+            self.frame(client.camera)
 
     def _has(self, show: str) -> bool:
         """The file has the map ``show`` names (``bent normal``, ``thickness``)."""

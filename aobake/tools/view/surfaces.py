@@ -1,11 +1,12 @@
-"""What ``aobake view`` shows of a baked glTF, as arrays: each part's mesh and the colours on it, in numpy,
-with no viewer in sight (``tools.view.server`` hands them to one).
+"""What ``aobake view`` shows of a baked glTF, as arrays: meshes and the colours on them, in numpy, with no
+viewer in sight (``tools.view.server`` hands them to one).
 
-read_look (``tools.preview``: the AO, base colour and maps as a viewer reads them) -> a ``Domain`` per part
-(where its colours live) -> ``Surface``s (a part's triangles and its colours in one view).
+read_look (``tools.preview``: the AO, base colour and maps as a viewer reads them) -> ``Domain``s (where
+the colours live) -> ``Surface``s (a domain's triangles and its colours in one view).
 
 A part's colours live where its AO does: at the texels of its occlusionTexture, through that texture's UV
-set (a texture bake), or at its vertices (COLOR_0, ``_OCCLUSION``, the ``uv`` encoding's 256 x 1 ramp).
+set (a texture bake; the parts of one atlas share one domain, drawn as one mesh), or at its vertices
+(COLOR_0, ``_OCCLUSION``, the ``uv`` encoding's 256 x 1 ramp).
 Every sample of a domain is a point on a triangle (a triangle of ``Scene.faces`` and barycentric weights),
 so the AO, base colour and maps of any bake of the same model are read there alike: that is how a
 difference of two bakes is taken, whichever way each stores its AO.
