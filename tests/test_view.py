@@ -7,6 +7,7 @@ Ctrl-C stops the command at once, without a traceback."""
 from __future__ import annotations
 
 import base64
+import importlib
 import io
 import json
 import os
@@ -30,7 +31,7 @@ from aobake.tools.view.glb import WHITE, as_shown, encode, tone, untone
 from aobake.tools.view.surfaces import (Surface, check_same_model, clip, difference, domains, heat_surfaces,
                                         legend, surfaces)
 
-from conftest import ROOT, VIEWER, ensure_viewer, node_for
+from conftest import IN_CI, ROOT, VIEWER, ensure_viewer, node_for
 
 SAMPLE = ROOT / "samples" / "blocks.glb"
 MAPS = ("ao", "bent-normal", "thickness")
@@ -54,6 +55,16 @@ def bakes(tmp_path_factory):
     return out
 
 
+def needs(module: str, extra: str):
+    """``module`` of an extra the test extra has: skips where it is missing, fails in CI."""
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        if IN_CI:
+            pytest.fail(f'{module} is not installed in CI (pip install -e ".[test]" installs it)')
+        pytest.skip(f'{module} not installed (pip install -e ".[{extra}]")')
+
+
 # -- the views as arrays ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("kind, tolerance", [("vertex", 1e-6), ("attribute", 1e-6), ("uv", 1.0 / 255),
@@ -64,7 +75,7 @@ def test_ao_alone_is_the_baked_vertex_ao(bakes, kind, tolerance, tmp_path):
     output (decoded on reading) as its plain twin."""
     expected = compute_ao(SAMPLE).vertex_ao
     if kind in ("draco", "meshopt"):
-        pytest.importorskip({"draco": "DracoPy", "meshopt": "meshopt"}[kind])
+        needs({"draco": "DracoPy", "meshopt": "meshopt"}[kind], "compressed")
         bakes = {kind: tmp_path / f"{kind}.glb"}
         bake(SAMPLE, bakes[kind], DEFAULTS.replace(compress=kind))
     shown = surfaces(read_look(bakes[kind]), "AO alone")
@@ -219,8 +230,7 @@ def test_the_viewers_glb_holds_every_part(bakes):
 @pytest.fixture
 def no_server(monkeypatch):
     """viser's server, replaced by one that fails the test if it is ever started."""
-    viser = pytest.importorskip("viser")
-    monkeypatch.setattr(viser, "ViserServer", lambda *a, **k: pytest.fail("a server was started"))
+    monkeypatch.setattr(needs("viser", "view"), "ViserServer", lambda *a, **k: pytest.fail("a server was started"))
 
 
 def test_bad_input_is_refused_before_anything_is_served(tmp_path, no_server):
@@ -308,7 +318,7 @@ def test_every_output_kind_in_the_viewer(bakes):
     """One headless Chromium visits a viewer per output kind (vertex AO with its maps, a texture .glb, a .gltf
     with its maps, a map alone through its report), clicking through its controls."""
     node = node_for(ensure_viewer(), "the aobake view check")
-    pytest.importorskip("viser")
+    needs("viser", "view")
     toggles = [{"grab": "on"}, {"set": ["AO", False]}, {"grab": "off"}, {"set": ["show", "AO alone"]}, {"grab": "ao"}]
     maps = [{"set": ["show", "bent normal"]}, {"grab": "bent"}, {"set": ["show", "thickness"]}, {"grab": "thickness"}]
     heat_map = [{"set": ["compare", "|difference|"]}, {"grab": "heat"}]
