@@ -42,3 +42,4 @@ def test_the_addon_bakes_onto_the_users_objects(tmp_path):
         assert view["done"] and view["args"][-2:] == ["view", view["args"][-1]], view
         assert view["args"][-1].endswith(ending) and view["url"] and view["html"] and view["page"] > 10000, view
     assert found["first_stopped"] == 0 and found["last_stopped"] == 0  # each viewer ended (Ctrl-C's signal)
+    assert "gone.glb: no such file" in found["view_error"], found["view_error"]  # the command's error, said

@@ -26,6 +26,7 @@ import shlex
 import subprocess
 import tempfile
 import threading
+import time
 
 import bpy
 
@@ -326,10 +327,24 @@ class AOBAKE_OT_view(bpy.types.Operator):
         return "path" in LAST
 
     def execute(self, context):
+        """Start the viewer and wait for the URL it prints (it opens your browser itself), or its error."""
         stop_viewer()
-        VIEWER["process"] = subprocess.Popen(_command(context) + view_arguments(LAST["path"]),
-                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.report({"INFO"}, "aobake view: opening in your browser (the next view, or quitting Blender, stops it)")
+        process = subprocess.Popen(_command(context) + view_arguments(LAST["path"]), stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+        lines = []  # its output, as it comes (a thread: a pipe can't be polled on every platform)
+        threading.Thread(target=lambda: lines.extend(iter(process.stdout.readline, "")), daemon=True).start()
+        VIEWER["process"] = process
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and process.poll() is None and not any("http://" in x for x in lines):
+            time.sleep(0.1)
+        url = next((x.split("http://", 1)[1].split()[0] for x in lines if "http://" in x), None)
+        if url is None:
+            errors = [x.strip() for x in lines if x.startswith("error:")] or [x.strip() for x in lines[-1:]]
+            self.report({"ERROR"}, "aobake view: " + (errors[0] if errors else "did not start"))
+            stop_viewer()
+            return {"CANCELLED"}
+        VIEWER["url"] = "http://" + url
+        self.report({"INFO"}, f"aobake view: {VIEWER['url']} (the next view, or quitting Blender, stops it)")
         return {"FINISHED"}
 
 

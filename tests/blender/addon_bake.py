@@ -4,15 +4,13 @@ Enables the add-on in ADDONS (blender_addon/), points its preferences at COMMAND
 selection through the add-on's operator, per vertex, then (after a Smart UV Project packs every object's
 islands into one layout) as a 64^2 map, then again with the bent normal and thickness maps (DirectX
 normals), and records what landed on the user's own objects; after the first two bakes, the add-on's View
-button opens each in ``aobake view`` (its page fetched from the URL the command prints), and the viewer
-stops with the add-on.
+button opens each in ``aobake view`` (its page fetched from the URL the command prints), a viewer that
+can't start says why, and the viewer stops with the add-on.
 """
 
 import json
 import os
-import select
 import sys
-import time
 import urllib.request
 
 import addon_utils
@@ -28,12 +26,7 @@ def view() -> dict:
     import aobake_blender
 
     done = bpy.ops.aobake.view() == {"FINISHED"}
-    process = aobake_blender.VIEWER["process"]
-    line, deadline = "", time.monotonic() + 120
-    while "http://" not in line and time.monotonic() < deadline and process.poll() is None:
-        if select.select([process.stdout], [], [], 1.0)[0]:
-            line = process.stdout.readline()
-    url = "http://" + line.split("http://", 1)[1].split()[0] if "http://" in line else None
+    process, url = aobake_blender.VIEWER["process"], aobake_blender.VIEWER.get("url")
     page = urllib.request.urlopen(url, timeout=30).read() if url else b""
     return {"done": done, "args": list(process.args), "url": url, "page": len(page),
             "html": b"<html" in page.lower()}
@@ -77,6 +70,11 @@ for material in {s.material for o in meshes for s in o.material_slots if s.mater
             "file": os.path.basename(image.filepath) if image else None,
             "green": pixels[1::4], "red": pixels[0::4]}
 last = __import__("aobake_blender").VIEWER["process"]
+__import__("aobake_blender").LAST["path"] = os.path.join(os.path.dirname(out), "gone.glb")
+try:  # a viewer that can't start: its error, said by the button
+    found["view_error"] = str(bpy.ops.aobake.view())
+except RuntimeError as exc:
+    found["view_error"] = str(exc)
 addon_utils.disable("aobake_blender")
 found["last_stopped"] = last.poll()
 with open(out, "w") as fh:
