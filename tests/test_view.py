@@ -326,7 +326,7 @@ def test_every_output_kind_in_the_viewer(bakes):
               {"set": ["AO", True]}, {"grab": "back on"}]  # the back light alone, AO off and on
     pages = [(bakes["vertex"], ["--compare", bakes["vertex"]], toggles + maps + heat_map),  # itself: black
              (bakes["texture"], ["--compare", bakes["vertex"]], toggles + heat_map),  # another bake: not black
-             (bakes["maps"], [], toggles + maps),
+             (bakes["maps"], [], toggles + maps + [{"set": ["wireframe", True]}, {"grab": "wire"}]),
              (bakes["alone"], [], toggles + lights)]  # a map alone, through its report
     servers = [start(path, *args) for path, args, _ in pages]
     try:
@@ -352,6 +352,9 @@ def test_every_output_kind_in_the_viewer(bakes):
             assert bent[model][:, 2].mean() > bent[model][:, 0].mean() + 20
         assert np.abs(thick[model][:, 0] - thick[model][:, 2]).max() <= 2
         assert np.abs(thick[model][:, 0] - ao[model][:, 0]).mean() > 10
+    thick, wire = (pixels(found[2]["grabs"][k]) for k in ("thickness", "wire"))  # the edges over the view
+    model = thick[..., 3] > 0
+    assert (np.abs(wire - thick)[..., :3].sum(axis=2)[model] > 30).mean() > 0.02
     grabs = found[3]["grabs"]  # the back light alone: less light than both, and AO shows where it lights
     both, on, off, ao = (pixels(grabs[k]) for k in ("on", "back on", "back off", "ao"))
     assert on[..., :3].sum() < 0.9 * both[..., :3].sum()

@@ -7,7 +7,7 @@ changes what is shown.  The lights are the calcAO demo's: the sky, a hemisphere 
 light, horizontal (``tools.preview``'s).  The GUI (every control: docs/cli.md#aobake-view-file):
 
 - show: lit | AO alone | bent normal | thickness (the maps where the bake wrote them);
-- AO (lit: base colour times AO, or alone), sky light, back light;
+- AO (lit: base colour times AO, or alone), sky light, back light, wireframe;
 - with a second bake: compare (side by side | split | |difference|), split at, heat scale, and the
   heat map's legend and figures.
 """
@@ -91,7 +91,8 @@ class Viewer:
         self.ao = gui.add_checkbox("AO", True, hint="lit: base colour times AO (on) or base colour alone (off)")
         self.sky_on = gui.add_checkbox("sky light", True, hint="the calcAO demo's sky: 0.5 + 0.5 n.up")
         self.back_on = gui.add_checkbox("back light", True, hint="the demo's back light, opposite its key light")
-        controls = [self.shown, self.ao, self.sky_on, self.back_on]
+        self.wire = gui.add_checkbox("wireframe", False, hint="the triangles' edges over the view")
+        controls = [self.shown, self.ao, self.sky_on, self.back_on, self.wire]
         if self.other is not None:
             self.compare = gui.add_dropdown("compare", COMPARES, initial_value="side by side",
                                             hint="the second bake beside the first, split with it, or the difference")
@@ -155,6 +156,7 @@ class Viewer:
             mode = self.compare.value if self.other is not None else None
             self.ao.disabled = show != "lit" or mode == "|difference|"
             self.shown.disabled = self.sky_on.disabled = self.back_on.disabled = mode == "|difference|"
+            self._wireframe(self.wire.value, mode)
             if mode is not None:
                 self.split.visible = mode == "split"
                 self.scale.visible = self.legend.visible = self.figures.visible = mode == "|difference|"
@@ -179,6 +181,19 @@ class Viewer:
             for name, look, below in (("/bake", self.look, True), ("/other", self.other, False)):
                 cut = [clip(s, axis, at, below) for s in self._view(look, show, ao)]
                 scene.add_glb(name, glb.encode(cut, -self.centre))
+
+    def _wireframe(self, shown: bool, mode: str | None):
+        """The triangles' edges (each once, a pixel wide), the second bake's beside it side by side; or none."""
+        if "edges" not in self.cache and shown:
+            faces = self.look.scene.faces
+            edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1),
+                              axis=0)
+            self.cache["edges"] = self.look.scene.vertices[edges] - self.centre
+        segments = self.cache.get("edges", np.zeros((0, 2, 3))) if shown else np.zeros((0, 2, 3))
+        if shown and mode == "side by side":
+            segments = np.concatenate([segments, segments + self.beside])
+        self.server.scene.add_line_segments("/wireframe", segments, (40, 40, 40), thickness=1.0,
+                                            thickness_units="screen", visible=shown)
 
     def _split_plane(self) -> tuple[int, float]:
         """(axis, world coordinate) of the split: across the axis the pair stands along, ``split at`` of the
