@@ -115,8 +115,9 @@ def test_a_map_alone_is_viewed_through_its_report(bakes, tmp_path):
     assert run.exit_code == 0, run.output
     look = read_report(report)
     assert look.sources() == ["occlusionTexture"]
-    for mine, wired in zip(surfaces(look, "AO alone"), surfaces(read_look(bakes["texture"]), "AO alone")):
-        np.testing.assert_array_equal(mine.texture, wired.texture)
+    mine, wired = surfaces(look, "AO alone"), surfaces(read_look(bakes["texture"]), "AO alone")
+    assert len(mine) == len(wired) == 1
+    np.testing.assert_array_equal(mine[0].texture, wired[0].texture)
     broken = tmp_path / "broken.json"
     broken.write_text(json.dumps({**json.loads(report.read_text()), "uv": []}))
     with pytest.raises(LoadError, match="broken.json: reports 1 map"):
