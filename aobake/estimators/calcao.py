@@ -89,11 +89,11 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
                                    march or _march, first_read)
         occ[live] = 0.0  # those reached a cell only ``field`` holds (or none): the generic loop below
     weight = 1.0
-    for h in heights if live.size else ():
+    for k, h in enumerate(heights if live.size else ()):
         if live.size == 0:
             break
         d = field(points[live] + h * normals[live])
-        if first_read is not None and h == heights[0]:
+        if first_read is not None and k == 0:
             first_read[live] = d
         evaluations += live.size
         occ[live] += np.maximum(h * lift - d, 0.0) * (weight / s)

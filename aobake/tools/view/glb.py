@@ -11,6 +11,8 @@ the scale (three.js multiplies it in).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from aobake.tools.preview import linear_to_srgb, srgb_to_linear
@@ -53,35 +55,21 @@ def encode(surfaces: list[Surface], offset: np.ndarray | None = None) -> bytes:
     float32 positions keep their precision there)."""
     import pygltflib
 
+    from aobake.io.gltf import ELEMENT_ARRAY_BUFFER, Document
     from aobake.io.image import encode_png
 
     gltf = pygltflib.GLTF2(asset=pygltflib.Asset(version="2.0", generator="aobake view"))
-    blob = bytearray()
-
-    def view(data: bytes) -> int:
-        while len(blob) % 4:
-            blob.append(0)
-        gltf.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data)))
-        blob.extend(data)
-        return len(gltf.bufferViews) - 1
-
-    def accessor(values: np.ndarray, kind: str, bounds: bool = False) -> int:
-        values = np.ascontiguousarray(values, np.uint32 if kind == "SCALAR" else np.float32)
-        acc = pygltflib.Accessor(bufferView=view(values.tobytes()), count=len(values), type=kind,
-                                 componentType=pygltflib.UNSIGNED_INT if kind == "SCALAR" else pygltflib.FLOAT)
-        if bounds and len(values):
-            acc.min, acc.max = values.min(axis=0).tolist(), values.max(axis=0).tolist()
-        gltf.accessors.append(acc)
-        return len(gltf.accessors) - 1
+    doc = Document(gltf=gltf, buffers=[], path=Path("view.glb"))  # (its accessors and views, in memory)
 
     shift = np.zeros(3) if offset is None else np.asarray(offset, np.float64)
     for s in surfaces:
         if not len(s.faces):
             continue
-        attributes = pygltflib.Attributes(POSITION=accessor(s.positions + shift, "VEC3", bounds=True))
+        attributes = pygltflib.Attributes(POSITION=doc.add_accessor((s.positions + shift).astype(np.float32),
+                                                                    minmax=True))
         factor = [1.0, 1.0, 1.0, 1.0]
         if s.colors is not None:
-            attributes.COLOR_0 = accessor(s.colors if s.lit else untone(s.colors), "VEC3")
+            attributes.COLOR_0 = doc.add_accessor((s.colors if s.lit else untone(s.colors)).astype(np.float32))
         material = pygltflib.Material(doubleSided=True, pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
             metallicFactor=0.0, roughnessFactor=1.0))
         if s.texture is not None:
@@ -90,8 +78,9 @@ def encode(surfaces: list[Surface], offset: np.ndarray | None = None) -> bytes:
                 linear = untone(srgb_to_linear(pixels))
                 scale = max(float(linear.max()), 1e-6)
                 pixels, factor = linear_to_srgb(linear / scale), [scale, scale, scale, 1.0]
-            attributes.TEXCOORD_0 = accessor(s.uv, "VEC2")
-            gltf.images.append(pygltflib.Image(bufferView=view(encode_png(pixels)), mimeType="image/png"))
+            attributes.TEXCOORD_0 = doc.add_accessor(np.asarray(s.uv, np.float32))
+            gltf.images.append(pygltflib.Image(bufferView=doc.add_buffer_view(encode_png(pixels)),
+                                               mimeType="image/png"))
             gltf.textures.append(pygltflib.Texture(source=len(gltf.images) - 1))
             material.pbrMetallicRoughness.baseColorTexture = pygltflib.TextureInfo(index=len(gltf.textures) - 1)
         material.pbrMetallicRoughness.baseColorFactor = factor
@@ -99,12 +88,16 @@ def encode(surfaces: list[Surface], offset: np.ndarray | None = None) -> bytes:
             material.extensions = {"KHR_materials_unlit": {}}
         gltf.materials.append(material)
         gltf.meshes.append(pygltflib.Mesh(primitives=[pygltflib.Primitive(
-            attributes=attributes, indices=accessor(s.faces.ravel(), "SCALAR"), material=len(gltf.materials) - 1)]))
+            attributes=attributes, indices=doc.add_accessor(np.asarray(s.faces, np.uint32).ravel(),
+                                                            target=ELEMENT_ARRAY_BUFFER),
+            material=len(gltf.materials) - 1)]))
         gltf.nodes.append(pygltflib.Node(mesh=len(gltf.meshes) - 1))
     if any(not s.lit for s in surfaces):
         gltf.extensionsUsed = ["KHR_materials_unlit"]
     gltf.scenes = [pygltflib.Scene(nodes=list(range(len(gltf.nodes))))]
     gltf.scene = 0
-    gltf.buffers = [pygltflib.Buffer(byteLength=len(blob))]
-    gltf.set_binary_blob(bytes(blob))
+    for view in gltf.bufferViews:
+        view.buffer = 0  # (the document's new data is the GLB's one buffer)
+    gltf.buffers = [pygltflib.Buffer(byteLength=len(doc.new_data))]
+    gltf.set_binary_blob(bytes(doc.new_data))
     return b"".join(gltf.save_to_bytes())
