@@ -125,31 +125,3 @@ def test_hidden_rays_is_refused_with_the_ray_tracer(tmp_path):
     done = CliRunner().invoke(main, ["bake", str(ROOT / "samples" / "blocks.glb"), str(out), "--method", "raytrace",
                                      "--hidden-rays", "8"])
     assert done.exit_code == 2 and "--hidden-rays is for" in done.output and not out.exists()
-
-
-@pytest.mark.parametrize("name, changes", [
-    ("CesiumMilkTruck.glb", dict(texture=1024)),  # (auto takes the grid here; at 256^2 the exact taps: no screen)
-    ("WaterBottle/PF_WaterBottle_MR.gltf", dict(texture=256, method="grid")),
-    ("CesiumMilkTruck.glb", dict(texture=128, method="grid", maps=("ao", "bent-normal", "thickness")))])
-def test_calcao_screened_by_its_own_first_reads_bakes_what_reading_them_twice_does(monkeypatch, name, changes):
-    """calcAO on a grid hands its first taps' reads to the hidden samples' screen (one read, not two): the
-    same images, maps and counts as the screen reading the field itself (``stage._candidates``)."""
-    from conftest import asset
-    from aobake.estimators import stage
-    from aobake.estimators.calcao import CalcAo
-
-    screens, real = [], stage._candidates
-    monkeypatch.setattr(stage, "_candidates", lambda *args: screens.append(1) or real(*args))
-    once = aobake.compute_ao(asset(name), **changes)
-    assert screens == []  # (the screen was calcAO's own reads)
-    monkeypatch.setattr(CalcAo, "reads_first", lambda self, occlusion, settings: False)
-    twice = aobake.compute_ao(asset(name), **changes)
-    assert screens  # (and here the screen's own)
-    assert once.report.counts["hidden_samples_ray_traced"] > 0
-    for a, b in zip(once.images, twice.images):
-        assert np.array_equal(a.values, b.values)
-    for kind in once.maps:
-        for a, b in zip(once.maps[kind], twice.maps[kind]):
-            assert np.array_equal(a.values, b.values)
-    for key in ("field_evaluations", "early_stops", "hidden_samples_ray_traced", "samples"):
-        assert once.report.counts[key] == twice.report.counts[key]

@@ -225,8 +225,7 @@ def _upload(center, origin, cell, shape, cells, lookup, corners, values):
 
 def march(points, normals, heights, live, center, origin, cell, shape, cells, lookup, corners, values, lift, s,
           falloff, strength, occ, done, missed) -> None:
-    """``estimators.calcao._march`` on the GPU: the same arguments but its first taps' reads (the GPU screens
-    the hidden samples on its own: ``screen``), the same results."""
+    """``estimators.calcao._march`` on the GPU: the same arguments, the same results."""
     import cupy as cp
 
     grid = _grid_arrays(center, origin, cell, shape, cells, lookup, corners, values)

@@ -36,35 +36,23 @@ class CalcAo:
         """``march``: the grid kernel (``_march``'s arguments); another backend's (the GPU's) in its place."""
         self.march = march
 
-    def __call__(self, occlusion, samples, radius: float, settings, first_read: np.ndarray | None = None) -> AoResult:
-        """calcAO of the active samples; ``first_read``: (N,) filled with the field's value at each one's first
-        tap (``reads_first``: the hidden samples' screen, ``estimators.stage``)."""
+    def __call__(self, occlusion, samples, radius: float, settings) -> AoResult:
         return calc_ao(occlusion.field, samples.points, samples.normals, radius, taps=settings.taps,
                        falloff=settings.falloff, strength=settings.strength, sky=settings.sky,
-                       up=settings.up_vector, active=samples.active, probes=settings.probes, march=self.march,
-                       first_read=first_read)
-
-    def reads_first(self, occlusion, settings) -> bool:
-        """Whether a bake's calcAO can hand back its first taps' reads: one probe along the normal through a
-        grid, on the CPU (another backend's march screens on its own)."""
-        return self.march is None and settings.probes == 1 and isinstance(getattr(occlusion.field, "main",
-                                                                                  occlusion.field), SdfGrid)
+                       up=settings.up_vector, active=samples.active, probes=settings.probes, march=self.march)
 
 
 def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float, *,
             taps: int = 5, falloff: float = 0.95, strength: float = 3.0,
             sky: bool = False, up=(0.0, 1.0, 0.0), active: np.ndarray | None = None,
-            probes: int = 1, lift: float = 1.0, march=None, first_read: np.ndarray | None = None) -> AoResult:
+            probes: int = 1, lift: float = 1.0, march=None) -> AoResult:
     """calcAO at ``points`` (N, 3) along unit ``normals`` (N, 3) through the distance ``field``.
 
     With ``probes`` > 1, the cosine-weighted mean of calcAO along ``probe_directions``.  A
     probe tilted by t from the normal compares the distance at its tap with h cos(t), the
     tap's height above the tangent plane (``lift``), so that a plane stays unoccluded.
-    ``first_read`` (one probe): (N,), where each active sample's read at its first tap is written.
     """
     if probes > 1:
-        if first_read is not None:
-            raise ValueError("first_read: one probe along the normal only")
         dirs, weights = probe_directions(normals, probes)
         lifts = (dirs[:, :1] * normals[None, :1]).sum(axis=2)[:, 0] if len(normals) else np.ones(len(dirs))
         parts = [calc_ao(field, points, d, radius, taps=taps, falloff=falloff, strength=strength, active=active,
@@ -86,15 +74,13 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
     if isinstance(grid, SdfGrid) and live.size and (march is not None or use_kernel(live.size * len(heights))):
         # (fewer taps: the loop below, the same results, without numba's start)
         evaluations, live = _fused(grid, points, normals, heights, live, occ, lift, s, falloff, strength,
-                                   march or _march, first_read)
+                                   march or _march)
         occ[live] = 0.0  # those reached a cell only ``field`` holds (or none): the generic loop below
     weight = 1.0
-    for k, h in enumerate(heights if live.size else ()):
+    for h in heights if live.size else ():
         if live.size == 0:
             break
         d = field(points[live] + h * normals[live])
-        if first_read is not None and k == 0:
-            first_read[live] = d
         evaluations += live.size
         occ[live] += np.maximum(h * lift - d, 0.0) * (weight / s)
         weight *= falloff
@@ -108,32 +94,22 @@ def calc_ao(field: Field, points: np.ndarray, normals: np.ndarray, radius: float
     return AoResult(ao=ao, evaluations=evaluations, stopped=stopped)
 
 
-def _fused(grid: SdfGrid, points, normals, heights, live, occ, lift, s, falloff, strength, march, first_read=None):
+def _fused(grid: SdfGrid, points, normals, heights, live, occ, lift, s, falloff, strength, march):
     """calcAO of samples ``live`` through ``grid`` in one compiled pass (taps, trilinear reads and the early
     stop fused: no (N, 3) temporaries per tap); (evaluations, samples that reached a cell ``grid`` lacks).
-    Operation for operation the loop of ``calc_ao`` over ``SdfGrid.__call__``: the same results.
-    ``first_read``: where the first taps' reads go (the CPU's kernel only)."""
+    Operation for operation the loop of ``calc_ao`` over ``SdfGrid.__call__``: the same results."""
     missed = np.zeros(len(live), np.bool_)
     done = np.zeros(len(live), np.int64)
     lookup = grid.lookup if grid.lookup is not None else np.zeros(0, np.int32)
-    args = (np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64), heights, live,
-            grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells, lookup, grid.corners,
-            grid.values, float(lift), float(s), float(falloff), float(strength), occ, done, missed)
-    if march is _march:
-        march(*args, np.zeros(0) if first_read is None else first_read)
-    else:
-        if first_read is not None:
-            raise ValueError("first_read: the CPU's kernel only")
-        march(*args)
+    march(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64), heights, live,
+           grid.center, grid.origin, grid.cell, np.asarray(grid.shape, np.int64), grid.cells, lookup, grid.corners,
+           grid.values, float(lift), float(s), float(falloff), float(strength), occ, done, missed)
     return int(done[~missed].sum()), live[missed]
 
 
 @njit(cache=True, parallel=True)
 def _march(points, normals, heights, live, center, origin, cell, shape, cells, lookup, corners, values, lift, s,
-           falloff, strength, occ, done, missed, first):
-    """calcAO of samples ``live``: their occlusion sums into ``occ``, the taps each read into ``done``, ``missed``
-    where a tap reached no cell; ``first`` (N,) (or empty): the reads at the first taps."""
-    keep = first.shape[0] > 0
+           falloff, strength, occ, done, missed):
     for q in prange(len(live)):
         i = live[q]
         total = 0.0
@@ -144,8 +120,6 @@ def _march(points, normals, heights, live, center, origin, cell, shape, cells, l
             y = ((points[i, 1] + h * normals[i, 1] - center[1]) - origin[1]) / cell
             z = ((points[i, 2] + h * normals[i, 2] - center[2]) - origin[2]) / cell
             d = trilinear_at(x, y, z, shape, cells, lookup, corners, values)
-            if keep and k == 0:
-                first[i] = d
             if np.isnan(d):
                 missed[q] = True
                 break

@@ -71,20 +71,14 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
         return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     first = float(tap_heights(radius, settings.taps)[0])  # R / 13: calcAO's first tap, the cones' first step
     tracer = occlusion.tracer or EmbreeRays(occlusion)
-    if getattr(estimator, "reads_first", lambda *_: False)(occlusion, settings):
-        result, rows = _screened_by_its_reads(estimator, tracer, occlusion, samples, radius, settings, first)
-    else:
-        rows = tracer.hidden(samples.points, samples.normals, tracer.screen(occlusion.field, samples, first), radius,
-                             first)
-        result = None
+    rows = tracer.hidden(samples.points, samples.normals, tracer.screen(occlusion.field, samples, first), radius,
+                         first)
     if not len(rows):
-        result = estimator(occlusion, samples, radius, settings) if result is None else result
-        return _with_bent(result, occlusion, samples, radius, settings), none
+        return _with_bent(estimator(occlusion, samples, radius, settings), occlusion, samples, radius, settings), none
     active = samples.active.copy()
     active[rows] = False  # the estimator skips them (and a fit to rays leaves them out)
     seen = dataclasses.replace(samples, active=active)
-    result = estimator(occlusion, seen, radius, settings) if result is None else result
-    result = _with_bent(result, occlusion, seen, radius, settings)
+    result = _with_bent(estimator(occlusion, seen, radius, settings), occlusion, seen, radius, settings)
     bent = wants(settings, "bent-normal")
     hidden = tracer.traced(samples.points[rows], samples.normals[rows], radius, rays, lift_directions(samples, rows),
                            point_keys(samples.points[rows], occlusion.vertices), bent)
@@ -99,26 +93,6 @@ def _seen(estimator: Estimator, occlusion, samples, radius: float, settings) -> 
     ao[rows] = traced
     return dataclasses.replace(result, ao=ao, evaluations=result.evaluations + len(rows) * rays,
                                hidden=result.hidden + len(rows)), rows
-
-
-def _screened_by_its_reads(estimator, tracer, occlusion, samples, radius: float, settings, first: float):
-    """(the estimator's result at the samples its field sees, the hidden rows), where the estimator hands back
-    its first taps' reads (calcAO on a grid, ``CalcAo.reads_first``): those are the screen's reads
-    (``_candidates``: the same taps, the same arithmetic), so the field is read there once, not twice (the
-    truck's 2048^2 map: 0.19 s less, the water bottle's 0.29 s).  It runs over every active sample first;
-    what it counted at the hidden ones is counted again and taken off (their values are the rays')."""
-    reads = np.full(len(samples.points), np.nan)
-    result = estimator(occlusion, samples, radius, settings, first_read=reads)
-    rows = tracer.hidden(samples.points, samples.normals, samples.active & ~(reads >= SCREEN * first), radius, first)
-    if len(rows):
-        only = np.zeros(len(samples.points), bool)
-        only[rows] = True
-        again = estimator(occlusion, dataclasses.replace(samples, active=only), radius, settings)
-        ao = result.ao.copy()
-        ao[rows] = 1.0  # (as for any sample the estimator skips)
-        result = dataclasses.replace(result, ao=ao, evaluations=result.evaluations - again.evaluations,
-                                     stopped=result.stopped - again.stopped)
-    return result, rows
 
 
 class EmbreeRays:
