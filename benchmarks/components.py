@@ -21,6 +21,11 @@ alternative it replaced, on the same inputs, in one process.
 7. ``--closest``: fcpw's tree split at the longest axis's centre (``geometry.closest``) against its surface
    area heuristic, on the 1.1M bunny: build seconds, and search seconds on the nodes its vertex bake's band
    searches (fresh trees, median of 3).
+8. ``--fixed``: issue 40's changes, each against what it replaced, medians of 3 in one process: the artist's
+   own texels taken as they are (``existing.own_texels``) against the interpolated UVs' bilinear read (the
+   water bottle's 2048^2 bake, its write stage); ``raytrace.keyed_rays`` against its three steps (500k samples x 16 rays); fcpw's
+   results read by ``attrgetter`` against a generator (300k points near the bottle); the bottle's ORM copy as PNG
+   at zlib level 4 against 6 (seconds and bytes).
 """
 
 from __future__ import annotations
@@ -260,6 +265,93 @@ def closest_trees(assets: Path, runs: int = 3) -> None:
         print(f"  {name:26s} build {np.median(builds):5.2f} s   searches {np.median(searches):5.2f} s", flush=True)
 
 
+def fixed_costs(assets: Path, runs: int = 3) -> None:
+    """Section 8: issue 40's changes against what they replaced."""
+    import tempfile
+    from operator import attrgetter
+
+    import fcpw
+
+    from aobake import bake
+    from aobake.estimators import raytrace
+    from aobake.geometry.closest import ClosestPoints
+    from aobake.io.image import decode_native, encode_native
+    from aobake.output import existing
+
+    def stage(path, name, **changes):
+        with tempfile.TemporaryDirectory() as tmp:
+            return [bake(path, Path(tmp) / "o.gltf", texture=2048, **changes).timings[name] for _ in range(runs)]
+
+    bottle = assets / "WaterBottle/PF_WaterBottle_MR.gltf"
+    new = stage(bottle, "write")
+    existing.own_texels, own = (lambda *args: False), existing.own_texels
+    try:
+        old = stage(bottle, "write")
+    finally:
+        existing.own_texels = own
+    print(f"own texels / bilinear read, the bottle's write stage: {np.median(new):.3f} s against {np.median(old):.3f} s")
+    rng = np.random.default_rng(3)
+    normals = rng.normal(size=(500_000, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    keys, starts, near = rng.integers(0, 1 << 60, len(normals)), rng.normal(size=(len(normals), 3)).astype(np.float32), \
+        np.float32(3.7e-7)
+
+    def three_steps():
+        dirs = raytrace.cosine_directions(normals, 16, None, np.float32, raytrace.point_uniforms(keys, 16, 5))
+        origins = np.repeat(starts, 16, axis=0)
+        origins += dirs.reshape(-1, 3) * near
+
+    fused, steps = [], []
+    for _ in range(runs + 1):  # (the first of each compiles or loads its kernels)
+        t = time.perf_counter()
+        raytrace.keyed_rays(keys, 5, normals, 16, starts, near)
+        fused.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        three_steps()
+        steps.append(time.perf_counter() - t)
+    print(f"keyed_rays / three steps (8M rays): {np.median(fused[1:]):.3f} s against {np.median(steps[1:]):.3f} s")
+    scene = load_scene(bottle)
+    radius = resolve_radius(DEFAULTS, scene)
+    local = scene.vertices - scene.vertices.mean(axis=0)
+    nodes = local[rng.integers(0, len(local), 300_000)] + rng.normal(0.0, radius / 4, (300_000, 3))
+    limit = radius
+    tree = ClosestPoints(local, scene.faces)
+    hits = fcpw.interaction_3D_list()
+    tree.scene.find_closest_points(np.asfortranarray(nodes, np.float32), np.full(len(nodes), limit * limit, np.float32),
+                                   hits)
+    t = time.perf_counter()
+    np.fromiter(map(attrgetter("d"), hits), np.float64, len(nodes))
+    mapped = time.perf_counter() - t
+    t = time.perf_counter()
+    np.fromiter((h.d for h in hits), np.float64, len(nodes))
+    print(f"attrgetter / generator ({len(nodes):,} points near the bottle): {mapped:.3f} s against {time.perf_counter() - t:.3f} s")
+    orm = decode_native((bottle.parent / "PF_WaterBottle_MR_occlusionRoughnessMetallic.png").read_bytes(), ".png")
+    t = time.perf_counter()
+    four = encode_native(orm, ".png")
+    at4 = time.perf_counter() - t
+    t = time.perf_counter()
+    six = _level_six(orm)
+    print(f"ORM PNG level 4 / 6: {at4:.3f} s, {len(four):,} bytes against {time.perf_counter() - t:.3f} s, "
+          f"{len(six):,} bytes")
+
+
+def _level_six(pixels) -> bytes:
+    """The bottle's ORM as PNG at zlib level 6, Paeth, as ``io.image`` wrote it before (section 8)."""
+    import tempfile
+
+    import OpenImageIO as oiio
+
+    with tempfile.NamedTemporaryFile(suffix=".png") as fh:
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], oiio.UINT8)
+        spec.attribute("png:compressionLevel", 6)
+        spec.attribute("png:filter", 128)
+        out = oiio.ImageOutput.create(fh.name)
+        out.open(fh.name, spec)
+        out.write_image(pixels)
+        out.close()
+        return Path(fh.name).read_bytes()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--assets", type=Path, default=ROOT.parent / "shared" / "assets")
@@ -267,7 +359,11 @@ def main() -> None:
     ap.add_argument("--auto", action="store_true", help="only auto's choice (section 5)")
     ap.add_argument("--bands", nargs="?", const="", metavar="GLB", help="only the banded kernels (section 6)")
     ap.add_argument("--closest", action="store_true", help="only fcpw's tree builds (section 7)")
+    ap.add_argument("--fixed", action="store_true", help="only issue 40's changes (section 8)")
     args = ap.parse_args()
+    if args.fixed:
+        fixed_costs(args.assets)
+        return
     if args.closest:
         closest_trees(args.assets)
         return

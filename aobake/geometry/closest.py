@@ -50,7 +50,7 @@ class ClosestPoints:
             hits = fcpw.interaction_3D_list()
             self.scene.find_closest_points(q, np.full(len(q), limit * limit, np.float32), hits)
             rows = slice(start, start + len(q))
-            distance[rows] = np.fromiter(map(_DISTANCE, hits), np.float64, len(q))  # (1.8x a generator's speed)
+            distance[rows] = np.fromiter(map(_DISTANCE, hits), np.float64, len(q))
             if closest:
                 face[rows] = np.fromiter(map(_FACE, hits), np.int64, len(q))
                 if with_points:

@@ -6,7 +6,7 @@ occlusion, as glTF defines it (1 + strength (R - 1)), times the baked AO, texel 
 
 - on the baked map's layout: at every texel centre inside a triangle, the artist's UVs are interpolated
   and their map read bilinearly (repeating, as glTF's default sampler does; on the artist's own UV set at
-  the map's size the read is the texel itself, so it is taken as it is: 1 s less on the water bottle's
+  the map's size the read is the texel itself, so it is taken as it is: 1.2 s less on the water bottle's
   2048^2 map, the same bytes); texels outside every
   triangle (the chart rims and the padding) take the value of their nearest such texel, so the padding
   stays as clean as the bake's;
