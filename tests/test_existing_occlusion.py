@@ -90,6 +90,24 @@ def test_the_maps_own_texels_are_taken_as_the_bilinear_read_there_gives(tmp_path
     assert np.array_equal(taken, read)
 
 
+def test_the_water_bottles_own_orm_taken_as_it_is_gives_the_bilinear_reads_bytes(tmp_path, monkeypatch):
+    """A real prop (the water bottle's own ORM on its own UVs, 2048^2, baked at its size): the ORM copy taking
+    each texel as it is holds the very pixels the interpolated UVs' bilinear read gives."""
+    from conftest import asset
+    from aobake.output import existing
+
+    src = asset("WaterBottle/PF_WaterBottle_MR.gltf")
+    aobake.bake(src, tmp_path / "own.gltf", texture=2048)
+    monkeypatch.setattr(existing, "own_texels", lambda *args: False)
+    aobake.bake(src, tmp_path / "read.gltf", texture=2048)
+    pixels = []
+    for name in ("own.gltf", "read.gltf"):
+        doc = open_document(tmp_path / name)
+        info = doc.gltf.materials[0].occlusionTexture
+        pixels.append(decode_native(image_bytes(doc, info.index)[0]))
+    assert pixels[0].shape == (2048, 2048, 3) and np.array_equal(pixels[0], pixels[1])
+
+
 @pytest.mark.parametrize("strength", [1.0, 0.5])
 def test_multiply_onto_another_size_applies_the_strength(tmp_path, strength):
     src = corner(tmp_path, orm(0.2)[::2, ::2].copy(), strength=strength)  # 32^2, baked at 64^2

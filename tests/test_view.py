@@ -103,6 +103,28 @@ def test_ao_alone_is_the_baked_map(bakes):
     np.testing.assert_allclose(on, linear_to_srgb(srgb_to_linear(off) * written[covered][:, None]), atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["CesiumMilkTruck.glb", "WaterBottle/PF_WaterBottle_MR.gltf"])
+def test_ao_alone_on_real_assets_is_the_written_map(name, tmp_path):
+    """Real assets: the truck (four materials, a generated atlas, an instanced wheel, parts that had no UVs)
+    and the water bottle (its own ORM, the bake multiplied into R): AO alone shows each map's written R, texel
+    for texel wherever a triangle covers the texel, on every surface."""
+    from conftest import asset
+
+    out = tmp_path / "baked.gltf"
+    bake(asset(name), out, DEFAULTS.replace(texture=128))
+    look = read_look(out)
+    found, alone = domains(look), surfaces(look, "AO alone")
+    maps = [d for d in found if d.shape is not None]
+    assert maps and len(found) == len(alone)
+    for domain, surface in zip(found, alone):
+        if domain.shape is None:
+            continue
+        written = look.parts[domain.parts[0]].ao_texture.pixels[..., 0]
+        covered = domain.covered.reshape(written.shape)
+        assert covered.mean() > 0.1
+        np.testing.assert_allclose(surface.texture[..., 0][covered], written[covered], atol=1e-9)
+
+
 def test_a_map_alone_is_viewed_through_its_report(bakes, tmp_path):
     """``aobake bake model.glb ao.png --report r.json``, then ``aobake view r.json``: the map on the model's
     UVs (here, the atlas an earlier bake wrote) shows as the same bake wired into a glTF does, texel for
