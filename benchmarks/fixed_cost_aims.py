@@ -2,6 +2,8 @@
 
     python benchmarks/fixed_cost_aims.py --baseline /path/to/checkout-of-03975b0 [--runs 5] [--blender-runs 1]
         [--json benchmarks/results/fixed_cost_aims.json]
+    python benchmarks/fixed_cost_aims.py --floor [--runs 5] [--json ...]   # the floor alone, against the
+                                                                           # aims of the --json record
 
 1. **A game prop's 2048^2 map on its own UVs** (the water bottle: its own ORM multiplied in, a label over
    its body) against Blender's Cycles AO bake of the very layout aobake baked, 64 samples, AO distance =
@@ -13,7 +15,11 @@
    process that loads the mesh as aobake does and traces the rays), alternating; aim: 1.2x faster.
 
 And, beside the aims, what a batch makes of the fixed costs (start-up, imports, numba's start): the prop
-``BATCH`` times in one ``aobake bake FOLDER -j 1``, seconds a file.
+``BATCH`` times in one ``aobake bake FOLDER -j 1``, seconds a file; and **the floor** (``--floor``): each
+workload baked ``--runs`` + 1 times in one process, the median of all but the first (whose imports, numba's
+start and kernel loads the others don't pay), against the time its aim asks for, and for the vertex bakes
+the Embree peer's own floor (its rays in one process, the same way): what aobake would take if a process
+cost nothing before its work (measured after the aims, against their figures of the same run).
 
 Medians of ``--runs``.  The kernels must be compiled in both checkouts (a first run of each does it);
 the machine should be otherwise idle (the figures are whole processes on all its cores).
@@ -36,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 sys.path.insert(0, str(ROOT))
 
-from perf import blender, embree  # noqa: E402
+from perf import blender, embree, peer  # noqa: E402
 from aobake.tools.study import machine  # noqa: E402
 
 ASSETS = ROOT.parent / "shared" / "assets"
@@ -60,6 +66,29 @@ def ours(cmd: list[str], src: Path = ROOT) -> float:
     return time.perf_counter() - start
 
 
+def warm(kind: str, name: str, size: int | None, runs: int) -> list[float]:
+    """Walls of ``runs`` bakes (``kind`` "aobake") or Embree peers ("embree") of ``name`` in one fresh
+    process, after a first one that pays the process's fixed costs (``--warm``, below)."""
+    cmd = [sys.executable, __file__, "--warm", kind, name, str(size or 0), str(runs)]
+    return json.loads(subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout)
+
+
+def _warm_worker(kind: str, name: str, size: int, runs: int) -> None:
+    from aobake.pipeline import bake
+
+    walls = []
+    with tempfile.TemporaryDirectory(prefix="aobake-warm-") as tmp:
+        for _ in range(runs + 1):
+            start = time.perf_counter()
+            if kind == "aobake":
+                suffix = ".gltf" if name.endswith(".gltf") else ".glb"  # (as the aims' own outputs)
+                bake(ASSETS / name, Path(tmp) / f"out{suffix}", texture=size or None)
+            else:
+                peer(ASSETS / name, size, 64)
+            walls.append(time.perf_counter() - start)
+    print(json.dumps(walls[1:]))
+
+
 def alternating(a, b, runs: int) -> tuple[list[float], list[float]]:
     """``runs`` walls of ``a()`` and of ``b()``, taken in turn."""
     first, second = [], []
@@ -71,11 +100,20 @@ def alternating(a, b, runs: int) -> tuple[list[float], list[float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--baseline", type=Path, required=True, help="a checkout of the code to halve (03975b0)")
+    parser.add_argument("--baseline", type=Path, help="a checkout of the code to halve (03975b0): needed but with --floor")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--blender-runs", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--floor", action="store_true", help="only the floor: each workload warm in one process")
+    parser.add_argument("--warm", nargs=4, help=argparse.SUPPRESS)  # kind name size runs: one floor's process
+    if "--warm" in sys.argv:
+        kind, name, size, runs = parser.parse_known_args()[0].warm
+        return _warm_worker(kind, name, int(size), int(runs))
     args = parser.parse_args()
+    if args.floor:
+        return floor(args)
+    if args.baseline is None:
+        parser.error("--baseline CHECKOUT is needed (a checkout of 03975b0)")
     median = statistics.median
     record = {"date": time.strftime("%Y-%m-%d"), "machine": machine(), "runs": args.runs,
               "baseline": str(args.baseline), "aims": {}}
@@ -133,8 +171,34 @@ def main() -> None:
         if "prop" in record["aims"]:
             record["batch"]["blender_ratio"] = record["aims"]["prop"]["blender_s"] / each
         print(f"{record['batch']['label']}: {each:.2f} s a file", flush=True)
+    floor(args, record)
+
+
+def floor(args, last: dict | None = None) -> None:
+    """The floor: each workload warm in one process, against the time its aim asks for (from ``last``, the
+    aims just measured, else the ``--json`` record's) and, for the vertex bakes, the peer's own floor;
+    written with ``last`` to ``--json``."""
+    median = statistics.median
+    if last is None:
+        last = json.loads(args.json.read_text()) if args.json and args.json.exists() else {}
+    aims = last.get("aims", {})
+    wanted = {"prop": aims.get("prop", {}).get("blender_s", float("nan")) / 50,
+              "truck": aims.get("truck", {}).get("baseline_s", float("nan")) / 2}
+    rows = []
+    for key, (label, name, size) in (("prop", PROP), ("truck", TRUCK)):
+        seconds = median(warm("aobake", name, size, args.runs))
+        rows.append({"key": key, "label": label, "warm_s": seconds, "aim_s": wanted[key]})
+        print(f"{label}: {seconds:.2f} s warm; the aim asks for {wanted[key]:.2f} s", flush=True)
+    for label, name in VERTEX:
+        seconds, peer_s = median(warm("aobake", name, None, args.runs)), median(warm("embree", name, 0, args.runs))
+        whole = next((r["embree_s"] for r in aims.get("vertex", []) if r["label"] == label), float("nan"))
+        rows.append({"key": name, "label": label, "warm_s": seconds, "embree_warm_s": peer_s,
+                     "aim_s": whole / 1.2, "embree_s": whole})
+        print(f"{label}: {seconds:.2f} s warm, Embree 64 rays {peer_s:.2f} s warm ({peer_s / seconds:.2f}x); against "
+              f"the peer's whole process ({whole:.2f} s) the aim asks for {whole / 1.2:.2f} s", flush=True)
     if args.json:
-        args.json.write_text(json.dumps(record, indent=2) + "\n")
+        last["floor"] = {"date": time.strftime("%Y-%m-%d"), "machine": machine(), "runs": args.runs, "rows": rows}
+        args.json.write_text(json.dumps(last, indent=2) + "\n")
 
 
 if __name__ == "__main__":
