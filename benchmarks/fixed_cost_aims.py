@@ -17,7 +17,8 @@
 And, beside the aims, what a batch makes of the fixed costs (start-up, imports, numba's start): the prop
 ``BATCH`` times in one ``aobake bake FOLDER -j 1``, seconds a file; and **the floor** (``--floor``): each
 workload baked ``--runs`` + 1 times in one process, the median of all but the first (whose imports, numba's
-start and kernel loads the others don't pay), against the time its aim asks for, and for the vertex bakes
+start and kernel loads the others don't pay; for the maps also their CPU seconds, which over the cores are
+what every core busy throughout would give), against the time its aim asks for, and for the vertex bakes
 the Embree peer's own floor (its rays in one process, the same way): what aobake would take if a process
 cost nothing before its work (measured after the aims, against their figures of the same run).
 
@@ -66,27 +67,30 @@ def ours(cmd: list[str], src: Path = ROOT) -> float:
     return time.perf_counter() - start
 
 
-def warm(kind: str, name: str, size: int | None, runs: int) -> list[float]:
-    """Walls of ``runs`` bakes (``kind`` "aobake") or Embree peers ("embree") of ``name`` in one fresh
-    process, after a first one that pays the process's fixed costs (``--warm``, below)."""
+def warm(kind: str, name: str, size: int | None, runs: int) -> tuple[list[float], list[float]]:
+    """(walls, CPU seconds on all cores) of ``runs`` bakes (``kind`` "aobake") or Embree peers ("embree") of
+    ``name`` in one fresh process, after a first one that pays the process's fixed costs (``--warm``)."""
     cmd = [sys.executable, __file__, "--warm", kind, name, str(size or 0), str(runs)]
-    return json.loads(subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout)
+    walls, cpu = json.loads(subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True).stdout)
+    return walls, cpu
 
 
 def _warm_worker(kind: str, name: str, size: int, runs: int) -> None:
     from aobake.pipeline import bake
 
-    walls = []
+    walls, cpu = [], []
     with tempfile.TemporaryDirectory(prefix="aobake-warm-") as tmp:
         for _ in range(runs + 1):
-            start = time.perf_counter()
+            start, used = time.perf_counter(), os.times()
             if kind == "aobake":
                 suffix = ".gltf" if name.endswith(".gltf") else ".glb"  # (as the aims' own outputs)
                 bake(ASSETS / name, Path(tmp) / f"out{suffix}", texture=size or None)
             else:
                 peer(ASSETS / name, size, 64)
             walls.append(time.perf_counter() - start)
-    print(json.dumps(walls[1:]))
+            now = os.times()
+            cpu.append(now.user - used.user + now.system - used.system)
+    print(json.dumps([walls[1:], cpu[1:]]))
 
 
 def alternating(a, b, runs: int) -> tuple[list[float], list[float]]:
@@ -186,11 +190,13 @@ def floor(args, last: dict | None = None) -> None:
               "truck": aims.get("truck", {}).get("baseline_s", float("nan")) / 2}
     rows = []
     for key, (label, name, size) in (("prop", PROP), ("truck", TRUCK)):
-        seconds = median(warm("aobake", name, size, args.runs))
-        rows.append({"key": key, "label": label, "warm_s": seconds, "aim_s": wanted[key]})
-        print(f"{label}: {seconds:.2f} s warm; the aim asks for {wanted[key]:.2f} s", flush=True)
+        walls, cpu = warm("aobake", name, size, args.runs)
+        seconds, work = median(walls), median(cpu)
+        rows.append({"key": key, "label": label, "warm_s": seconds, "warm_cpu_s": work, "aim_s": wanted[key]})
+        print(f"{label}: {seconds:.2f} s warm ({work:.2f} s of CPU: {work / (os.cpu_count() or 1):.2f} s if every "
+              f"core were busy throughout); the aim asks for {wanted[key]:.2f} s", flush=True)
     for label, name in VERTEX:
-        seconds, peer_s = median(warm("aobake", name, None, args.runs)), median(warm("embree", name, 0, args.runs))
+        seconds, peer_s = median(warm("aobake", name, None, args.runs)[0]), median(warm("embree", name, 0, args.runs)[0])
         whole = next((r["embree_s"] for r in aims.get("vertex", []) if r["label"] == label), float("nan"))
         rows.append({"key": name, "label": label, "warm_s": seconds, "embree_warm_s": peer_s,
                      "aim_s": whole / 1.2, "embree_s": whole})
