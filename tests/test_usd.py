@@ -474,3 +474,24 @@ def test_an_output_named_as_a_layer_the_input_reads_is_refused(tmp_path):
         bake(tmp_path / "scene.usda", tmp_path / "part.usda", SMALL)
     assert (tmp_path / "part.usda").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["part.usda", "scene.usda"]
+
+
+def test_an_output_named_as_a_layer_only_a_chosen_variant_reads_is_refused(tmp_path):
+    """A layer the default variant doesn't read, but the bake's --usd-variant choice does, is an input too."""
+    _mesh_layer(tmp_path / "plain.usda")
+    _mesh_layer(tmp_path / "fancy.usda")
+    stage = new_stage(tmp_path / "scene.usda")
+    prim = stage.GetPrimAtPath("/world")
+    variants = prim.GetVariantSets().AddVariantSet("look")
+    for name in ("plain", "fancy"):
+        variants.AddVariant(name)
+        variants.SetVariantSelection(name)
+        with variants.GetVariantEditContext():
+            stage.OverridePrim("/world/part").GetReferences().AddReference(f"./{name}.usda", "/world")
+    variants.SetVariantSelection("plain")
+    stage.GetRootLayer().Save()
+    before = (tmp_path / "fancy.usda").read_bytes()
+    with pytest.raises(OutputError, match="overwrite an input file"):
+        bake(tmp_path / "scene.usda", tmp_path / "fancy.usda", SMALL, usd_variants=("look=fancy",))
+    assert (tmp_path / "fancy.usda").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fancy.usda", "plain.usda", "scene.usda"]

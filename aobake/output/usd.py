@@ -68,10 +68,10 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
         layer.comment = f"aobake: ambient occlusion baked over {source.path.name} (sublayered, unchanged)"
         layer.subLayerPaths.append(str(source.path.resolve()))
         stage = Usd.Stage.Open(layer, Usd.Stage.LoadAll)
-        read = [Path(used.realPath) for used in stage.GetUsedLayers()  # what the bake read: never overwritten
-                if used.realPath and Path(used.realPath).parent != tmp]
+        read = _read_layers(stage, tmp)  # the input's own, as its variants are selected in it
         stage.SetEditTarget(layer)
         _pin_variants(stage, source, changes)
+        read += _read_layers(stage, tmp)  # and as the bake selected them (--usd-variant)
         _uninstance(stage, source, changes)
         files: dict[Path, bytes] = {}
         if plan is None:
@@ -102,6 +102,11 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
             files[output] = work.read_bytes()
     protected = [scene.source, *read]
     return commit_files(files, tuple(changes), tuple(warnings), protected)
+
+
+def _read_layers(stage, tmp: Path) -> list[Path]:
+    """The layer files ``stage`` reads, but for the output's own (in ``tmp``): inputs, never overwritten."""
+    return [Path(used.realPath) for used in stage.GetUsedLayers() if used.realPath and Path(used.realPath).parent != tmp]
 
 
 def _pin_variants(stage, source, changes) -> None:
