@@ -106,7 +106,8 @@ def write_usd_output(scene: Scene, output: Path, settings: BakeSettings, *, ao=N
 
 def _read_layers(stage, tmp: Path) -> list[Path]:
     """The layer files ``stage`` reads, but for the output's own (in ``tmp``): inputs, never overwritten."""
-    return [Path(used.realPath) for used in stage.GetUsedLayers() if used.realPath and Path(used.realPath).parent != tmp]
+    return [Path(used.realPath) for used in stage.GetUsedLayers()
+            if used.realPath and Path(used.realPath).parent != tmp]
 
 
 def _pin_variants(stage, source, changes) -> None:
